@@ -1,0 +1,19 @@
+"""consensus_env: the observer-based adaptive task-space consensus controller of the paper,
+simulated on pymunk arms, with operator environments for RL.
+
+    import consensus_env as ce
+    traj = ce.simulate(ce.paper_scenario(), duration=40.0)
+"""
+
+from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
+from .network import PAPER_EDGES, Network
+from .scenarios import PAPER_Q0, PRESETS, Scenario, paper_scenario, preset, tiled_scenario
+from .simulation import STATUSES, ClosedLoop, PDOperator, Trajectory, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ArmParams", "PAPER_ARMS", "PAPER_THETA_HAT0", "PAPER_Q0", "PAPER_EDGES",
+    "Network", "Scenario", "paper_scenario", "tiled_scenario", "preset", "PRESETS",
+    "ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES",
+]

@@ -1,0 +1,232 @@
+"""The paper's embedded controller, vectorised over arms (Sec. III and IV).
+
+Small pure functions implement the equations and use the paper's symbols; :class:`Controller`
+holds the integral states and runs them once per control period (zero-order hold, forward-Euler
+integration of the controller states at the control period ``dt``).
+
+How ``q_r''`` is obtained (eq. 12-13 need it): analytically, by differentiating eq. 6,
+
+    q_r'' = J_hat^{-1} (v' - J_hat' q_r'),   v = -sum_j w_ij [x_oi - x_oj(t - T_ij)] - alpha int s*_o,
+    v' = -sum_j w_ij [x_oi' - x_oj'(t - T_ij)] - alpha s*_o,
+    J_hat' xi = (dJ_hat/dq q') xi + Z(q, xi) theta_hat',
+
+with the measured ``q'`` and the observer's own ``x_o'`` (eq. 7), exchanged with the same delays
+as ``x_o``.  No task-space velocity is used (Remark 1).  Like ``x_oj(t - T_ij)``, the delayed
+``x_oj'(t - T_ij)`` is 0 while ``t < T_ij``; the jump of the delayed signal at ``t = T_ij`` is not
+differentiated (its impulse is not fed forward).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import det2, dynamic_regressor, jacobian, kinematic_regressor, solve2
+
+__all__ = [
+    "consensus_error",
+    "reference_velocity",
+    "observer_rate",
+    "sliding_star",
+    "jacobian_rate_times",
+    "reference_acceleration",
+    "torque_law",
+    "dynamic_adaptation",
+    "kinematic_adaptation",
+    "pi_servo",
+    "project_theta",
+    "Controller",
+]
+
+
+def consensus_error(xo: np.ndarray, xo_delayed: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``sum_j w_ij [x_oi - x_oj(t - T_ij)]`` (eq. 6-8) from padded neighbour tables.
+
+    ``xo`` (N, 2); ``xo_delayed`` (N, K, 2) the delayed neighbour values; ``w`` (N, K) weights (0
+    in padding slots).  Summed slot by slot, so each arm's result is independent of the batch.
+    """
+    e = np.zeros_like(xo)
+    for k in range(w.shape[1]):
+        e += w[:, k, None] * (xo - xo_delayed[:, k])
+    return e
+
+
+def reference_velocity(J_hat: np.ndarray, e: np.ndarray, int_s: np.ndarray, alpha: float,
+                       det: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 6: ``q_r' = J_hat^{-1} {-e - alpha int s*_o}``. Returns ``(q_r', v)``."""
+    v = -e - alpha * int_s
+    return solve2(J_hat, v, det), v
+
+
+def observer_rate(v: np.ndarray, dxo: np.ndarray, int_dxo: np.ndarray, beta: float, lam: float) -> np.ndarray:
+    """Eq. 7: ``x_o' = J_hat q_r' - beta (x_o - x) - lambda int (x_o - x)`` with ``J_hat q_r' = v``."""
+    return v - beta * dxo - lam * int_dxo
+
+
+def sliding_star(xo_rate: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Eq. 8: ``s*_o = x_o' + sum_j w_ij [x_oi - x_oj(t - T_ij)]``."""
+    return xo_rate + e
+
+
+def jacobian_rate_times(q: np.ndarray, dq: np.ndarray, theta_hat: np.ndarray, theta_hat_rate: np.ndarray,
+                        xi: np.ndarray) -> np.ndarray:
+    """``J_hat'(q, theta_hat) xi`` for a fixed vector ``xi``: the q-part plus ``Z(q, xi) theta_hat'``."""
+    q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
+    dq1, dq12 = dq[..., 0], dq[..., 0] + dq[..., 1]
+    l1, l2 = theta_hat[..., 0], theta_hat[..., 1]
+    xi1, xi12 = xi[..., 0], xi[..., 0] + xi[..., 1]
+    a = l1 * xi1 * dq1
+    b = l2 * xi12 * dq12
+    by_q = np.stack([-a * np.cos(q1) - b * np.cos(q12), -a * np.sin(q1) - b * np.sin(q12)], axis=-1)
+    Z = kinematic_regressor(q, xi)
+    return by_q + np.einsum("...ij,...j->...i", Z, theta_hat_rate)
+
+
+def reference_acceleration(J_hat: np.ndarray, det: np.ndarray, dv: np.ndarray, Jdot_qr: np.ndarray) -> np.ndarray:
+    """``q_r'' = J_hat^{-1} (v' - J_hat' q_r')`` (derivative of eq. 6)."""
+    return solve2(J_hat, dv - Jdot_qr, det)
+
+
+def torque_law(s: np.ndarray, Y: np.ndarray, vartheta_hat: np.ndarray, K) -> np.ndarray:
+    """Eq. 12: ``tau = -K s + Y(q, q', q_r', q_r'') vartheta_hat``."""
+    return -np.asarray(K) * s + np.einsum("...ij,...j->...i", Y, vartheta_hat)
+
+
+def dynamic_adaptation(Y: np.ndarray, s: np.ndarray, Gamma) -> np.ndarray:
+    """Eq. 13: ``vartheta_hat' = -Gamma Y^T s``."""
+    return -np.asarray(Gamma) * np.einsum("...ij,...i->...j", Y, s)
+
+
+def kinematic_adaptation(Z: np.ndarray, dxo: np.ndarray, Lambda) -> np.ndarray:
+    """Eq. 14: ``theta_hat' = -Lambda Z^T(q, q_r') (x_o - x)``."""
+    return -np.asarray(Lambda) * np.einsum("...ij,...i->...j", Z, dxo)
+
+
+def pi_servo(s: np.ndarray, int_s: np.ndarray, KP, KI) -> np.ndarray:
+    """Sec. IV/V-C embedded joint-velocity servo: ``tau = -KP s - KI int s`` with ``s = q' - q_r'``."""
+    return -np.asarray(KP) * s - np.asarray(KI) * int_s
+
+
+def project_theta(theta_hat: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """Parameter projection onto the box ``bounds`` (Remark 2): keeps l1_hat, l2_hat > 0 so that
+    ``det J_hat = l1_hat l2_hat sin q2`` vanishes only at the arm's own singular configurations."""
+    return np.clip(theta_hat, bounds[0], bounds[1])
+
+
+class Controller:
+    """All arms' embedded controllers, as one vectorised state machine.
+
+    Built from a :class:`~consensus_env.scenarios.Scenario` for ``copies`` independent copies
+    of its network (a vector env's worlds): arms are indexed ``b * n + i``.  It reads only
+    measured ``q, q', x`` and never the true theta or vartheta.
+    """
+
+    def __init__(self, scenario, copies: int = 1):
+        sc = scenario
+        net = sc.network
+        n, B = net.n, copies
+        self.n, self.B, self.N = n, B, n * B
+        self.dynamic = sc.controller == "dynamic"
+        self.alpha, self.beta, self.lam = sc.alpha, sc.beta, sc.lam
+        self.dt = sc.dt
+        self.theta_bounds = sc.theta_bounds
+        self.det_min = sc.det_min
+        self.K, self.Gamma, self.Lambda, self.KP, self.KI = (np.asarray(getattr(sc, g)) for g in
+                                                               ("K", "Gamma", "Lambda", "KP", "KI"))
+        # padded neighbour tables (n, K) -> stacked for the copies with index offsets
+        W, D = net.weights, net.delay_steps
+        Kmax = max(1, int((W > 0).sum(axis=1).max()))
+        nb = np.tile(np.arange(n)[:, None], (1, Kmax))
+        w = np.zeros((n, Kmax))
+        d = np.zeros((n, Kmax), dtype=np.int64)
+        for i in range(n):
+            js = np.flatnonzero(W[i] > 0)
+            nb[i, : js.size], w[i, : js.size], d[i, : js.size] = js, W[i, js], D[i, js]
+        offs = (np.arange(B) * n)[:, None, None]
+        self.nb = (nb[None] + offs).reshape(self.N, Kmax)
+        self.w = np.tile(w, (B, 1))
+        self.d = np.tile(d, (B, 1))
+        self.L = int(D.max()) + 1  # ring-buffer length
+        self._sc = sc
+        self.reset_all()
+
+    # --- state ---------------------------------------------------------------------------------
+    def reset_all(self) -> None:
+        N = self.N
+        self.k = np.zeros(self.B, dtype=np.int64)
+        self.xo = np.zeros((N, 2))
+        self.int_s = np.zeros((N, 2))      # int s*_o
+        self.int_dxo = np.zeros((N, 2))    # int (x_o - x)
+        self.int_sq = np.zeros((N, 2))     # PI servo's int s
+        self.theta_hat = np.tile(self._sc.theta_hat0, (self.B, 1))
+        self.vartheta_hat = np.tile(self._sc.vartheta_hat0, (self.B, 1))
+        self.hist = np.zeros((self.L, N, 2))       # x_o history
+        self.hist_rate = np.zeros((self.L, N, 2))  # x_o' history
+        self.xo_rate = np.zeros((N, 2))
+        self.qr_dot = np.zeros((N, 2))
+        self.det = np.ones(N)
+
+    def reset_copy(self, b: int, x0: np.ndarray) -> None:
+        """Reset copy ``b`` (its arms' states) with ``x_o(0) = x0 + obs_offset``."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        self.k[b] = 0
+        for a in (self.int_s, self.int_dxo, self.int_sq, self.xo_rate, self.qr_dot):
+            a[sl] = 0.0
+        self.hist[:, sl] = 0.0
+        self.hist_rate[:, sl] = 0.0
+        self.theta_hat[sl] = self._sc.theta_hat0
+        self.vartheta_hat[sl] = self._sc.vartheta_hat0
+        self.xo[sl] = x0 + self._sc.obs_offset
+        self.det[sl] = 1.0
+
+    def _delayed(self, buf: np.ndarray, k_arm: np.ndarray) -> np.ndarray:
+        """Delayed neighbour values ``buf_j(t - T_ij)``, 0 while ``t < T_ij``: (N, K, 2)."""
+        steps = k_arm[:, None] - self.d
+        out = buf[steps % self.L, self.nb]
+        out[steps < 0] = 0.0
+        return out
+
+    # --- one control period ----------------------------------------------------------------------
+    def step(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Compute the joint torques for measured ``q, q', x`` (N, 2) and advance the controller
+        states by one period.  Returns ``(tau, det_J_hat)``."""
+        k_arm = np.repeat(self.k, self.n)
+        slot = self.k % self.L
+        rows = np.repeat(slot, self.n)
+        idx = np.arange(self.N)
+        self.hist[rows, idx] = self.xo
+        xo_d = self._delayed(self.hist, k_arm)
+        e = consensus_error(self.xo, xo_d, self.w)
+        J_hat = jacobian(q, self.theta_hat)
+        det = det2(J_hat)
+        self.det = det
+        safe = np.where(np.abs(det) >= self.det_min, det, np.copysign(self.det_min, det) + (det == 0) * self.det_min)
+        qr_dot, v = reference_velocity(J_hat, e, self.int_s, self.alpha, safe)
+        dxo = self.xo - x
+        xo_rate = observer_rate(v, dxo, self.int_dxo, self.beta, self.lam)
+        s_star = sliding_star(xo_rate, e)
+        Z = kinematic_regressor(q, qr_dot)
+        theta_rate = kinematic_adaptation(Z, dxo, self.Lambda)
+        s = dq - qr_dot
+        if self.dynamic:
+            self.hist_rate[rows, idx] = xo_rate
+            rate_d = self._delayed(self.hist_rate, k_arm)
+            de = consensus_error(xo_rate, rate_d, self.w)
+            dv = -de - self.alpha * s_star
+            Jdot_qr = jacobian_rate_times(q, dq, self.theta_hat, theta_rate, qr_dot)
+            qr_ddot = reference_acceleration(J_hat, safe, dv, Jdot_qr)
+            Y = dynamic_regressor(q, dq, qr_dot, qr_ddot)
+            tau = torque_law(s, Y, self.vartheta_hat, self.K)
+            self.vartheta_hat += self.dt * dynamic_adaptation(Y, s, self.Gamma)
+        else:
+            tau = pi_servo(s, self.int_sq, self.KP, self.KI)
+            self.int_sq += self.dt * s
+        # forward-Euler integration of the controller states (zero-order hold)
+        dt = self.dt
+        self.xo += dt * xo_rate
+        self.int_s += dt * s_star
+        self.int_dxo += dt * dxo
+        self.theta_hat = project_theta(self.theta_hat + dt * theta_rate, self.theta_bounds)
+        self.xo_rate = xo_rate
+        self.qr_dot = qr_dot
+        self.k += 1
+        return tau, det

@@ -1,0 +1,252 @@
+"""Scenarios: every number that defines a closed-loop run, as one frozen dataclass.
+
+Defaults are the paper's Sec. V-A.  The paper's Fig. 1 graph and its initial configurations are
+not in the text: the default :meth:`Network.paper` graph and :data:`PAPER_Q0` are a documented
+*reconstruction*, found by searching graphs and starts whose simulated Sec. V values match the
+paper's (many graphs with robot 1 carrying a left-eigenvector weight near 0.4 fit about equally).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
+from .network import Network
+from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
+
+__all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset"]
+
+#: Reconstructed initial joint angles (rad) of Sec. V, rows = robots 1..6, columns (q1, q2).
+PAPER_Q0: np.ndarray = np.array([
+    (-0.409410, 1.409442), (-0.631480, 1.620434), (-0.619061, 1.540896),
+    (-0.356190, 1.646558), (-0.437567, 1.501970), (-0.578501, 1.607171),
+])
+PAPER_Q0.setflags(write=False)
+
+CONTROLLERS = ("dynamic", "kinematic")
+
+# gain name -> number of entries of its diagonal
+_GAINS = {"K": 2, "Gamma": 3, "Lambda": 2, "KP": 2, "KI": 2}
+
+
+def _default_network() -> Network:
+    return Network.paper()
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A closed-loop run of ``n`` arms under the paper's controller (defaults: Sec. V-A).
+
+    Gain matrices are diagonal: give a scalar (times the identity) or the diagonal.
+
+    ============  ===========  ================================================================
+    field         default      meaning
+    ============  ===========  ================================================================
+    network       paper graph  :class:`Network` (reconstruction of Fig. 1, w = 0.5, T = 0.5 s)
+    arms          Table I      sequence of :class:`ArmParams` (the plant; never shown to the controller)
+    q0            PAPER_Q0     (n, 2) initial joint angles, rad (reconstruction)
+    theta_hat0    Sec. V-A     (n, 2) initial kinematic estimates (l1, l2), m
+    vartheta_hat0 0            (n, 3) initial dynamic estimates (a1, a2, a3)
+    controller    "dynamic"    "dynamic" (eq. 12-14) or "kinematic" (Sec. IV, PI velocity servo)
+    alpha         10           integral gain of s*_o (eq. 6); 1/alpha is the manipulability index
+    beta          10           observer gain (eq. 7), > 0
+    lam           25           observer integral gain (eq. 7), >= 0
+    K             30           torque-law gain (eq. 12), > 0
+    Gamma         10           dynamic adaptation gain (eq. 13), > 0
+    Lambda        10           kinematic adaptation gain (eq. 14), > 0
+    KP, KI        60, 10       the embedded PI velocity servo of kinematic mode (Sec. V-C)
+    dt            0.005        control period (zero-order hold), s
+    substeps      10           pymunk steps per control period
+    iterations    10           pymunk constraint-solver iterations
+    noise         None         None or (sigma_q rad, sigma_dq rad/s, sigma_x m) Gaussian noise
+    obs_offset    0.02         x_o(0) = x(0) + obs_offset, m
+    theta_bounds  (0.1, 10)    parameter projection box for theta_hat (Remark 2), m
+    det_min       1e-3         |det J_hat| below this ends the run with status "singular", m^2
+    gap_limit     0.05         a pivot gap beyond this ends the run with status "diverged", m
+    speed_limit   1000         |q'| beyond this ends the run with status "diverged", rad/s
+    ============  ===========  ================================================================
+    """
+
+    network: Network = field(default_factory=_default_network)
+    arms: tuple = PAPER_ARMS
+    q0: np.ndarray = field(default_factory=lambda: PAPER_Q0)
+    theta_hat0: np.ndarray = field(default_factory=lambda: PAPER_THETA_HAT0)
+    vartheta_hat0: np.ndarray | None = None
+    controller: str = "dynamic"
+    alpha: float = 10.0
+    beta: float = 10.0
+    lam: float = 25.0
+    K: float | tuple = 30.0
+    Gamma: float | tuple = 10.0
+    Lambda: float | tuple = 10.0
+    KP: float | tuple = 60.0
+    KI: float | tuple = 10.0
+    dt: float = 0.005
+    substeps: int = DEFAULT_SUBSTEPS
+    iterations: int = DEFAULT_ITERATIONS
+    noise: tuple | None = None
+    obs_offset: float = 0.02
+    theta_bounds: tuple = (0.1, 10.0)
+    det_min: float = 1e-3
+    gap_limit: float = 0.05
+    speed_limit: float = 1000.0
+
+    def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        if not isinstance(self.network, Network):
+            raise ValueError(f"network must be a Network, got {type(self.network).__name__}")
+        n = self.network.n
+        arms = tuple(self.arms) if not isinstance(self.arms, ArmParams) else (self.arms,)
+        if not arms or not all(isinstance(a, ArmParams) for a in arms):
+            raise ValueError(f"arms must be a sequence of ArmParams, got {self.arms!r}")
+        if len(arms) != n:
+            raise ValueError(f"arms has {len(arms)} entries but the network has n={n} arms")
+        set_("arms", arms)
+        for name, shape in (("q0", (n, 2)), ("theta_hat0", (n, 2))):
+            set_(name, _frozen_array(name, getattr(self, name), shape))
+        if self.vartheta_hat0 is None:
+            set_("vartheta_hat0", _frozen_array("vartheta_hat0", np.zeros((n, 3)), (n, 3)))
+        else:
+            set_("vartheta_hat0", _frozen_array("vartheta_hat0", self.vartheta_hat0, (n, 3)))
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        for name, positive in (("alpha", False), ("beta", True), ("lam", False), ("obs_offset", None),
+                               ("det_min", True), ("gap_limit", True), ("speed_limit", True)):
+            v = getattr(self, name)
+            if not _is_real(v) or not np.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            if positive is True and v <= 0:
+                raise ValueError(f"{name} must be > 0, got {v!r}")
+            if positive is False and v < 0:
+                raise ValueError(f"{name} must be >= 0, got {v!r}")
+            set_(name, float(v))
+        for name, size in _GAINS.items():
+            set_(name, _gain(name, getattr(self, name), size, allow_zero=(name == "KI")))
+        if not _is_real(self.dt) or not np.isfinite(self.dt) or self.dt <= 0:
+            raise ValueError(f"dt must be a finite positive number of seconds, got {self.dt!r}")
+        if abs(self.network.dt - self.dt) > 1e-12:
+            raise ValueError(f"network.dt={self.network.dt} differs from the scenario's dt={self.dt}")
+        for name in ("substeps", "iterations"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.noise is not None:
+            try:
+                noise = tuple(float(s) for s in self.noise)
+            except (TypeError, ValueError):
+                raise ValueError(f"noise must be None or (sigma_q, sigma_dq, sigma_x), got {self.noise!r}") from None
+            if len(noise) != 3 or not all(np.isfinite(s) and s >= 0 for s in noise):
+                raise ValueError(f"noise must be None or three finite sigmas >= 0, got {self.noise!r}")
+            set_("noise", noise)
+        try:
+            lo, hi = (float(b) for b in self.theta_bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"theta_bounds must be (low, high), got {self.theta_bounds!r}") from None
+        if not (0 < lo < hi < np.inf):
+            raise ValueError(f"theta_bounds must satisfy 0 < low < high < inf, got {self.theta_bounds!r}")
+        set_("theta_bounds", (lo, hi))
+        if np.any(self.theta_hat0 < lo) or np.any(self.theta_hat0 > hi):
+            raise ValueError(f"theta_hat0 must lie inside theta_bounds={self.theta_bounds}, got {self.theta_hat0.tolist()}")
+
+    @property
+    def n(self) -> int:
+        """Number of arms."""
+        return self.network.n
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with some fields changed; unknown field names raise ValueError."""
+        names = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown Scenario field(s) {unknown}; valid fields: {sorted(names)}")
+        return dataclasses.replace(self, **changes)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not np.array_equal(np.asarray(a), np.asarray(b)):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _frozen_array(name: str, value, shape) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {shape}, got {value!r}") from None
+    if arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _gain(name: str, value, size: int, allow_zero: bool):
+    """Validate a diagonal gain: scalar, or a length-``size`` diagonal. Returns float or tuple."""
+    if _is_real(value):
+        vals = (float(value),)
+    else:
+        try:
+            vals = tuple(float(v) for v in np.asarray(value, dtype=float).reshape(-1))
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a scalar or a length-{size} diagonal, got {value!r}") from None
+        if np.ndim(value) != 1 or len(vals) != size:
+            raise ValueError(f"{name} must be a scalar or a length-{size} diagonal, got {value!r}")
+    if not all(np.isfinite(v) for v in vals):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if any(v < 0 or (v == 0 and not allow_zero) for v in vals):
+        need = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be {need}, got {value!r}")
+    return vals[0] if len(vals) == 1 else vals
+
+
+def paper_scenario(**changes) -> Scenario:
+    """Sec. V-A: six Table-I arms on the reconstructed graph, dynamic controller, alpha = 10."""
+    return Scenario().replace(**changes) if changes else Scenario()
+
+
+def tiled_scenario(n: int, network: Network | None = None, **changes) -> Scenario:
+    """``n`` arms: Table I, q0 and theta_hat(0) repeated, on a ring (default) or the given network."""
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    reps = -(-n // 6)
+    net = network if network is not None else (Network.ring(n) if n > 1 else Network(np.zeros((1, 1))))
+    return Scenario(network=net, arms=(PAPER_ARMS * reps)[:n], q0=np.tile(PAPER_Q0, (reps, 1))[:n],
+                    theta_hat0=np.tile(PAPER_THETA_HAT0, (reps, 1))[:n]).replace(**changes)
+
+
+#: Named presets for the paper's Sec. V runs: (scenario changes, operator?) pairs.
+PRESETS: dict[str, dict] = {
+    "V-A": dict(changes={}, operator=False, duration=40.0, paper_x=2.0837, paper_y=0.5645),
+    "V-B alpha=10": dict(changes=dict(alpha=10.0), operator=True, duration=60.0, paper_x=2.1111),
+    "V-B alpha=0.05": dict(changes=dict(alpha=0.05), operator=True, duration=60.0, paper_x=2.5347),
+    "V-B alpha=0": dict(changes=dict(alpha=0.0), operator=True, duration=60.0, paper_x=2.5979),
+    "V-C KI=10": dict(changes=dict(controller="kinematic", alpha=0.0, KI=10.0), operator=True, duration=60.0,
+                      paper_x=2.3762),
+    "V-C KI=0": dict(changes=dict(controller="kinematic", alpha=0.0, KI=0.0), operator=True, duration=60.0,
+                     paper_x=2.59),
+    "V-D noise": dict(changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=(0.002, 0.005, 0.01)),
+                      operator=True, duration=60.0, paper_x=None),
+}
+
+
+def preset(name: str) -> Scenario:
+    """The scenario of a named Sec. V run (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {list(PRESETS)}")
+    return paper_scenario(**PRESETS[name]["changes"])

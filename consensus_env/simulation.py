@@ -1,0 +1,311 @@
+"""The closed loop: one control period = sense -> network -> controller -> operator -> physics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .control import Controller
+from .physics import World
+from .scenarios import Scenario
+
+__all__ = ["ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES"]
+
+#: Run statuses: "ok" while running; "diverged" (non-finite or runaway state, joints pulling
+#: apart) and "singular" (|det J_hat| below ``Scenario.det_min``) end a run.
+STATUSES = ("ok", "diverged", "singular")
+
+_TAU_LIMIT = 1e7  # N m; a torque beyond this is treated as divergence before it reaches pymunk
+
+
+@dataclass(frozen=True)
+class PDOperator:
+    """The paper's human operator (Sec. V-B): ``F = -kd x' - kp (x - x_h)`` on arm ``robot``
+    from time ``start`` on, applied at its end-effector (joint torques ``tau_h = J^T F``).
+
+    ``robot`` is 0-based (the paper's robot 1 is ``robot=0``); ``target`` is ``x_h`` in that
+    arm's base frame (m); ``kd`` in N s/m, ``kp`` in N/m, ``start`` in s.
+    """
+
+    robot: int = 0
+    target: tuple = (2.6, 0.9)
+    kd: float = 15.0
+    kp: float = 30.0
+    start: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.robot, (int, np.integer)) or isinstance(self.robot, bool) or self.robot < 0:
+            raise ValueError(f"robot must be a non-negative arm index, got {self.robot!r}")
+        try:
+            target = tuple(float(v) for v in self.target)
+        except (TypeError, ValueError):
+            raise ValueError(f"target must be an (x, y) pair in metres, got {self.target!r}") from None
+        if len(target) != 2 or not all(np.isfinite(target)):
+            raise ValueError(f"target must be a finite (x, y) pair in metres, got {self.target!r}")
+        object.__setattr__(self, "target", target)
+        for name in ("kd", "kp", "start"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+
+    def force(self, t: float, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """Forces on all arms (n, 2) at time ``t`` given end-effector positions and velocities."""
+        if self.robot >= x.shape[0]:
+            raise ValueError(f"robot={self.robot} but the network has only {x.shape[0]} arms")
+        F = np.zeros_like(x)
+        if t >= self.start - 1e-12:
+            F[self.robot] = -self.kd * dx[self.robot] - self.kp * (x[self.robot] - np.asarray(self.target))
+        return F
+
+
+class ClosedLoop:
+    """The networked arms under the paper's controller, advanced one control period at a time.
+
+    ``ClosedLoop(scenario, seed=0)`` builds a fresh pymunk world from the scenario; ``seeds``
+    (a sequence) instead builds ``len(seeds)`` independent copies stepped together (a vector
+    env's worlds): every array then has ``B * n`` rows, copy ``b`` at rows ``b*n:(b+1)*n``, and
+    each copy's numbers are bit-identical to a loop of its own with that seed.
+
+    Attributes (true plant state, for operators and metrics; the controller sees only the
+    measured, possibly noisy, q, q', x): ``t``, ``q``, ``dq``, ``x``, ``dx``, ``xo``, ``xo0``,
+    ``force`` (last applied operator force), ``status``, ``max_gap``.
+    """
+
+    def __init__(self, scenario: Scenario, seed=0, *, seeds: Sequence | None = None):
+        if not isinstance(scenario, Scenario):
+            raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+        self.scenario = sc = scenario
+        seeds = [seed] if seeds is None else list(seeds)
+        if not seeds:
+            raise ValueError("seeds must not be empty")
+        self.n, self.B = sc.n, len(seeds)
+        self.N = self.n * self.B
+        self.dt = sc.dt
+        self.world = World(sc.arms, np.broadcast_to(sc.q0, (self.B, sc.n, 2)), dt=sc.dt,
+                           substeps=sc.substeps, iterations=sc.iterations)
+        self.controller = Controller(sc, copies=self.B)
+        self.rngs: list[np.random.Generator] = [None] * self.B  # type: ignore[list-item]
+        self.status = np.array(["ok"] * self.B, dtype=object)
+        self.steps = np.zeros(self.B, dtype=np.int64)
+        self.q, self.dq = self.world.q.copy(), self.world.dq.copy()
+        self.x, self.dx = self.world.x.copy(), self.world.dx.copy()
+        self.force = np.zeros((self.N, 2))
+        self.tau = np.zeros((self.N, 2))
+        self.xo0 = np.zeros((self.N, 2))
+        for b, s in enumerate(seeds):
+            self._reset_copy(b, s, rebuild=False)
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def _reset_copy(self, b: int, seed, rebuild: bool = True) -> None:
+        sc, n = self.scenario, self.n
+        sl = slice(b * n, (b + 1) * n)
+        if rebuild:
+            self.world.rebuild(b, sc.q0)
+        self.rngs[b] = np.random.default_rng(seed)
+        self.status[b] = "ok"
+        self.steps[b] = 0
+        self.q[sl], self.dq[sl] = self.world.q[sl], self.world.dq[sl]
+        self.x[sl], self.dx[sl] = self.world.x[sl], self.world.dx[sl]
+        self.force[sl] = 0.0
+        self.tau[sl] = 0.0
+        self.controller.reset_copy(b, self.world.x[sl])
+        self.xo0[sl] = self.controller.xo[sl]
+
+    def reset_copy(self, b: int, seed) -> None:
+        """Rebuild copy ``b`` from the scenario with a fresh space and generator ``seed``."""
+        if not 0 <= b < self.B:
+            raise ValueError(f"copy index must lie in [0, {self.B}), got {b!r}")
+        self._reset_copy(b, seed)
+
+    @property
+    def t(self):
+        """Time since the start (s): a float for one copy, an array for several."""
+        t = self.steps * self.dt
+        return float(t[0]) if self.B == 1 else t
+
+    @property
+    def xo(self) -> np.ndarray:
+        """Observer states x_o (N, 2)."""
+        return self.controller.xo
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        return self.controller.theta_hat
+
+    @property
+    def vartheta_hat(self) -> np.ndarray:
+        return self.controller.vartheta_hat
+
+    @property
+    def max_gap(self):
+        """Largest pivot gap seen so far (m): float for one copy, array for several."""
+        g = self.world.max_gap
+        return float(g[0]) if self.B == 1 else g.copy()
+
+    @property
+    def ok(self) -> bool:
+        """True while every copy is still running."""
+        return bool(np.all(self.status == "ok"))
+
+    # --- one control period --------------------------------------------------------------------------
+    def _measure(self):
+        noise = self.scenario.noise
+        if noise is None:
+            return self.q, self.dq, self.x
+        n = self.n
+        z = np.concatenate([r.standard_normal((n, 6)) for r in self.rngs])
+        sq, sdq, sx = noise
+        return self.q + sq * z[:, 0:2], self.dq + sdq * z[:, 2:4], self.x + sx * z[:, 4:6]
+
+    def _check_forces(self, forces) -> np.ndarray | None:
+        if forces is None:
+            return None
+        F = np.asarray(forces, dtype=float)
+        if F.shape == (self.n, 2) and self.B == 1:
+            pass
+        elif F.shape == (self.B, self.n, 2):
+            F = F.reshape(self.N, 2)
+        else:
+            raise ValueError(f"forces must have shape ({self.n}, 2) or ({self.B}, {self.n}, 2), got {F.shape}")
+        if not np.all(np.isfinite(F)):
+            raise ValueError(f"forces must be finite, got {F.tolist()}")
+        return F
+
+    def step(self, forces=None) -> np.ndarray | str:
+        """Advance one control period (``dt``) with optional end-effector forces (N) on each arm,
+        held constant over the period.  Copies whose run has ended stay frozen.
+
+        Returns the status (a string for one copy, an array of strings for several).
+        """
+        F = self._check_forces(forces)
+        active = self.status == "ok"
+        if not active.any():
+            return self._status_out()
+        n, B = self.n, self.B
+        qm, dqm, xm = self._measure()
+        tau, det = self.controller.step(qm, dqm, xm)
+        # stop copies whose estimated Jacobian went singular or whose torques ran away
+        sing = (np.abs(det) < self.scenario.det_min).reshape(B, n).any(axis=1)
+        runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1)
+        bad_pre = active & (sing | runaway)
+        if bad_pre.any():
+            self.status[active & sing] = "singular"
+            self.status[active & runaway & ~sing] = "diverged"
+            active = active & ~bad_pre
+            keep = np.repeat(active, n)[:, None]
+            tau = np.where(keep, tau, 0.0)
+            if F is not None:
+                F = np.where(keep, F, 0.0)
+        self.tau[:] = tau
+        if F is not None:
+            self.force[:] = F
+        else:
+            self.force[:] = 0.0
+        self.world.step(tau, F, active if not active.all() else None)
+        self.steps[active] += 1
+        w = self.world
+        sc = self.scenario
+        finite = w.finite()
+        gap_ok = (w.gap <= sc.gap_limit).reshape(B, n).all(axis=1)
+        speed_ok = (np.abs(w.dq) <= sc.speed_limit).reshape(B, 2 * n).all(axis=1)
+        good = finite & gap_ok & speed_ok
+        if np.all(good[active]):
+            if active.all():
+                np.copyto(self.q, w.q), np.copyto(self.dq, w.dq), np.copyto(self.x, w.x), np.copyto(self.dx, w.dx)
+            else:
+                self._copy_state(active)
+        else:
+            self.status[active & ~good] = "diverged"
+            self._copy_state(active & good)
+        return self._status_out()
+
+    def _copy_state(self, which: np.ndarray) -> None:
+        rows = np.repeat(which, self.n)
+        w = self.world
+        for mine, theirs in ((self.q, w.q), (self.dq, w.dq), (self.x, w.x), (self.dx, w.dx)):
+            mine[rows] = theirs[rows]
+
+    def _status_out(self):
+        return str(self.status[0]) if self.B == 1 else self.status.copy()
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Samples of a run, every ``record_every`` control periods from t = 0.
+
+    ``t`` (T,); ``x``, ``xo``, ``q``, ``dq``, ``force``, ``tau``, ``theta_hat`` (T, n, 2);
+    ``xo0`` (n, 2) the observers' initial values (Theorem 1's x_o(0)); ``status`` the final run
+    status; ``max_gap`` the largest pivot gap of the run (m).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xo: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    force: np.ndarray
+    tau: np.ndarray
+    theta_hat: np.ndarray
+    xo0: np.ndarray
+    status: str
+    max_gap: float
+    scenario: Scenario
+
+    @property
+    def final_mean(self) -> np.ndarray:
+        """Mean end-effector position over the arms at the last sample (m)."""
+        return self.x[-1].mean(axis=0)
+
+
+def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, record_every: int = 1,
+             progress: bool = False) -> Trajectory:
+    """Run ``scenario`` for ``duration`` seconds and return the sampled :class:`Trajectory`.
+
+    ``operator`` is None, an object with ``force(t, x, dx) -> (n, 2)`` (such as
+    :class:`PDOperator`), or a sequence of them (their forces add).  A run that goes bad stops
+    early; its trajectory ends at the last finite sample and carries the status.
+    """
+    if not isinstance(duration, (int, float, np.integer, np.floating)) or not np.isfinite(duration) or duration < 0:
+        raise ValueError(f"duration must be a finite number of seconds >= 0, got {duration!r}")
+    if not isinstance(record_every, (int, np.integer)) or record_every < 1:
+        raise ValueError(f"record_every must be a positive integer, got {record_every!r}")
+    ops = [] if operator is None else (list(operator) if isinstance(operator, (list, tuple)) else [operator])
+    for op in ops:
+        if not callable(getattr(op, "force", None)):
+            raise ValueError(f"operator must have a force(t, x, dx) method, got {op!r}")
+        if getattr(op, "robot", 0) >= scenario.n:
+            raise ValueError(f"operator robot={op.robot} but the scenario has n={scenario.n} arms")
+    loop = ClosedLoop(scenario, seed=seed)
+    steps = int(round(duration / scenario.dt))
+    T = steps // record_every + 1
+    n = scenario.n
+    rec = {k: np.zeros((T, n, 2)) for k in ("x", "xo", "q", "dq", "force", "tau", "theta_hat")}
+    t = np.zeros(T)
+
+    def record(i: int) -> None:
+        t[i] = loop.t
+        rec["x"][i], rec["xo"][i], rec["q"][i], rec["dq"][i] = loop.x, loop.xo, loop.q, loop.dq
+        rec["force"][i], rec["tau"][i], rec["theta_hat"][i] = loop.force, loop.tau, loop.theta_hat
+
+    record(0)
+    it = range(1, steps + 1)
+    if progress:
+        from tqdm.auto import tqdm
+        it = tqdm(it, desc="simulate", unit="step", mininterval=0.5, leave=False)
+    last = 0
+    for k in it:
+        F = None
+        if ops:
+            F = ops[0].force(loop.t, loop.x, loop.dx)
+            for op in ops[1:]:
+                F = F + op.force(loop.t, loop.x, loop.dx)
+        if loop.step(F) != "ok":
+            break
+        if k % record_every == 0:
+            last = k // record_every
+            record(last)
+    T_used = last + 1
+    return Trajectory(t=t[:T_used], xo0=loop.xo0.copy(), status=str(loop.status[0]), max_gap=loop.max_gap,
+                      scenario=scenario, **{k: v[:T_used] for k, v in rec.items()})
