@@ -10,10 +10,15 @@ from .network import PAPER_EDGES, Network
 from .scenarios import PAPER_Q0, PRESETS, Scenario, paper_scenario, preset, tiled_scenario
 from .simulation import STATUSES, ClosedLoop, PDOperator, Trajectory, simulate
 
+from .envs import OperatorEnv, OperatorVectorEnv, env, parallel_env, register_envs
+
+register_envs()
+
 __version__ = "0.1.0"
 
 __all__ = [
     "ArmParams", "PAPER_ARMS", "PAPER_THETA_HAT0", "PAPER_Q0", "PAPER_EDGES",
     "Network", "Scenario", "paper_scenario", "tiled_scenario", "preset", "PRESETS",
     "ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES",
+    "parallel_env", "env", "OperatorEnv", "OperatorVectorEnv",
 ]

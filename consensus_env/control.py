@@ -178,6 +178,24 @@ class Controller:
         self.xo[sl] = x0 + self._sc.obs_offset
         self.det[sl] = 1.0
 
+    _STATE = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat", "xo_rate", "qr_dot", "det")
+
+    def snapshot(self, b: int) -> dict:
+        """Copy ``b``'s controller state (integrators, estimates, delay buffers, period count)."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        snap = {name: getattr(self, name)[sl].copy() for name in self._STATE}
+        snap["hist"], snap["hist_rate"] = self.hist[:, sl].copy(), self.hist_rate[:, sl].copy()
+        snap["k"] = int(self.k[b])
+        return snap
+
+    def restore(self, b: int, snap: dict) -> None:
+        """Put a :meth:`snapshot` back into copy ``b``."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        for name in self._STATE:
+            getattr(self, name)[sl] = snap[name]
+        self.hist[:, sl], self.hist_rate[:, sl] = snap["hist"], snap["hist_rate"]
+        self.k[b] = snap["k"]
+
     def _delayed(self, buf: np.ndarray, k_arm: np.ndarray) -> np.ndarray:
         """Delayed neighbour values ``buf_j(t - T_ij)``, 0 while ``t < T_ij``: (N, K, 2)."""
         steps = k_arm[:, None] - self.d

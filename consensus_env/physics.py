@@ -173,6 +173,29 @@ class World:
         self.read()
         self.max_gap[b] = float(self.gap[b * self.n:(b + 1) * self.n].max())
 
+    def snapshot(self, b: int) -> np.ndarray:
+        """Body states of group ``b`` (position, angle, velocity, angular velocity per body)."""
+        n2 = 2 * self.n
+        return self._raw[b * n2:(b + 1) * n2].copy()
+
+    def restore(self, b: int, state: np.ndarray) -> None:
+        """Rebuild group ``b`` as a fresh space whose bodies carry ``state`` (from :meth:`snapshot`).
+
+        A fresh space has no warm-start impulses, so a restored group continues like a run that
+        was restarted from that state, identically every time it is restored."""
+        n2 = 2 * self.n
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (n2, self._stride):
+            raise ValueError(f"state must have shape {(n2, self._stride)}, got {state.shape}")
+        self._build(b, np.zeros((self.n, 2)))
+        rec = np.zeros((self._loads[b].shape[0], self._stride))
+        rec[:n2] = state
+        buf = pb.Buffer()
+        buf.set_float_buf(memoryview(rec).cast("B"))
+        pb.set_space_bodies(self.spaces[b], _STATE_FIELDS, buf)
+        self.read()
+        self.max_gap[b] = float(self.gap[b * self.n:(b + 1) * self.n].max())
+
     # --- state ---------------------------------------------------------------------------------
     def read(self) -> None:
         """Read every body of every space and derive q, q', x, x' and the pivot gaps."""

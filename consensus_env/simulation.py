@@ -119,6 +119,28 @@ class ClosedLoop:
             raise ValueError(f"copy index must lie in [0, {self.B}), got {b!r}")
         self._reset_copy(b, seed)
 
+    def snapshot(self, b: int = 0) -> dict:
+        """Everything needed to continue copy ``b`` later (plant bodies, controller, clock).
+        The noise generator is not included: a restored copy is given a new one."""
+        return {"world": self.world.snapshot(b), "controller": self.controller.snapshot(b),
+                "steps": int(self.steps[b]), "status": str(self.status[b]),
+                "xo0": self.xo0[b * self.n:(b + 1) * self.n].copy()}
+
+    def restore(self, b: int, snap: dict, seed) -> None:
+        """Continue copy ``b`` from a :meth:`snapshot` in a fresh pymunk space, with a noise
+        generator seeded by ``seed`` (or ``seed`` itself if it is a ``numpy.random.Generator``).
+        Restoring the same snapshot is bit-identical every time."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        self.world.restore(b, snap["world"])
+        self.controller.restore(b, snap["controller"])
+        self.rngs[b] = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.steps[b] = snap["steps"]
+        self.status[b] = snap["status"]
+        self.xo0[sl] = snap["xo0"]
+        self.force[sl] = 0.0
+        self.tau[sl] = 0.0
+        self._copy_state(np.arange(self.B) == b)
+
     @property
     def t(self):
         """Time since the start (s): a float for one copy, an array for several."""
@@ -163,32 +185,39 @@ class ClosedLoop:
         if forces is None:
             return None
         F = np.asarray(forces, dtype=float)
-        if F.shape == (self.n, 2) and self.B == 1:
+        if F.shape == (self.N, 2):
             pass
         elif F.shape == (self.B, self.n, 2):
             F = F.reshape(self.N, 2)
         else:
-            raise ValueError(f"forces must have shape ({self.n}, 2) or ({self.B}, {self.n}, 2), got {F.shape}")
+            raise ValueError(f"forces must have shape ({self.N}, 2) or ({self.B}, {self.n}, 2), got {F.shape}")
         if not np.all(np.isfinite(F)):
             raise ValueError(f"forces must be finite, got {F.tolist()}")
         return F
 
-    def step(self, forces=None) -> np.ndarray | str:
+    def step(self, forces=None, *, active=None) -> np.ndarray | str:
         """Advance one control period (``dt``) with optional end-effector forces (N) on each arm,
-        held constant over the period.  Copies whose run has ended stay frozen.
+        held constant over the period.  Copies whose run has ended, and copies left out of the
+        boolean mask ``active`` (one entry per copy), stay frozen.
 
         Returns the status (a string for one copy, an array of strings for several).
         """
         F = self._check_forces(forces)
-        active = self.status == "ok"
+        running = self.status == "ok"
+        if active is not None:
+            running = running & np.asarray(active, dtype=bool)
+        active = running
         if not active.any():
             return self._status_out()
         n, B = self.n, self.B
         qm, dqm, xm = self._measure()
+        frozen = [] if active.all() else [(b, self.controller.snapshot(b)) for b in np.flatnonzero(~active)]
         tau, det = self.controller.step(qm, dqm, xm)
+        for b, snap in frozen:  # stopped copies keep their controller state
+            self.controller.restore(b, snap)
         # stop copies whose estimated Jacobian went singular or whose torques ran away
-        sing = (np.abs(det) < self.scenario.det_min).reshape(B, n).any(axis=1)
-        runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1)
+        sing = (np.abs(det) < self.scenario.det_min).reshape(B, n).any(axis=1) & active
+        runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & active
         bad_pre = active & (sing | runaway)
         if bad_pre.any():
             self.status[active & sing] = "singular"

@@ -1,0 +1,46 @@
+"""The ``consensus-env`` command: reproduce | benchmark | train | evaluate | speed.
+
+Each subcommand lives in its own module, imported only when used, so that ``reproduce`` does
+not need the training extras and ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, help). Each module provides add_arguments(parser) and run(args) -> int.
+SUBCOMMANDS = {
+    "reproduce": ("consensus_env.reproduce", "run the paper's Sec. V simulations, write figures and a table"),
+    "speed": ("consensus_env.speed", "benchmark every layer against the bare pymunk world"),
+    "evaluate": ("baselines.evaluate", "evaluate an operator policy on the Gymnasium env"),
+    "benchmark": ("baselines.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
+    "train": ("baselines.sb3", "train an operator with stable-baselines3"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="consensus-env", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.set_defaults(_module=module)
+        try:
+            importlib.import_module(module).add_arguments(p)
+        except ImportError as exc:  # an optional extra is missing: the subcommand explains itself
+            p.set_defaults(_missing=str(exc))
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_missing", None):
+        parser.exit(2, f"consensus-env {args.command}: a dependency is missing ({args._missing}); "
+                       f"install the matching extra, e.g. pip install 'consensus_env[all]'\n")
+    return int(importlib.import_module(args._module).run(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,332 @@
+"""The operator task shared by every environment API (ParallelEnv, Gymnasium env, vector env).
+
+:class:`OperatorTask` owns a :class:`~consensus_env.simulation.ClosedLoop` of ``B`` copies
+(worlds) and ``A`` operators per world.  It turns normalised actions into end-effector forces,
+runs the control periods of one agent step, and computes observations, rewards and infos for all
+worlds and agents at once.  The API classes only validate input and reshape.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..scenarios import Scenario, paper_scenario
+from ..simulation import ClosedLoop
+
+__all__ = ["TaskConfig", "OperatorTask", "make_config", "SCENARIO_FIELDS"]
+
+SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
+OBSERVE = ("local", "network")
+DEFAULT_TARGET = (2.6, 0.9)
+
+# observation scaling (documented in the env docstrings)
+VEL_SCALE = 2.0     # m/s per unit
+POS_BOUND = 3.0     # |position / reach| bound
+VEL_BOUND = 5.0
+
+
+@dataclass(frozen=True, eq=False)
+class TaskConfig:
+    """Validated settings of an operator task (see the env docstrings for meanings)."""
+
+    scenario: Scenario
+    operators: tuple            # ((agent name, arm index), ...)
+    target: object              # (x, y) | "random" | {agent: (x, y) | "random"}
+    engage_time: float
+    action_period: float
+    duration: float
+    max_force: float
+    observe: str
+    w_track: float
+    w_effort: float
+
+    @property
+    def agents(self) -> tuple:
+        return tuple(a for a, _ in self.operators)
+
+    @property
+    def arms(self) -> np.ndarray:
+        return np.array([i for _, i in self.operators], dtype=np.int64)
+
+    @property
+    def periods_per_action(self) -> int:
+        return int(round(self.action_period / self.scenario.dt))
+
+    @property
+    def engage_steps(self) -> int:
+        return int(round(self.engage_time / self.scenario.dt))
+
+    @property
+    def max_agent_steps(self) -> int:
+        return int(round(self.duration / self.action_period))
+
+    @property
+    def reach(self) -> float:
+        return float(max(a.l1 + a.l2 for a in self.scenario.arms))
+
+    @property
+    def obs_dim(self) -> int:
+        return 9 + (2 * self.scenario.n if self.observe == "network" else 0)
+
+
+def _number(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool) or not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return float(value)
+
+
+def _whole_periods(name: str, value: float, dt: float, minimum: int) -> None:
+    k = value / dt
+    if abs(k - round(k)) > 1e-9 or round(k) < minimum:
+        raise ValueError(f"{name}={value!r} must be a whole number (>= {minimum}) of control periods dt={dt}")
+
+
+def _check_target(name: str, t):
+    if isinstance(t, str):
+        if t != "random":
+            raise ValueError(f"{name} must be an (x, y) pair or 'random', got {t!r}")
+        return t
+    try:
+        arr = tuple(float(v) for v in t)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an (x, y) pair in metres or 'random', got {t!r}") from None
+    if len(arr) != 2 or not all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite (x, y) pair in metres, got {t!r}")
+    return arr
+
+
+def normalise_target(target, agents) -> object:
+    if isinstance(target, Mapping):
+        unknown = sorted(set(target) - set(agents))
+        missing = sorted(set(agents) - set(target))
+        if unknown or missing:
+            raise ValueError(f"target mapping must name every agent exactly: unknown {unknown}, missing {missing}")
+        return {a: _check_target(f"target[{a!r}]", target[a]) for a in agents}
+    return _check_target("target", target)
+
+
+def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, action_period=0.05, duration=30.0,
+                max_force=40.0, observe="local", w_track=1.0, w_effort=1e-3, scenario=None,
+                **scenario_fields) -> TaskConfig:
+    """Validate the keyword arguments of an operator env.  Unknown names raise ValueError."""
+    unknown = sorted(set(scenario_fields) - set(SCENARIO_FIELDS))
+    if unknown:
+        raise ValueError(f"unknown keyword argument(s) {unknown}; env options are operators, target, engage_time, "
+                         f"action_period, duration, max_force, observe, w_track, w_effort, scenario, render_mode, "
+                         f"and the Scenario fields {list(SCENARIO_FIELDS)}")
+    if scenario is None:
+        scenario = paper_scenario(**scenario_fields)
+    elif not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    elif scenario_fields:
+        scenario = scenario.replace(**scenario_fields)
+    if operators is None:
+        operators = {"operator_0": 0}
+    if not isinstance(operators, Mapping) or not operators:
+        raise ValueError(f"operators must be a non-empty mapping agent name -> arm index, got {operators!r}")
+    ops = []
+    for name, arm in operators.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"operator names must be non-empty strings, got {name!r}")
+        if not isinstance(arm, (int, np.integer)) or isinstance(arm, bool) or not 0 <= arm < scenario.n:
+            raise ValueError(f"operators[{name!r}] must be an arm index in [0, {scenario.n}), got {arm!r}")
+        ops.append((name, int(arm)))
+    arms = [a for _, a in ops]
+    if len(set(arms)) != len(arms):
+        raise ValueError(f"each arm takes at most one operator, got operators={dict(operators)!r}")
+    dt = scenario.dt
+    engage_time = _number("engage_time", engage_time, nonneg=True)
+    action_period = _number("action_period", action_period, positive=True)
+    duration = _number("duration", duration, positive=True)
+    _whole_periods("engage_time", engage_time, dt, 0)
+    _whole_periods("action_period", action_period, dt, 1)
+    k = duration / action_period
+    if abs(k - round(k)) > 1e-9 or round(k) < 1:
+        raise ValueError(f"duration={duration!r} must be a whole number (>= 1) of action periods {action_period}")
+    if observe not in OBSERVE:
+        raise ValueError(f"observe must be one of {OBSERVE}, got {observe!r}")
+    return TaskConfig(scenario=scenario, operators=tuple(ops), target=normalise_target(target, [a for a, _ in ops]),
+                      engage_time=engage_time, action_period=action_period, duration=duration,
+                      max_force=_number("max_force", max_force, positive=True), observe=observe,
+                      w_track=_number("w_track", w_track, nonneg=True),
+                      w_effort=_number("w_effort", w_effort, nonneg=True))
+
+
+# --- warm-up cache ---------------------------------------------------------------------------------
+_WARMUP_CACHE: "OrderedDict[bytes, dict]" = OrderedDict()
+_WARMUP_CACHE_SIZE = 16
+
+
+def warmup_snapshot(scenario: Scenario, engage_steps: int) -> dict:
+    """The closed-loop state after ``engage_steps`` control periods without operator force.
+
+    Without measurement noise this is the same for every seed, so it is computed once per
+    (scenario, engage_steps) in a process and reused; every episode starts by restoring it into a
+    fresh pymunk space, which is bit-identical however often it is done."""
+    key = hashlib.sha256(pickle.dumps((scenario, engage_steps))).digest()
+    snap = _WARMUP_CACHE.get(key)
+    if snap is None:
+        loop = ClosedLoop(scenario, seed=0)
+        for _ in range(engage_steps):
+            if loop.step() != "ok":
+                break
+        snap = loop.snapshot(0)
+        _WARMUP_CACHE[key] = snap
+        while len(_WARMUP_CACHE) > _WARMUP_CACHE_SIZE:
+            _WARMUP_CACHE.popitem(last=False)
+    else:
+        _WARMUP_CACHE.move_to_end(key)
+    return snap
+
+
+def draw_target(rng: np.random.Generator, scenario: Scenario) -> np.ndarray:
+    """A target inside every arm's reachable workspace (each arm in its own base frame): radius
+    between the largest |l1 - l2| + 0.9 m and the smallest l1 + l2 - 0.6 m, polar angle in
+    [-0.3, 0.9] rad around the default consensus direction."""
+    r_lo = max(abs(a.l1 - a.l2) for a in scenario.arms) + 0.9
+    r_hi = min(a.l1 + a.l2 for a in scenario.arms) - 0.6
+    r = rng.uniform(r_lo, r_hi)
+    phi = rng.uniform(-0.3, 0.9)
+    return np.array([r * np.cos(phi), r * np.sin(phi)])
+
+
+class OperatorTask:
+    """``B`` worlds x ``A`` operators.  Arrays: actions (B, A, 2), observations (B, A, D)."""
+
+    def __init__(self, config: TaskConfig, copies: int = 1):
+        self.cfg = cfg = config
+        self.B, self.A, self.n = copies, len(cfg.operators), cfg.scenario.n
+        self.loop = ClosedLoop(cfg.scenario, seeds=[0] * copies)
+        self.arm_rows = (np.arange(copies)[:, None] * self.n + cfg.arms[None, :])  # (B, A)
+        self.noisy = cfg.scenario.noise is not None
+        self.rngs: list[np.random.Generator | None] = [None] * copies
+        self.targets = np.zeros((copies, self.A, 2))
+        self.F = np.zeros((copies, self.A, 2))
+        self.steps = np.zeros(copies, dtype=np.int64)
+        self.effort_l2 = np.zeros((copies, self.A))
+        self.effort_l1 = np.zeros((copies, self.A))
+        self.clipped = np.zeros((copies, self.A), dtype=np.int64)
+        self.c0 = np.zeros((copies, 2))
+        self._forces = np.zeros((copies * self.n, 2))
+        self._reach = cfg.reach
+
+    # --- reset ----------------------------------------------------------------------------------
+    def reset_copy(self, b: int, rng: np.random.Generator, options=None) -> None:
+        cfg = self.cfg
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"options must be a mapping or None, got {options!r}")
+        options = dict(options or {})  # only "target" is read; other keys are left to wrappers
+        target = normalise_target(options["target"], self.cfg.agents) if "target" in options else cfg.target
+        noise_seed = int(rng.integers(2**63 - 1))
+        if self.noisy:  # the warm-up depends on the noise: run it in a loop of its own
+            warm = ClosedLoop(cfg.scenario, seed=noise_seed)
+            for _ in range(cfg.engage_steps):
+                if warm.step() != "ok":
+                    break
+            self.loop.restore(b, warm.snapshot(0), warm.rngs[0])
+        else:
+            self.loop.restore(b, warmup_snapshot(cfg.scenario, cfg.engage_steps), noise_seed)
+        drawn = None
+        for a, name in enumerate(cfg.agents):
+            t = target[name] if isinstance(target, dict) else target
+            if isinstance(t, str):  # "random": one draw shared by all agents that ask for it
+                if drawn is None:
+                    drawn = draw_target(rng, cfg.scenario)
+                t = drawn
+            self.targets[b, a] = t
+        self.rngs[b] = rng
+        self.F[b] = 0.0
+        self.steps[b] = 0
+        self.effort_l2[b] = self.effort_l1[b] = 0.0
+        self.clipped[b] = 0
+        self.c0[b] = self.consensus()[b]
+
+    # --- quantities -----------------------------------------------------------------------------
+    def consensus(self) -> np.ndarray:
+        """Mean task-space position of each world's arms (B, 2)."""
+        return self.loop.x.reshape(self.B, self.n, 2).mean(axis=1)
+
+    def observe(self) -> np.ndarray:
+        cfg, L = self.cfg, self._reach
+        x = self.loop.x.reshape(self.B, self.n, 2)
+        dx = self.loop.dx.reshape(self.B, self.n, 2)
+        arm = cfg.arms
+        tgt = self.targets
+        parts = [
+            np.clip((x[:, arm] - tgt) / L, -POS_BOUND, POS_BOUND),
+            np.clip(dx[:, arm] / VEL_SCALE, -VEL_BOUND, VEL_BOUND),
+            np.clip((self.consensus()[:, None, :] - tgt) / L, -POS_BOUND, POS_BOUND),
+            self.F / cfg.max_force,
+            np.broadcast_to((self.steps / cfg.max_agent_steps)[:, None, None], (self.B, self.A, 1)),
+        ]
+        if cfg.observe == "network":
+            rel = (x[:, None, :, :] - tgt[:, :, None, :]) / L  # (B, A, n, 2)
+            parts.append(np.clip(rel, -POS_BOUND, POS_BOUND).reshape(self.B, self.A, -1))
+        return np.concatenate(parts, axis=2).astype(np.float32)
+
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        hi = np.array([POS_BOUND] * 2 + [VEL_BOUND] * 2 + [POS_BOUND] * 2 + [1.0, 1.0, 1.0]
+                      + [POS_BOUND] * (self.cfg.obs_dim - 9), dtype=np.float32)
+        lo = -hi
+        lo[8] = 0.0
+        return lo, hi
+
+    # --- step -----------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None):
+        """Apply (B, A, 2) finite actions for one agent step.  Returns rewards (B, A), the
+        reward terms (track, effort) each (B, A), and truncated (B,)."""
+        cfg = self.cfg
+        clipped = np.clip(actions, -1.0, 1.0)
+        self.clipped += np.any(clipped != actions, axis=2) & (True if active is None else np.asarray(active)[:, None])
+        F = clipped.astype(np.float64) * cfg.max_force
+        self.F[:] = F
+        forces = self._forces
+        forces[:] = 0.0
+        forces[self.arm_rows.reshape(-1)] = F.reshape(-1, 2)
+        loop = self.loop
+        for _ in range(cfg.periods_per_action):
+            loop.step(forces, active=active)
+        dt_a = cfg.action_period
+        c = self.consensus()
+        d2 = np.sum((c[:, None, :] - self.targets) ** 2, axis=2)
+        f2 = np.sum(F**2, axis=2)
+        track = -cfg.w_track * d2 * dt_a
+        effort = -cfg.w_effort * f2 * dt_a
+        on = np.ones(self.B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        self.effort_l2[on] += f2[on] * dt_a
+        self.effort_l1[on] += np.sqrt(f2[on]) * dt_a
+        self.steps[on] += 1
+        truncated = (self.steps >= cfg.max_agent_steps) | (loop.status != "ok")
+        return track + effort, track, effort, truncated
+
+    def info(self, b: int, a: int, track: float = 0.0, effort: float = 0.0) -> dict:
+        c = self.consensus()[b]
+        x = self.loop.x[b * self.n:(b + 1) * self.n]
+        shift = c - self.c0[b]
+        return {
+            "reward_track": float(track),
+            "reward_effort": float(effort),
+            "effort_l2": float(self.effort_l2[b, a]),
+            "effort_l1": float(self.effort_l1[b, a]),
+            "force": self.F[b, a].copy(),
+            "consensus": c.copy(),
+            "target": self.targets[b, a].copy(),
+            "distance": float(np.hypot(*(c - self.targets[b, a]))),
+            "spread": float(np.max(np.hypot(*(x - c).T))),
+            "shift": shift.copy(),
+            "shift_norm": float(np.hypot(*shift)),
+            "clipped": int(self.clipped[b, a]),
+            "status": str(self.loop.status[b]),
+            "time": float(self.steps[b] * self.cfg.action_period),
+            "max_gap": float(self.loop.world.max_gap[b]),
+        }

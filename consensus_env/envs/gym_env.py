@@ -1,0 +1,211 @@
+"""Single-operator Gymnasium env ``consensus_env/Operator-v0`` and its batched vector env."""
+
+from __future__ import annotations
+
+import numpy as np
+import gymnasium as gym
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _common
+from .core import OperatorTask, make_config
+from .parallel import ENV_DOC
+from .rendering import Renderer
+
+__all__ = ["OperatorEnv", "OperatorVectorEnv"]
+
+AGENT = "operator_0"
+
+
+class OperatorEnv(gym.Env):
+    __doc__ = ("One operator pushing arm ``robot`` (default 0) of the paper's networked arms, as a "
+               "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v0``; everything below holds "
+               "with the single agent ``operator_0``; the keyword ``robot`` replaces ``operators``.\n" + ENV_DOC)
+
+    metadata = {"render_modes": list(_common.RENDER_MODES), "render_fps": 20, "name": "consensus_operator_v0",
+                "is_parallelizable": True}
+
+    def __init__(self, render_mode=None, robot: int = 0, **kwargs):
+        if "operators" in kwargs:
+            raise ValueError("OperatorEnv takes robot=<arm index>, not operators; use consensus_env.parallel_env "
+                             "for several operators")
+        self.render_mode = _common.check_render_mode(render_mode)
+        self.config = make_config(operators={AGENT: robot}, **kwargs)
+        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.action_space = _common.action_space()
+        self._task = None
+        self._obs_space = None
+        self._renderer = None
+        self._done = False
+        self._started = False
+
+    @property
+    def task(self) -> OperatorTask:
+        if self._task is None:
+            self._task = OperatorTask(self.config)
+        return self._task
+
+    @property
+    def observation_space(self):
+        if self._obs_space is None:
+            self._obs_space = _common.observation_space(self.task)
+        return self._obs_space
+
+    @observation_space.setter
+    def observation_space(self, value):
+        self._obs_space = value
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        task = self.task
+        task.reset_copy(0, self.np_random, options)
+        self._done = False
+        self._started = True
+        if self.render_mode == "human":
+            self.render()
+        return task.observe()[0, 0], task.info(0, 0)
+
+    def step(self, action):
+        if not self._started:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        if self._done:
+            raise RuntimeError("step() called after the episode was truncated: call reset()")
+        task = self.task
+        a = _common.check_action(AGENT, action)[None, None]
+        rewards, track, effort, truncated = task.step(a)
+        self._done = bool(truncated[0])
+        if self.render_mode == "human":
+            self.render()
+        return (task.observe()[0, 0], float(rewards[0, 0]), False, self._done,
+                task.info(0, 0, track[0, 0], effort[0, 0]))
+
+    def state(self) -> np.ndarray:
+        """Global state (as the ParallelEnv's ``state()``)."""
+        if not self._started:
+            raise RuntimeError("state() called before reset()")
+        return _common.global_state(self.task)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if not self._started:
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
+        frame = _common.render_frame(self._renderer, self.task)
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+class OperatorVectorEnv(VectorEnv):
+    """``num_envs`` worlds of ``consensus_env/Operator-v0`` stepped together.
+
+    All worlds' arms (``num_envs x n``) run through one vectorised controller; each world keeps
+    its own pymunk space and generator, so world ``i`` gives bit-for-bit the numbers of a single
+    ``Operator-v0`` reset with seed ``seed + i`` (a list of seeds gives one per world).
+
+    Autoreset mode: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default). The step after a world is
+    truncated resets that world and returns its first observation, with reward 0 and
+    ``terminated = truncated = False``; the action given for it is ignored.  Info dicts are
+    batched the Gymnasium way (``info[key]`` an array, ``info["_" + key]`` its mask).
+
+    Created by ``gymnasium.make_vec("consensus_env/Operator-v0", num_envs=N,
+    vectorization_mode="vector_entry_point", **kwargs)`` with the keyword arguments of
+    :class:`OperatorEnv`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": 20}
+
+    def __init__(self, num_envs: int = 1, render_mode=None, robot: int = 0, **kwargs):
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, got {render_mode!r}")
+        if "operators" in kwargs:
+            raise ValueError("OperatorVectorEnv takes robot=<arm index>, not operators")
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.config = make_config(operators={AGENT: robot}, **kwargs)
+        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.task = OperatorTask(self.config, copies=self.num_envs)
+        self.single_action_space = _common.action_space()
+        self.single_observation_space = _common.observation_space(self.task)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
+        self._renderer = None
+
+    def reset(self, *, seed=None, options=None):
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be None, an int or {self.num_envs} seeds, got {seed!r}")
+        for b, s in enumerate(seeds):
+            if s is not None or self._rngs[b] is None:
+                self._rngs[b], _ = seeding.np_random(s)
+            self.task.reset_copy(b, self._rngs[b], options)
+        self._autoreset[:] = False
+        self._started = True
+        infos = self._infos(range(self.num_envs))
+        return self.task.observe()[:, 0], infos
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        acts = np.asarray(actions)
+        if acts.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
+        acts = np.stack([_common.check_action(f"{AGENT}[{b}]", acts[b]) for b in range(self.num_envs)])
+        reset_now = self._autoreset.copy()
+        active = ~reset_now
+        rewards = np.zeros(self.num_envs)
+        track = np.zeros((self.num_envs, 1))
+        effort = np.zeros((self.num_envs, 1))
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        if active.any():
+            r, tr, ef, trunc = self.task.step(acts[:, None, :], active=active)
+            rewards = np.where(active, r[:, 0], 0.0)
+            track, effort = np.where(active[:, None], tr, 0.0), np.where(active[:, None], ef, 0.0)
+            truncated = trunc & active
+        for b in np.flatnonzero(reset_now):
+            self.task.reset_copy(b, self._rngs[b])
+        self._autoreset = truncated.copy()
+        infos = self._infos(range(self.num_envs), track[:, 0], effort[:, 0])
+        return (self.task.observe()[:, 0], rewards, np.zeros(self.num_envs, dtype=bool), truncated, infos)
+
+    def _infos(self, worlds, track=None, effort=None) -> dict:
+        infos: dict = {}
+        for b in worlds:
+            info = self.task.info(b, 0, 0.0 if track is None else track[b], 0.0 if effort is None else effort[b])
+            infos = self._add_info(infos, info, b)
+        return infos
+
+    def render(self):
+        if self.render_mode != "rgb_array" or not self._started:
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
+        return np.stack([_common.render_frame(self._renderer, self.task, b) for b in range(self.num_envs)])
+
+    def close_extras(self, **kwargs):
+        self._renderer = None

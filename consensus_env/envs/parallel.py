@@ -1,0 +1,247 @@
+"""PettingZoo ParallelEnv (and its AEC view) of the operator task."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import conversions
+
+from . import _common
+from .core import OperatorTask, make_config
+from .rendering import Renderer
+
+__all__ = ["ConsensusOperatorParallelEnv", "parallel_env", "env", "raw_env"]
+
+ENV_DOC = r"""
+    ## Description
+
+    Six planar two-link arms (the paper's Table I), simulated in pymunk, run the paper's
+    observer-based adaptive task-space consensus controller over a delayed directed network.
+    Human operators are the agents: each pushes the end-effector of one arm with a task-space
+    force. The controller's integral gain ``alpha`` sets how far the network's consensus can be
+    moved (1/alpha is the manipulability index of Theorem 1); the effort-based reward makes that
+    measurable.
+
+    | | |
+    |---|---|
+    | Agents | ``operators`` keys, default ``["operator_0"]`` (arm 0, the paper's robot 1) |
+    | Action space | ``Box(-1, 1, (2,), float32)`` per agent |
+    | Observation space | ``Box(float32)``, 9 (``observe="local"``) or 9 + 2n (``"network"``) values |
+    | Agent step | ``action_period`` = 0.05 s = 10 control periods of 5 ms |
+    | Episode | ``duration`` = 30 s after an unseen ``engage_time`` = 10 s warm-up |
+
+    ## Action Space
+
+    | Num | Action | Min | Max | Unit |
+    |-----|--------|-----|-----|------|
+    | 0 | force on the arm's end-effector along X, divided by ``max_force`` | -1 | 1 | (N / max_force) |
+    | 1 | force on the arm's end-effector along Y, divided by ``max_force`` | -1 | 1 | (N / max_force) |
+
+    The force ``F = max_force * clip(a, -1, 1)`` (newtons, default ``max_force = 40``) is held
+    over the agent step and applied at the end-effector (joint torques ``tau_h = J^T F``).
+    Finite values outside the box are clipped and counted in ``info["clipped"]``; NaN, inf, a
+    wrong shape, a non-numeric dtype, or unknown/missing agents raise ``ValueError``.
+
+    ## Observation Space
+
+    Positions are divided by the largest arm reach ``L = max(l1 + l2)`` (4.2 m), velocities by
+    2 m/s; each entry is clipped to the box.  Each arm's position is in its own base frame.
+
+    | Num | Observation | Min | Max | Unit |
+    |-----|-------------|-----|-----|------|
+    | 0-1 | own arm's end-effector position minus the agent's target | -3 | 3 | L (m) |
+    | 2-3 | own arm's end-effector velocity | -5 | 5 | 2 m/s |
+    | 4-5 | network consensus (mean end-effector position of all arms) minus the target | -3 | 3 | L (m) |
+    | 6-7 | the agent's last force | -1 | 1 | max_force (N) |
+    | 8 | elapsed fraction of the episode | 0 | 1 | - |
+    | 9.. | (``observe="network"``) every arm's position minus the target, arm by arm | -3 | 3 | L (m) |
+
+    Nothing the controller hides (true theta, vartheta) is observed. ``state()`` returns a
+    global state for centralised critics: every arm's position and velocity, the consensus,
+    every target and force, and time.
+
+    ## Rewards
+
+    Per agent and agent step of length ``dt_agent = action_period``:
+
+        r = -(w_track * ||c - x_h||^2 + w_effort * ||F||^2) * dt_agent
+
+    with ``c`` the network consensus, ``x_h`` the agent's target (m) and ``F`` the applied force
+    (N).  Defaults ``w_track = 1.0`` (1/(m^2 s)) and ``w_effort = 1e-3`` (1/(N^2 s)): at
+    alpha = 0.05 the paper's PD operator pays about as much for effort as for tracking.
+    ``info`` carries ``reward_track`` and ``reward_effort`` (the two terms), ``effort_l2``
+    (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``consensus``,
+    ``distance`` (||c - x_h||), ``spread`` (largest distance of an arm from c), ``shift`` and
+    ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (actions clipped so
+    far), ``status`` ("ok", "diverged", "singular"), ``time`` and ``max_gap``.
+
+    ## Starting State
+
+    ``reset`` builds a fresh pymunk world from the scenario (default: the paper's Sec. V-A; the
+    graph and q0 are a documented reconstruction), then runs ``engage_time`` seconds of the
+    closed loop with no operator force, which the agents do not see.  Without measurement noise
+    this warm-up is identical every time and is computed once per process and restored bit for
+    bit.  ``target=(2.6, 0.9)`` (Sec. V-B) by default; ``target="random"`` draws one per episode
+    from the seeded generator inside every arm's reachable workspace; a mapping gives each agent
+    its own target (same target: cooperation; different: a tug of war).
+    ``reset(options={"target": ...})`` overrides it for one episode.
+
+    ## Episode End
+
+    There is no termination: the task is continuing.  All agents are truncated after
+    ``duration`` seconds, or at once if the run goes numerically bad (status "diverged" or
+    "singular" in ``info``; observations stay finite).  The next ``reset`` recovers.
+
+    ## Arguments
+
+    | Argument | Default | Meaning |
+    |---|---|---|
+    | ``operators`` | ``{"operator_0": 0}`` | agent name -> arm index (distinct arms) |
+    | ``target`` | ``(2.6, 0.9)`` | pair, ``"random"``, or {agent: pair or "random"} |
+    | ``engage_time`` | 10.0 | unseen warm-up before the agents act (s) |
+    | ``action_period`` | 0.05 | agent step (s), a whole number of control periods |
+    | ``duration`` | 30.0 | episode length after the warm-up (s) |
+    | ``max_force`` | 40.0 | force of a unit action (N) |
+    | ``observe`` | ``"local"`` | ``"local"`` or ``"network"`` |
+    | ``w_track``, ``w_effort`` | 1.0, 1e-3 | reward weights |
+    | ``render_mode`` | None | None, ``"rgb_array"`` or ``"human"`` |
+    | ``scenario`` | Sec. V-A | a :class:`~consensus_env.Scenario` |
+    | any Scenario field | | e.g. ``alpha=0.05``, ``controller="kinematic"``, ``KI=0``, ``noise=(...)`` |
+
+    Unknown keyword arguments raise ``ValueError``.
+
+    ## Version History
+
+    * v0: initial release.
+"""
+
+
+class ConsensusOperatorParallelEnv(ParallelEnv):
+    __doc__ = "Operators of the paper's networked arms, as a PettingZoo ParallelEnv.\n" + ENV_DOC
+
+    metadata = {"render_modes": list(_common.RENDER_MODES), "name": "consensus_operator_v0",
+                "is_parallelizable": True, "render_fps": 20}
+
+    def __init__(self, render_mode=None, **kwargs):
+        self.render_mode = _common.check_render_mode(render_mode)
+        self.config = make_config(**kwargs)
+        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.possible_agents = list(self.config.agents)
+        self.agents = []
+        self._task = None
+        self._obs_space = None
+        self._act_spaces = {a: _common.action_space() for a in self.possible_agents}
+        self._np_random = None
+        self._renderer = None
+        self._closed = False
+
+    # --- lazily built task (keeps construction, pickling and deepcopy cheap) ------------------------
+    @property
+    def task(self) -> OperatorTask:
+        if self._task is None:
+            self._task = OperatorTask(self.config)
+        return self._task
+
+    def observation_space(self, agent):
+        if agent not in self.possible_agents:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        if self._obs_space is None:
+            self._obs_space = {a: _common.observation_space(self.task) for a in self.possible_agents}
+        return self._obs_space[agent]
+
+    def action_space(self, agent):
+        if agent not in self.possible_agents:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return self._act_spaces[agent]
+
+    @property
+    def state_space(self):
+        return _common.state_space(self.task)
+
+    # --- API -------------------------------------------------------------------------------------
+    def reset(self, seed=None, options=None):
+        if seed is not None or self._np_random is None:
+            self._np_random, _ = seeding.np_random(seed)
+        task = self.task
+        task.reset_copy(0, self._np_random, options)
+        self.agents = list(self.possible_agents)
+        obs = task.observe()[0]
+        observations = {a: obs[i] for i, a in enumerate(self.agents)}
+        infos = {a: task.info(0, i) for i, a in enumerate(self.agents)}
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def step(self, actions):
+        if self._task is None or self._np_random is None:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended (all agents truncated): call reset()")
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents), key=str)
+        missing = sorted(set(self.agents) - set(actions), key=str)
+        if unknown or missing:
+            raise ValueError(f"actions must name every live agent exactly once: unknown {unknown}, missing {missing}")
+        task = self.task
+        acts = np.stack([_common.check_action(a, actions[a]) for a in self.agents])[None]
+        rewards, track, effort, truncated = task.step(acts)
+        obs = task.observe()[0]
+        trunc = bool(truncated[0])
+        observations = {a: obs[i] for i, a in enumerate(self.agents)}
+        rew = {a: float(rewards[0, i]) for i, a in enumerate(self.agents)}
+        terminations = {a: False for a in self.agents}
+        truncations = {a: trunc for a in self.agents}
+        infos = {a: task.info(0, i, track[0, i], effort[0, i]) for i, a in enumerate(self.agents)}
+        if trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rew, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        if self._task is None or self._np_random is None:
+            raise RuntimeError("state() called before reset()")
+        return _common.global_state(self.task)
+
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._closed or self._task is None or self._np_random is None:
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
+        frame = _common.render_frame(self._renderer, self.task)
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._closed = True
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+def parallel_env(render_mode=None, **kwargs) -> ConsensusOperatorParallelEnv:
+    """The operator task as a PettingZoo ``ParallelEnv`` (see :class:`ConsensusOperatorParallelEnv`)."""
+    return ConsensusOperatorParallelEnv(render_mode=render_mode, **kwargs)
+
+
+def raw_env(render_mode=None, **kwargs):
+    """The AEC view of :func:`parallel_env` without PettingZoo's order-enforcing wrapper."""
+    return conversions.parallel_to_aec_wrapper(parallel_env(render_mode=render_mode, **kwargs))
+
+
+def env(render_mode=None, **kwargs):
+    """The AEC view of :func:`parallel_env` (PettingZoo's ``parallel_to_aec`` conversion)."""
+    return conversions.parallel_to_aec(parallel_env(render_mode=render_mode, **kwargs))

@@ -1,0 +1,439 @@
+"""Reproduce the paper's Sec. V: run every preset, write Figs. 2-9 and a table of final values.
+
+    consensus-env reproduce [--out DIR] [--quick] [--preset NAME ...] [--workers N] [--no-figures]
+
+or from Python::
+
+    from consensus_env.reproduce import reproduce
+    rows = reproduce("reproduce_out")
+
+Every entry of :data:`consensus_env.scenarios.PRESETS` is simulated for its ``duration`` with
+seed 0 (the operator runs under the paper's :class:`~consensus_env.simulation.PDOperator`:
+robot 1, ``x_h = (2.6, 0.9)``, kd 15, kp 30, from t = 10 s).  Runs go to a process pool (each
+run rebuilds its scenario from the preset name in its worker, so results do not depend on the
+number of workers).  Output, every file written atomically (temporary file + ``os.replace``):
+
+``OUT/figures/<slug>_x.png``, ``<slug>_y.png``
+    end-effector X (and Y) of all six arms against time, as the paper's Figs. 2-9.
+``OUT/reproduce.csv``, ``OUT/reproduce.json``, ``OUT/reproduce.md``
+    one row per run (see :data:`COLUMNS`); the JSON adds units, the settings and a note.
+
+The paper's Fig. 1 (the graph) and the initial configurations are not in its text: the default
+graph and ``q0`` are a documented reconstruction (:data:`consensus_env.network.PAPER_EDGES`,
+:data:`consensus_env.scenarios.PAPER_Q0`), and every output says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from .scenarios import PRESETS, preset
+from .simulation import PDOperator, simulate
+
+__all__ = ["reproduce", "format_markdown", "add_arguments", "run", "COLUMNS", "NOTE",
+           "SEED", "RECORD_EVERY", "QUICK_SCALE", "DEFAULT_OUT"]
+
+#: Seed of every run (only the noisy V-D run draws random numbers).
+SEED = 0
+#: Control periods between recorded samples (4 x 5 ms = 20 ms).
+RECORD_EVERY = 4
+#: ``--quick`` multiplies every preset's duration by this.
+QUICK_SCALE = 0.25
+#: Default output directory of the command.
+DEFAULT_OUT = "reproduce_out"
+#: Default (and suggested maximum) number of worker processes.
+MAX_WORKERS = 2
+
+NOTE = ("The interaction graph (the paper's Fig. 1) and the initial joint angles q0 are not in the "
+        "paper's text: these runs use a documented reconstruction (consensus_env.network.PAPER_EDGES, "
+        "consensus_env.scenarios.PAPER_Q0), so agreement with the paper's values tests that "
+        "reconstruction as much as the controller.")
+
+#: Row fields, in table order, with units (None: no unit).
+COLUMNS: dict[str, str | None] = {
+    "name": None,            # preset name (key of PRESETS)
+    "controller": None,      # "dynamic" or "kinematic"
+    "alpha": None,           # integral gain of eq. (6)
+    "KI": None,              # PI-servo integral gain (kinematic mode only; None for dynamic)
+    "operator": None,        # True if the paper's PD operator acts on robot 1
+    "duration": "s",         # simulated duration asked for
+    "t_end": "s",            # time of the last sample (< duration if the run ended early)
+    "final_x": "m",          # mean over the arms of X at the last sample
+    "final_y": "m",
+    "paper_x": "m",          # the paper's reported final value (None where it reports none)
+    "paper_y": "m",
+    "diff_x": "m",           # final - paper
+    "diff_y": "m",
+    "theorem1_x": "m",       # Theorem 1's prediction (alpha > 0, no operator), else None
+    "theorem1_y": "m",
+    "status": None,          # "ok", "diverged" or "singular"
+    "max_gap": "m",          # largest pivot gap of the run (pymunk joints are soft)
+}
+
+# The paper's figure numbers (X, Y) of each preset; the paper plots Y only for Sec. V-A.
+_PAPER_FIGURES = {
+    "V-A": ("Fig. 2", "Fig. 3"),
+    "V-B alpha=10": ("Fig. 4", None),
+    "V-B alpha=0.05": ("Fig. 5", None),
+    "V-B alpha=0": ("Fig. 6", None),
+    "V-C KI=10": ("Fig. 7", None),
+    "V-C KI=0": ("Fig. 8", None),
+    "V-D noise": ("Fig. 9", None),
+}
+
+
+# --- argument checks -----------------------------------------------------------------------------
+def _check_presets(presets) -> list[str]:
+    if presets is None:
+        return list(PRESETS)
+    if isinstance(presets, str):
+        raise ValueError(f"presets must be a sequence of preset names, not the string {presets!r} "
+                         f"(write [{presets!r}])")
+    try:
+        names = list(presets)
+    except TypeError:
+        raise ValueError(f"presets must be None or a sequence of preset names, got {presets!r}") from None
+    if not names:
+        raise ValueError("presets must name at least one preset, got an empty sequence")
+    for name in names:
+        if not isinstance(name, str) or name not in PRESETS:
+            raise ValueError(f"presets contains unknown preset {name!r}; choose from {list(PRESETS)}")
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"presets names {dupes} more than once")
+    return names
+
+
+def _check_scale(duration_scale) -> float:
+    if (not isinstance(duration_scale, (int, float, np.integer, np.floating)) or isinstance(duration_scale, bool)
+            or not math.isfinite(duration_scale) or duration_scale <= 0):
+        raise ValueError(f"duration_scale must be a finite number > 0, got {duration_scale!r}")
+    return float(duration_scale)
+
+
+def _check_workers(workers, n_runs: int) -> int:
+    if workers is None:
+        return max(1, min(MAX_WORKERS, os.cpu_count() or 1, n_runs))
+    if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be None or a positive integer, got {workers!r}")
+    return int(min(workers, n_runs))
+
+
+# --- one run (executed in a worker process) ----------------------------------------------------------
+def _run_preset(name: str, duration: float) -> dict:
+    """Simulate preset ``name``; return the arrays the figures and the table need (picklable)."""
+    spec = PRESETS[name]
+    scenario = preset(name)
+    operator = PDOperator() if spec["operator"] else None
+    start = time.perf_counter()
+    traj = simulate(scenario, duration, operator, seed=SEED, record_every=RECORD_EVERY)
+    return dict(name=name, t=traj.t, x=traj.x, xo0=traj.xo0, status=traj.status,
+                max_gap=float(traj.max_gap), wall_time=time.perf_counter() - start)
+
+
+def _simulate_all(names: list[str], scale: float, workers: int, progress: bool) -> dict[str, dict]:
+    from tqdm.auto import tqdm
+
+    durations = {name: PRESETS[name]["duration"] * scale for name in names}
+    results: dict[str, dict] = {}
+    with tqdm(total=len(names), desc="reproduce", unit="run", disable=not progress) as bar:
+        if workers == 1:
+            for name in names:
+                results[name] = _run_preset(name, durations[name])
+                bar.set_postfix_str(name)
+                bar.update()
+        else:
+            # "spawn": fresh interpreters, the same on every platform, and safe next to tqdm's thread
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                # longest runs first, so that two workers finish together
+                order = sorted(names, key=lambda n: -durations[n])
+                futures = {pool.submit(_run_preset, name, durations[name]): name for name in order}
+                for fut in as_completed(futures):
+                    results[futures[fut]] = fut.result()
+                    bar.set_postfix_str(futures[fut])
+                    bar.update()
+    return results
+
+
+# --- the table ----------------------------------------------------------------------------------------
+def _num(v):
+    """A finite Python float, or None."""
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _gain_value(g):
+    """A scalar gain, or the list of a non-uniform diagonal."""
+    vals = [float(v) for v in np.atleast_1d(g)]
+    return vals[0] if all(v == vals[0] for v in vals) else vals
+
+
+def _row(name: str, res: dict, duration: float) -> dict:
+    spec = PRESETS[name]
+    scenario = preset(name)
+    final = res["x"][-2].mean(axis=0)
+    paper = (spec.get("paper_x"), spec.get("paper_y"))
+    theorem1 = (None, None)
+    if not spec["operator"] and scenario.alpha > 0:
+        theorem1 = tuple(scenario.network.predicted_consensus(res["xo0"]))
+    fx, fy = _num(final[0]), _num(final[1])
+    diff = [None if (f is None or p is None) else f - p for f, p in zip((fx, fy), paper)]
+    return dict(
+        name=name, controller=scenario.controller, alpha=scenario.alpha,
+        KI=_gain_value(scenario.KI) if scenario.controller == "kinematic" else None,
+        operator=bool(spec["operator"]), duration=float(duration), t_end=_num(res["t"][-1]),
+        final_x=fx, final_y=fy, paper_x=_num(paper[0]), paper_y=_num(paper[1]),
+        diff_x=_num(diff[0]), diff_y=_num(diff[1]),
+        theorem1_x=_num(theorem1[0]), theorem1_y=_num(theorem1[1]),
+        status=res["status"], max_gap=_num(res["max_gap"]),
+    )
+
+
+def _fmt(v, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}" if digits else f"{v:g}"
+    if isinstance(v, list):
+        return "diag(" + ", ".join(f"{x:g}" for x in v) + ")"
+    return str(v)
+
+
+def format_markdown(rows: list[dict], duration_scale: float = 1.0) -> str:
+    """The rows as a Markdown table, followed by the reconstruction note."""
+    head = ["run", "controller", "alpha", "KI", "operator", "final X (m)", "final Y (m)", "paper X (m)",
+            "paper Y (m)", "X - paper (m)", "Y - paper (m)", "Thm 1 X (m)", "Thm 1 Y (m)", "status",
+            "max gap (mm)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        cells = [r["name"], r["controller"], _fmt(r["alpha"], 0), _fmt(r["KI"], 0), _fmt(r["operator"]),
+                 _fmt(r["final_x"]), _fmt(r["final_y"]), _fmt(r["paper_x"]), _fmt(r["paper_y"]),
+                 _fmt(r["diff_x"]), _fmt(r["diff_y"]), _fmt(r["theorem1_x"]), _fmt(r["theorem1_y"]),
+                 r["status"] if r["t_end"] is None or r["status"] == "ok" else f"{r['status']} at t={r['t_end']:g} s",
+                 _fmt(None if r["max_gap"] is None else 1e3 * r["max_gap"], 3)]
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = [
+        "",
+        f"Note: {NOTE}",
+        "",
+        "Final values are the mean over the six arms of the last sample; 'paper' is the value stated in "
+        "Sec. V (V-C KI=0: 'approximately 2.59'; V-D: none stated); Thm 1 is Theorem 1's prediction "
+        "for alpha > 0 without an operator; KI is the embedded PI servo's integral gain (kinematic mode "
+        f"only). Seed {SEED}; operator: the paper's PD human on robot 1 from t = 10 s, x_h = (2.6, 0.9).",
+    ]
+    if duration_scale != 1.0:
+        notes += ["", f"Durations scaled by {duration_scale:g}: the runs have not reached the paper's final "
+                      "values, so the differences are not a comparison with the paper."]
+    return "\n".join(lines + notes) + "\n"
+
+
+# --- atomic output ------------------------------------------------------------------------------------
+def _atomic_write(path: Path, write) -> None:
+    """Call ``write(binary_file)`` on a temporary file beside ``path``, then move it into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    data = text.encode("utf-8")
+    _atomic_write(path, lambda f: f.write(data))
+
+
+def _csv_text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(list(COLUMNS))
+    for r in rows:
+        w.writerow(["" if r[k] is None else (";".join(map(str, r[k])) if isinstance(r[k], list) else r[k])
+                    for k in COLUMNS])
+    return buf.getvalue()
+
+
+# --- figures ------------------------------------------------------------------------------------------
+def _require_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:
+        raise ImportError("the figures need matplotlib: pip install 'consensus_env[plot]' "
+                          "(or pass figures=False / --no-figures)") from exc
+
+
+def slug(name: str) -> str:
+    """A file-name stem for a preset name: ``"V-B alpha=0.05"`` -> ``"v-b_alpha-0.05"``."""
+    s = name.lower().replace("=", "-")
+    s = re.sub(r"\s+", "_", s)
+    return re.sub(r"[^a-z0-9._-]", "", s)
+
+
+def _title(name: str, axis: str) -> str:
+    spec = PRESETS[name]
+    sc = preset(name)
+    parts = [f"{sc.controller} controller", f"alpha = {sc.alpha:g}"]
+    if sc.controller == "kinematic":
+        parts.append(f"KI = {_fmt(_gain_value(sc.KI), 0)}")
+    if sc.noise is not None:
+        parts.append("measurement noise")
+    parts.append("PD operator on robot 1" if spec["operator"] else "no operator")
+    fig = _PAPER_FIGURES.get(name, (None, None))[0 if axis == "X" else 1]
+    ref = f" (cf. paper {fig})" if fig else ""
+    return f"Sec. {name}: {axis} of the end-effectors{ref}\n" + ", ".join(parts)
+
+
+def _plot(path: Path, name: str, t: np.ndarray, values: np.ndarray, axis: str, refs: list) -> None:
+    """One PNG: ``values`` (T, n) against ``t`` with reference lines ``(value, label, colour, style)``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for i in range(values.shape[1]):
+        ax.plot(t, values[:, i], lw=1.3, label=f"robot {i + 1}")
+    for value, label, colour, style in refs:
+        ax.axhline(value, ls=style, lw=1.0, color=colour, label=label)
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel(f"end-effector {axis} in its base frame (m)")
+    ax.set_title(_title(name, axis), fontsize=10)
+    ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, ncols=2, loc="best")
+    fig.text(0.995, 0.005, "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
+             ha="right", va="bottom", fontsize=6, color="0.4")
+    _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120))
+
+
+def _figures(fig_dir: Path, row: dict, res: dict) -> list[Path]:
+    name = row["name"]
+    op = PDOperator() if row["operator"] else None
+    paths = []
+    for k, axis in enumerate("XY"):
+        refs = []
+        paper = row["paper_x" if k == 0 else "paper_y"]
+        if paper is not None:
+            refs.append((paper, f"paper: {paper:g} m", "black", "--"))
+        if op is not None:
+            refs.append((op.target[k], f"x_h: {op.target[k]:g} m", "tab:red", "--"))
+        th = row["theorem1_x" if k == 0 else "theorem1_y"]
+        if th is not None:
+            refs.append((th, f"Theorem 1: {th:.4f} m", "0.45", ":"))
+        path = fig_dir / f"{slug(name)}_{axis.lower()}.png"
+        _plot(path, name, res["t"], res["x"][:, :, k], axis, refs)
+        paths.append(path)
+    return paths
+
+
+def _operator_settings() -> dict:
+    op = PDOperator()
+    return dict(robot=op.robot + 1, robot_numbering="1-based, as in the paper", target=list(op.target),
+                kd=op.kd, kp=op.kp, start=op.start)
+
+
+# --- the whole reproduction ---------------------------------------------------------------------------
+def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: bool = True,
+              workers: int | None = None, figures: bool = True) -> list[dict]:
+    """Run the Sec. V presets, write figures and the table into ``out_dir``, return the rows.
+
+    ``presets``: preset names (default: all of :data:`PRESETS`, in order); ``duration_scale``
+    multiplies every preset's duration (``< 1`` for smoke tests); ``progress`` shows a tqdm bar;
+    ``workers``: worker processes (default ``min(2, cpu count, runs)``; 1 runs in this process);
+    ``figures``: write the PNGs (needs matplotlib, the ``plot`` extra).
+
+    Returns one dict per run with the keys of :data:`COLUMNS` (SI units), in the order of
+    ``presets``.  Raises ValueError for an unknown preset or a non-positive ``duration_scale``.
+    """
+    names = _check_presets(presets)
+    scale = _check_scale(duration_scale)
+    n_workers = _check_workers(workers, len(names))
+    if figures:
+        _require_matplotlib()
+    out = Path(out_dir)
+    fig_dir = out / "figures"
+    (fig_dir if figures else out).mkdir(parents=True, exist_ok=True)
+
+    start = time.perf_counter()
+    results = _simulate_all(names, scale, n_workers, progress)
+    sim_time = time.perf_counter() - start
+    rows = [_row(name, results[name], PRESETS[name]["duration"] * scale) for name in names]
+
+    fig_paths: dict[str, list[str]] = {}
+    if figures:
+        for row in rows:
+            fig_paths[row["name"]] = [p.relative_to(out).as_posix() for p in _figures(fig_dir, row, results[row["name"]])]
+
+    payload = dict(
+        note=NOTE, seed=SEED, record_every=RECORD_EVERY, duration_scale=scale, workers=n_workers,
+        operator=_operator_settings(),
+        units={k: u for k, u in COLUMNS.items() if u},
+        rows=rows, figures=fig_paths,
+        wall_time={"simulation_total": sim_time, **{n: results[n]["wall_time"] for n in names}},
+    )
+    _atomic_write_text(out / "reproduce.json", json.dumps(payload, indent=2, allow_nan=False) + "\n")
+    _atomic_write_text(out / "reproduce.csv", _csv_text(rows))
+    _atomic_write_text(out / "reproduce.md", format_markdown(rows, scale))
+    return rows
+
+
+# --- command line -------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``consensus-env reproduce``."""
+    parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
+                        help=f"output directory (default: {DEFAULT_OUT})")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"scale every duration by {QUICK_SCALE:g} (a smoke test, not the paper's values)")
+    parser.add_argument("--preset", action="append", metavar="NAME", choices=list(PRESETS),
+                        help="run only this preset (repeatable); one of: " + ", ".join(repr(p) for p in PRESETS))
+    parser.add_argument("--workers", type=int, default=None,
+                        help=f"worker processes (default: min({MAX_WORKERS}, CPU count))")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNGs (no matplotlib needed)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the reproduction; print the table. Exit status 1 if a run did not end "ok"."""
+    scale = QUICK_SCALE if args.quick else 1.0
+    start = time.perf_counter()
+    try:
+        rows = reproduce(args.out, presets=args.preset, duration_scale=scale, progress=not args.no_progress,
+                         workers=args.workers, figures=not args.no_figures)
+    except ImportError as exc:
+        print(f"consensus-env reproduce: {exc}", file=sys.stderr)
+        return 2
+    print(format_markdown(rows, scale))
+    print(f"Wrote {Path(args.out) / 'reproduce.csv'}, reproduce.json, reproduce.md"
+          + ("" if args.no_figures else " and figures/*.png")
+          + f" in {time.perf_counter() - start:.1f} s.")
+    bad = [r["name"] for r in rows if r["status"] != "ok"]
+    if bad:
+        print(f"consensus-env reproduce: runs that did not end 'ok': {bad}", file=sys.stderr)
+        return 1
+    return 0
