@@ -204,9 +204,133 @@ class Controller:
         return out
 
     # --- one control period ----------------------------------------------------------------------
+    def _work(self):
+        N, K = self.N, self.w.shape[1]
+        z = lambda *shape: np.zeros(shape)  # noqa: E731
+        self._ang = z(N, 3)          # q1, q1 + q2, q2
+        self._S, self._C = z(N, 3), z(N, 3)
+        self._Adj = z(N, 2, 2)       # J_hat^{-1}
+        self._deg = self.w.sum(axis=1, keepdims=True)
+        self._tmp = z(N, 2)
+        self._dmax = int(self.d.max())
+        self._arange = np.arange(N)
+
     def step(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Compute the joint torques for measured ``q, q', x`` (N, 2) and advance the controller
-        states by one period.  Returns ``(tau, det_J_hat)``."""
+        states by one period.  Returns ``(tau, det_J_hat)``.
+
+        The same equations as :meth:`step_reference`, fused into few numpy calls on preallocated
+        arrays (the 2x2 algebra written out), since a control period is a few dozen microseconds."""
+        if not hasattr(self, "_ang"):
+            self._work()
+        dt, alpha = self.dt, self.alpha
+        ang, S, C = self._ang, self._S, self._C
+        ang[:, 0] = q[:, 0]
+        np.add(q[:, 0], q[:, 1], out=ang[:, 1])
+        ang[:, 2] = q[:, 1]
+        np.sin(ang, out=S)
+        np.cos(ang, out=C)
+        S2, C2 = S[:, :2], C[:, :2]
+        th = self.theta_hat
+        A = th * S2                      # (l1 s1, l2 s12)
+        Cc = th * C2                     # (l1 c1, l2 c12)
+        # J_hat = [[-(A0 + A1), -A1], [Cc0 + Cc1, Cc1]];  det J_hat = l1 l2 sin q2
+        det = th[:, 0] * th[:, 1] * S[:, 2]
+        self.det = det
+        small = np.abs(det) < self.det_min
+        safe = np.where(small, np.where(det < 0, -self.det_min, self.det_min), det) if small.any() else det
+        Adj = self._Adj
+        Adj[:, 0, 0] = Cc[:, 1]
+        Adj[:, 0, 1] = A[:, 1]
+        np.add(Cc[:, 0], Cc[:, 1], out=Adj[:, 1, 0])
+        np.add(A[:, 0], A[:, 1], out=Adj[:, 1, 1])
+        Adj[:, 1] *= -1.0
+        Adj /= safe[:, None, None]
+        # network terms with delayed observer states (0 while t < T_ij)
+        B, n = self.B, self.n
+        slot = self.k % self.L
+        if B == 1:
+            self.hist[slot[0]] = self.xo
+        else:
+            self.hist[np.repeat(slot, n), self._arange] = self.xo
+        k_arm = self.k[0] if B == 1 else np.repeat(self.k, n)[:, None]
+        steps = k_arm - self.d
+        rows = steps % self.L
+        young = bool(self.k.min() < self._dmax)
+        xo_d = self.hist[rows, self.nb]
+        if young:
+            xo_d[steps < 0] = 0.0
+        w3 = self.w[:, :, None]
+        e = self._deg * self.xo - (w3 * xo_d).sum(axis=1)                        # eq. 6-8
+        v = -e - alpha * self.int_s
+        qr = (Adj * v[:, None, :]).sum(axis=2)                                    # eq. 6
+        dxo = self.xo - x
+        xo_rate = v - self.beta * dxo - self.lam * self.int_dxo                  # eq. 7
+        s_star = xo_rate + e                                                      # eq. 8
+        r = np.empty_like(qr)                                                     # (qr1, qr1 + qr2)
+        r[:, 0] = qr[:, 0]
+        np.add(qr[:, 0], qr[:, 1], out=r[:, 1])
+        theta_rate = (C2 * dxo[:, 1:2] - S2 * dxo[:, 0:1]) * r * (-self.Lambda)  # eq. 14
+        s = dq - qr
+        if self.dynamic:
+            if B == 1:
+                self.hist_rate[slot[0]] = xo_rate
+            else:
+                self.hist_rate[np.repeat(slot, n), self._arange] = xo_rate
+            rate_d = self.hist_rate[rows, self.nb]
+            if young:
+                rate_d[steps < 0] = 0.0
+            de = self._deg * xo_rate - (w3 * rate_d).sum(axis=1)
+            dv = -de - alpha * s_star
+            dang = np.empty_like(dq)
+            dang[:, 0] = dq[:, 0]
+            np.add(dq[:, 0], dq[:, 1], out=dang[:, 1])
+            ab = th * r * dang                                                    # (l1 qr1 dq1, l2 qr12 dq12)
+            rt = r * theta_rate
+            Jdot_qr = np.empty_like(qr)
+            np.sum(ab * C2 + S2 * rt, axis=1, out=Jdot_qr[:, 0])
+            np.sum(C2 * rt - ab * S2, axis=1, out=Jdot_qr[:, 1])
+            Jdot_qr[:, 0] *= -1.0
+            qr_dd = (Adj * (dv - Jdot_qr)[:, None, :]).sum(axis=2)                # q_r''
+            # dynamic regressor Y(q, q', q_r', q_r'') of Property 4, written out
+            c2, s2 = C[:, 2], S[:, 2]
+            z1, z2 = qr[:, 0], qr[:, 1]
+            dz1, dz2 = qr_dd[:, 0], qr_dd[:, 1]
+            y12 = c2 * (2.0 * dz1 + dz2) - s2 * (dq[:, 1] * z1 + dang[:, 1] * z2)
+            y22 = c2 * dz1 + s2 * dq[:, 0] * z1
+            y23 = dz1 + dz2
+            a = self.vartheta_hat
+            K = self.K
+            tau = np.empty_like(qr)
+            np.multiply(s, -K, out=tau)
+            tau[:, 0] += dz1 * a[:, 0] + y12 * a[:, 1] + dz2 * a[:, 2]           # eq. 12
+            tau[:, 1] += y22 * a[:, 1] + y23 * a[:, 2]
+            s1, s2_ = s[:, 0], s[:, 1]
+            g = np.empty_like(a)                                                   # Y^T s
+            np.multiply(dz1, s1, out=g[:, 0])
+            g[:, 1] = y12 * s1 + y22 * s2_
+            g[:, 2] = dz2 * s1 + y23 * s2_
+            g *= -dt * self.Gamma                                                  # eq. 13
+            a += g
+        else:
+            tau = -self.KP * s - self.KI * self.int_sq                             # PI servo
+            self.int_sq += dt * s
+        # forward-Euler integration of the controller states (zero-order hold)
+        self.xo += dt * xo_rate
+        self.int_s += dt * s_star
+        self.int_dxo += dt * dxo
+        th += dt * theta_rate
+        np.clip(th, self.theta_bounds[0], self.theta_bounds[1], out=th)
+        self.xo_rate = xo_rate
+        self.qr_dot = qr
+        self.k += 1
+        return tau, det
+
+    # --- one control period ----------------------------------------------------------------------
+    def step_reference(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reference implementation of :meth:`step`, written with the small pure functions
+        above, one equation per call.  :meth:`step` computes the same numbers fused for speed;
+        the tests compare the two."""
         k_arm = np.repeat(self.k, self.n)
         slot = self.k % self.L
         rows = np.repeat(slot, self.n)

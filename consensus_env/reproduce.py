@@ -45,7 +45,7 @@ from .scenarios import PRESETS, preset
 from .simulation import PDOperator, simulate
 
 __all__ = ["reproduce", "format_markdown", "add_arguments", "run", "COLUMNS", "NOTE",
-           "SEED", "RECORD_EVERY", "QUICK_SCALE", "DEFAULT_OUT"]
+           "SEED", "RECORD_EVERY", "QUICK_SCALE", "DEFAULT_OUT", "MAX_WORKERS", "slug"]
 
 #: Seed of every run (only the noisy V-D run draws random numbers).
 SEED = 0
@@ -187,7 +187,7 @@ def _gain_value(g):
 def _row(name: str, res: dict, duration: float) -> dict:
     spec = PRESETS[name]
     scenario = preset(name)
-    final = res["x"][-2].mean(axis=0)
+    final = res["x"][-1].mean(axis=0)
     paper = (spec.get("paper_x"), spec.get("paper_y"))
     theorem1 = (None, None)
     if not spec["operator"] and scenario.alpha > 0:

@@ -1,0 +1,169 @@
+"""consensus_env.reproduce: the Sec. V reproduction writes figures and a table that are right."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from consensus_env.model import forward_kinematics, theta_of
+from consensus_env.scenarios import PRESETS, preset
+from consensus_env.simulation import PDOperator, simulate
+
+pytest.importorskip("matplotlib")
+
+from consensus_env import cli, reproduce as rep  # noqa: E402
+
+NAMES = ["V-A", "V-C KI=0"]  # one run without operator (Theorem 1), one kinematic run with it
+SCALE = 0.2                  # V-A 8 s, V-C 12 s: the operator (from t = 10 s) acts in the second
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """One reproduction with the default (two-process) pool."""
+    out = tmp_path_factory.mktemp("repro")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MPLBACKEND", "Agg")
+        rows = rep.reproduce(out, presets=NAMES, duration_scale=SCALE, progress=False)
+    return out, rows
+
+
+def _rows_by_name(rows):
+    return {r["name"]: r for r in rows}
+
+
+def test_figures_exist_and_are_pngs(run):
+    out, _ = run
+    for name in NAMES:
+        for axis in "xy":
+            path = out / "figures" / f"{rep.slug(name)}_{axis}.png"
+            assert path.is_file(), path
+            data = path.read_bytes()
+            assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n", path
+    leftovers = [p.name for p in out.rglob("*") if p.name.endswith(".tmp")]
+    assert leftovers == []
+
+
+def test_slugs_are_readable_and_distinct():
+    assert rep.slug("V-B alpha=0.05") == "v-b_alpha-0.05"
+    assert rep.slug("V-C KI=10") == "v-c_ki-10"
+    slugs = [rep.slug(n) for n in PRESETS]
+    assert len(set(slugs)) == len(slugs)
+
+
+def test_csv_and_json_hold_the_returned_rows(run):
+    out, rows = run
+    assert [r["name"] for r in rows] == NAMES
+    with open(out / "reproduce.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames == list(rep.COLUMNS)
+        csv_rows = list(reader)
+    payload = json.loads((out / "reproduce.json").read_text())
+    assert payload["rows"] == rows
+    assert "reconstruction" in payload["note"]
+    assert payload["duration_scale"] == SCALE
+    assert [r["name"] for r in csv_rows] == NAMES
+    for c, r in zip(csv_rows, rows):
+        for key in ("final_x", "final_y", "paper_x", "diff_x", "max_gap", "t_end"):
+            if r[key] is None:
+                assert c[key] == ""
+            else:
+                assert float(c[key]) == r[key], key
+        assert c["status"] == r["status"] == "ok"
+    md = (out / "reproduce.md").read_text()
+    assert "reconstruction" in md and all(f"| {n} |" in md for n in NAMES)
+
+
+def test_final_values_match_a_direct_simulation(run):
+    _, rows = run
+    r = _rows_by_name(rows)["V-C KI=0"]
+    duration = PRESETS["V-C KI=0"]["duration"] * SCALE
+    traj = simulate(preset("V-C KI=0"), duration, PDOperator(), seed=0, record_every=rep.RECORD_EVERY)
+    assert_allclose([r["final_x"], r["final_y"]], traj.final_mean, rtol=0, atol=1e-12)
+    assert r["t_end"] == pytest.approx(duration)
+    assert r["max_gap"] == pytest.approx(traj.max_gap)
+    assert r["controller"] == "kinematic" and r["KI"] == 0.0 and r["alpha"] == 0.0 and r["operator"]
+    assert r["diff_x"] == pytest.approx(r["final_x"] - PRESETS["V-C KI=0"]["paper_x"])
+    assert r["paper_y"] is None and r["diff_y"] is None
+    assert r["theorem1_x"] is None  # the operator acts: Theorem 1's free-consensus value does not apply
+
+
+def test_theorem1_column_is_the_closed_form(run):
+    _, rows = run
+    r = _rows_by_name(rows)["V-A"]
+    sc = preset("V-A")
+    xo0 = forward_kinematics(sc.q0, theta_of(sc.arms)) + sc.obs_offset  # x_o(0) = x(0) + 0.02
+    expected = sc.network.predicted_consensus(xo0)
+    assert_allclose([r["theorem1_x"], r["theorem1_y"]], expected, rtol=0, atol=1e-9)
+    assert r["KI"] is None and r["controller"] == "dynamic" and not r["operator"]
+    assert r["diff_y"] == pytest.approx(r["final_y"] - PRESETS["V-A"]["paper_y"])
+
+
+def test_results_do_not_depend_on_the_worker_count(run, tmp_path):
+    _, rows = run
+    serial = rep.reproduce(tmp_path, presets=NAMES, duration_scale=SCALE, progress=False, workers=1,
+                           figures=False)
+    assert serial == rows
+    assert not (tmp_path / "figures").exists()
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(presets=["V-Z"]), "V-Z"),
+    (dict(presets="V-A"), "presets"),
+    (dict(presets=[]), "presets"),
+    (dict(presets=["V-A", "V-A"]), "presets"),
+    (dict(duration_scale=0.0), "duration_scale"),
+    (dict(duration_scale=-1.0), "duration_scale"),
+    (dict(duration_scale=math.nan), "duration_scale"),
+    (dict(duration_scale=True), "duration_scale"),
+    (dict(workers=0), "workers"),
+])
+def test_bad_arguments_raise_before_any_work(tmp_path, kwargs, word):
+    out = tmp_path / "never"
+    with pytest.raises(ValueError, match=word):
+        rep.reproduce(out, progress=False, **kwargs)
+    assert not out.exists()
+
+
+def test_cli_help_exits_zero(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["reproduce", "--help"])
+    assert exc.value.code == 0
+    assert "--quick" in capsys.readouterr().out
+
+
+def test_cli_rejects_an_unknown_preset():
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["reproduce", "--preset", "V-Z"])
+    assert exc.value.code == 2
+
+
+def test_cli_quick_run_prints_the_table(tmp_path, capsys):
+    code = cli.main(["reproduce", "--out", str(tmp_path), "--quick", "--preset", "V-A", "--no-progress",
+                     "--no-figures"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "| V-A | dynamic |" in out and "reconstruction" in out and "scaled by 0.25" in out
+    (row,) = json.loads((tmp_path / "reproduce.json").read_text())["rows"]
+    assert row["duration"] == pytest.approx(rep.QUICK_SCALE * PRESETS["V-A"]["duration"])
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    path = tmp_path / "table.csv"
+    path.write_text("old\n")
+
+    def fail(f):
+        f.write(b"half a tab")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        rep._atomic_write(path, fail)
+    assert path.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["table.csv"]
+    rep._atomic_write_text(path, "new\n")
+    assert path.read_text() == "new\n"
+    assert np.array_equal(sorted(p.name for p in tmp_path.iterdir()), ["table.csv"])
