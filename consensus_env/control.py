@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
 from .model import det2, dynamic_regressor, jacobian, kinematic_regressor, solve2
 
 __all__ = [
@@ -146,7 +147,10 @@ class Controller:
         self.w = np.tile(w, (B, 1))
         self.d = np.tile(d, (B, 1))
         self.L = int(D.max()) + 1  # ring-buffer length
-        self._sc = sc
+        # only what the controller may know: its initial estimates and the observer offset
+        self._theta_hat0 = np.array(sc.theta_hat0)
+        self._vartheta_hat0 = np.array(sc.vartheta_hat0)
+        self._obs_offset = float(sc.obs_offset)
         self.reset_all()
 
     # --- state ---------------------------------------------------------------------------------
@@ -157,8 +161,8 @@ class Controller:
         self.int_s = np.zeros((N, 2))      # int s*_o
         self.int_dxo = np.zeros((N, 2))    # int (x_o - x)
         self.int_sq = np.zeros((N, 2))     # PI servo's int s
-        self.theta_hat = np.tile(self._sc.theta_hat0, (self.B, 1))
-        self.vartheta_hat = np.tile(self._sc.vartheta_hat0, (self.B, 1))
+        self.theta_hat = np.tile(self._theta_hat0, (self.B, 1))
+        self.vartheta_hat = np.tile(self._vartheta_hat0, (self.B, 1))
         self.hist = np.zeros((self.L, N, 2))       # x_o history
         self.hist_rate = np.zeros((self.L, N, 2))  # x_o' history
         self.xo_rate = np.zeros((N, 2))
@@ -173,9 +177,9 @@ class Controller:
             a[sl] = 0.0
         self.hist[:, sl] = 0.0
         self.hist_rate[:, sl] = 0.0
-        self.theta_hat[sl] = self._sc.theta_hat0
-        self.vartheta_hat[sl] = self._sc.vartheta_hat0
-        self.xo[sl] = x0 + self._sc.obs_offset
+        self.theta_hat[sl] = self._theta_hat0
+        self.vartheta_hat[sl] = self._vartheta_hat0
+        self.xo[sl] = x0 + self._obs_offset
         self.det[sl] = 1.0
 
     _STATE = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat", "xo_rate", "qr_dot", "det")
@@ -219,8 +223,35 @@ class Controller:
         """Compute the joint torques for measured ``q, q', x`` (N, 2) and advance the controller
         states by one period.  Returns ``(tau, det_J_hat)``.
 
-        The same equations as :meth:`step_reference`, fused into few numpy calls on preallocated
-        arrays (the 2x2 algebra written out), since a control period is a few dozen microseconds."""
+        Runs the compiled kernel when numba is available (see :mod:`consensus_env._kernels`),
+        else :meth:`step_numpy`; both compute the equations of :meth:`step_reference`."""
+        if _kernels.AVAILABLE:
+            return self.step_numba(q, dq, x)
+        return self.step_numpy(q, dq, x)
+
+    def step_numba(self, q, dq, x):
+        """The compiled fast path of :meth:`step`."""
+        if not hasattr(self, "_kargs"):
+            diag = lambda g, m: np.ascontiguousarray(np.broadcast_to(np.asarray(g, float), (m,)))  # noqa: E731
+            self._kargs = (diag(self.K, 2), diag(self.Gamma, 3), diag(self.Lambda, 2), diag(self.KP, 2),
+                           diag(self.KI, 2))
+            self._ktau = np.zeros((self.N, 2))
+            self._kdet = np.zeros(self.N)
+        K, Gamma, Lambda, KP, KI = self._kargs
+        tau, det = self._ktau, self._kdet
+        _kernels.controller_kernel(
+            np.ascontiguousarray(q), np.ascontiguousarray(dq), np.ascontiguousarray(x), self.k, self.n, self.L,
+            self.nb, self.w, self.d, self.dynamic, self.alpha, self.beta, self.lam, K, Gamma, Lambda, KP, KI,
+            self.dt, self.det_min, self.theta_bounds[0], self.theta_bounds[1], self.xo, self.int_s, self.int_dxo,
+            self.int_sq, self.theta_hat, self.vartheta_hat, self.hist, self.hist_rate, self.xo_rate, self.qr_dot,
+            tau, det)
+        self.det = det
+        self.k += 1
+        return tau, det
+
+    def step_numpy(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The numpy implementation of :meth:`step`: the equations of :meth:`step_reference`,
+        fused into few numpy calls on preallocated arrays (the 2x2 algebra written out)."""
         if not hasattr(self, "_ang"):
             self._work()
         dt, alpha = self.dt, self.alpha
@@ -341,7 +372,7 @@ class Controller:
         J_hat = jacobian(q, self.theta_hat)
         det = det2(J_hat)
         self.det = det
-        safe = np.where(np.abs(det) >= self.det_min, det, np.copysign(self.det_min, det) + (det == 0) * self.det_min)
+        safe = np.where(np.abs(det) >= self.det_min, det, np.where(det < 0, -self.det_min, self.det_min))
         qr_dot, v = reference_velocity(J_hat, e, self.int_s, self.alpha, safe)
         dxo = self.xo - x
         xo_rate = observer_rate(v, dxo, self.int_dxo, self.beta, self.lam)
@@ -367,7 +398,7 @@ class Controller:
         self.xo += dt * xo_rate
         self.int_s += dt * s_star
         self.int_dxo += dt * dxo
-        self.theta_hat = project_theta(self.theta_hat + dt * theta_rate, self.theta_bounds)
+        self.theta_hat[:] = project_theta(self.theta_hat + dt * theta_rate, self.theta_bounds)
         self.xo_rate = xo_rate
         self.qr_dot = qr_dot
         self.k += 1

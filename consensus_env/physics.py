@@ -19,6 +19,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from . import _kernels
 from .model import ArmParams, stack_arms
 
 __all__ = ["World", "DEFAULT_SUBSTEPS", "DEFAULT_ITERATIONS"]
@@ -65,7 +66,7 @@ class World:
 
     Attributes ``q, dq, x, dx`` are ``(B * n, 2)`` arrays refreshed by :meth:`read`; ``x`` and
     ``dx`` are the end-effector position and velocity in each arm's own base frame; ``gap`` is
-    each arm's largest pivot gap (m) and ``max_gap`` the largest seen since the last rebuild.
+    each group's largest pivot gap now (m) and ``max_gap`` the largest seen since its rebuild.
     """
 
     def __init__(self, arms, q0, *, dt: float = 0.005, substeps: int = DEFAULT_SUBSTEPS,
@@ -109,7 +110,6 @@ class World:
         self.dq = np.zeros((N, 2))
         self.x = np.zeros((N, 2))
         self.dx = np.zeros((N, 2))
-        self.gap = np.zeros(N)
         self._u = np.zeros((2 * N, 2))
         self._g = np.zeros((2 * N, 2))
         self._r_ee = np.zeros((N, 2))
@@ -124,7 +124,13 @@ class World:
         self._loads: list[np.ndarray] = [None] * B  # type: ignore[list-item]
         self._load_bufs: list[pb.Buffer] = [None] * B  # type: ignore[list-item]
         self.max_gap = np.zeros(B)
+        self.gap = np.zeros(B)
+        self.speed = np.zeros(B)
         self.t = np.zeros(B)
+        self._tt = np.zeros((N, 2))
+        self._lt: list[np.ndarray] = [None] * B  # type: ignore[list-item]
+        self._lf: list[np.ndarray] = [None] * B  # type: ignore[list-item]
+        self._forced = [False] * B
         for b in range(B):
             self._build(b, q0[b])
         self.read()
@@ -160,6 +166,11 @@ class World:
         load_buf.set_float_buf(memoryview(load).cast("B"))
         self.spaces[b] = space
         self._loads[b] = load
+        tc, fc = self._tcol, self._fcol
+        self._lt[b] = load[: len(bodies), tc].reshape(self.n, 2)        # (link-1, link-2) torques
+        self._lf[b] = load[1:len(bodies):2, fc:fc + 2]                  # force on link 2
+        assert np.shares_memory(self._lt[b], load) and np.shares_memory(self._lf[b], load)
+        self._forced[b] = False
         self._load_bufs[b] = load_buf
         self.max_gap[b] = 0.0
         self.t[b] = 0.0
@@ -171,7 +182,7 @@ class World:
             raise ValueError(f"q0 must be a finite ({self.n}, 2) array, got shape {q0.shape}")
         self._build(b, q0)
         self.read()
-        self.max_gap[b] = float(self.gap[b * self.n:(b + 1) * self.n].max())
+        self.max_gap[b] = self.gap[b]
 
     def snapshot(self, b: int) -> np.ndarray:
         """Body states of group ``b`` (position, angle, velocity, angular velocity per body)."""
@@ -194,28 +205,48 @@ class World:
         buf.set_float_buf(memoryview(rec).cast("B"))
         pb.set_space_bodies(self.spaces[b], _STATE_FIELDS, buf)
         self.read()
-        self.max_gap[b] = float(self.gap[b * self.n:(b + 1) * self.n].max())
+        self.max_gap[b] = self.gap[b]
 
     # --- state ---------------------------------------------------------------------------------
+    def _views(self) -> None:
+        """Views into the persistent raw-state array, made once."""
+        raw, n2 = self._raw, 2 * self.n
+        self._ang = raw[:, self._ca]
+        self._w = raw[:, self._cw]
+        self._pos = raw[:, self._cp:self._cp + 2]
+        self._vel2 = raw[1::2, self._cv:self._cv + 2]
+        self._raw_groups = [raw[b * n2:(b + 1) * n2] for b in range(self.B)]
+
     def read(self) -> None:
         """Read every body of every space and derive q, q', x, x' and the pivot gaps."""
-        raw, n2 = self._raw, 2 * self.n
-        for b, (space, buf) in enumerate(zip(self.spaces, self._bufs)):
+        if not hasattr(self, "_ang"):
+            self._views()
+        n2s = 2 * self.n * self._stride
+        for space, buf, dst in zip(self.spaces, self._bufs, self._raw_groups):
             buf.clear()
             pb.get_space_bodies(space, _STATE_FIELDS, buf)
-            raw[b * n2:(b + 1) * n2] = np.frombuffer(buf.float_buf(), dtype=np.float64)[: n2 * self._stride].reshape(n2, -1)
-        ang = raw[:, self._ca]
-        w = raw[:, self._cw]
-        pos = raw[:, self._cp:self._cp + 2]
-        vel2 = raw[1::2, self._cv:self._cv + 2]
-        a1, a2 = ang[0::2], ang[1::2]
-        w1, w2 = w[0::2], w[1::2]
-        q, dq = self.q, self.dq
-        q[:, 0] = a1
-        np.subtract(a2, a1, out=q[:, 1])
-        dq[:, 0] = w1
-        np.subtract(w2, w1, out=dq[:, 1])
-        u = self._u
+            dst.flat[:] = np.frombuffer(buf.float_buf(), dtype=np.float64, count=n2s)
+        if _kernels.AVAILABLE:
+            if not hasattr(self, "_kgeom"):
+                p, B = self._p, self.B
+                c = lambda a: np.ascontiguousarray(np.tile(a, B))  # noqa: E731
+                self._kgeom = (c(p["l2"] - p["lc2"]), c(p["lc1"]), c(p["lc2"]), c(p["l1"] - p["lc1"]),
+                               np.ascontiguousarray(self.base))
+            tip, back1, back2, fwd1, base = self._kgeom
+            _kernels.read_kernel(self._raw, self._ca, self._cw, self._cp, self._cv, self.n, tip, back1, back2, fwd1,
+                                 base, self.q, self.dq, self.x, self.dx, self._r_ee, self.gap, self.speed)
+            np.fmax(self.max_gap, self.gap, out=self.max_gap)
+            return
+        self._read_numpy()
+
+    def _read_numpy(self) -> None:
+        """The numpy implementation of the derived state (reference of the compiled kernel)."""
+        ang, w, pos = self._ang, self._w, self._pos
+        q, dq, u = self.q, self.dq, self._u
+        q[:, 0] = ang[0::2]
+        np.subtract(ang[1::2], ang[0::2], out=q[:, 1])
+        dq[:, 0] = w[0::2]
+        np.subtract(w[1::2], w[0::2], out=dq[:, 1])
         np.cos(ang, out=u[:, 0])
         np.sin(ang, out=u[:, 1])
         # end-effector point: link-2 centre of mass plus (l2 - lc2) along link 2
@@ -225,9 +256,9 @@ class World:
         self.x -= self._bases
         # x' = v2 + w2 x r_ee
         dx = self.dx
-        np.multiply(r_ee[:, ::-1], w2[:, None], out=dx)
+        np.multiply(r_ee[:, ::-1], w[1::2, None], out=dx)
         dx *= self._perp
-        dx += vel2
+        dx += self._vel2
         # pivot gaps: each pivot's two anchor points, from the bodies on either side
         g = self._g
         np.multiply(u, self._back, out=g)            # CoM -> proximal joint, per body
@@ -235,14 +266,24 @@ class World:
         g[0::2] -= self._bases                       # joint 1 against the base
         g[1::2] -= pos[0::2]                         # joint 2 against link 1's distal end
         g[1::2] -= u[0::2] * self._fwd1
-        gaps = np.hypot(g[:, 0], g[:, 1]).reshape(self.N, 2)
-        np.max(gaps, axis=1, out=self.gap)
-        np.fmax(self.max_gap, self.gap.reshape(self.B, self.n).max(axis=1), out=self.max_gap)
+        g *= g
+        gsq = g.sum(axis=1).reshape(self.B, 2 * self.n).max(axis=1)
+        np.sqrt(gsq, out=self.gap)                   # largest pivot gap of each group now (m)
+        spd = np.abs(dq).reshape(self.B, -1).max(axis=1)
+        spd[~np.isfinite(dx).reshape(self.B, -1).all(axis=1)] = np.nan
+        self.speed[:] = spd                          # largest joint speed of each group (rad/s)
+        np.fmax(self.max_gap, self.gap, out=self.max_gap)
+
+    def healthy(self, gap_limit: float, speed_limit: float) -> np.ndarray:
+        """Per group: state finite, every pivot gap within ``gap_limit`` and every joint speed
+        within ``speed_limit`` (NaN fails every comparison, so it is caught too)."""
+        if self.B == 1:
+            return np.array([self.gap[0] <= gap_limit and self.speed[0] <= speed_limit])
+        return (self.gap <= gap_limit) & (self.speed <= speed_limit)
 
     def finite(self) -> np.ndarray:
         """Per group: whether its whole state is finite."""
-        ok = np.isfinite(self._raw).all(axis=1).reshape(self.B, 2 * self.n).all(axis=1)
-        return ok
+        return np.isfinite(self._raw).all(axis=1).reshape(self.B, 2 * self.n).all(axis=1)
 
     # --- stepping ------------------------------------------------------------------------------
     def step(self, tau: np.ndarray, force: np.ndarray | None = None, active=None) -> None:
@@ -252,22 +293,25 @@ class World:
         ``active`` (bool per group) skips groups that have stopped; their state stays frozen.
         """
         n = self.n
-        tt = np.empty((self.N, 2))
-        tt[:, 0] = tau[:, 0] - tau[:, 1]
-        tt[:, 1] = tau[:, 1]
-        if force is not None:
+        # body torques: link 1 gets tau1 - tau2, link 2 gets tau2 (+ the moment of F about its CoM)
+        tt = self._tt
+        np.subtract(tau[:, 0], tau[:, 1], out=tt[:, 0])
+        if force is None:
+            tt[:, 1] = tau[:, 1]
+        else:
             r = self._r_ee
-            tt[:, 1] += r[:, 0] * force[:, 1] - r[:, 1] * force[:, 0]
-        h, fc, tc = self.h, self._fcol, self._tcol
+            np.add(tau[:, 1], r[:, 0] * force[:, 1] - r[:, 1] * force[:, 0], out=tt[:, 1])
+        h = self.h
         for b in range(self.B):
             if active is not None and not active[b]:
                 continue
-            L = self._loads[b]
-            L[: 2 * n, tc] = tt[b * n:(b + 1) * n].reshape(-1)
+            lt, lf = self._lt[b], self._lf[b]
+            lt[:] = tt[b * n:(b + 1) * n]
             if force is not None:
-                L[1:2 * n:2, fc:fc + 2] = force[b * n:(b + 1) * n]
-            else:
-                L[1:2 * n:2, fc:fc + 2] = 0.0
+                lf[:] = force[b * n:(b + 1) * n]
+            elif self._forced[b]:
+                lf[:] = 0.0
+            self._forced[b] = force is not None
             space, buf = self.spaces[b], self._load_bufs[b]
             for _ in range(self.substeps):
                 pb.set_space_bodies(space, _LOAD_FIELDS, buf)

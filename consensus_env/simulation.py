@@ -92,6 +92,7 @@ class ClosedLoop:
         self.q, self.dq = self.world.q.copy(), self.world.dq.copy()
         self.x, self.dx = self.world.x.copy(), self.world.dx.copy()
         self.force = np.zeros((self.N, 2))
+        self._forced = False
         self.tau = np.zeros((self.N, 2))
         self.xo0 = np.zeros((self.N, 2))
         for b, s in enumerate(seeds):
@@ -216,13 +217,20 @@ class ClosedLoop:
         for b, snap in frozen:  # stopped copies keep their controller state
             self.controller.restore(b, snap)
         # stop copies whose estimated Jacobian went singular or whose torques ran away
-        sing = (np.abs(det) < self.scenario.det_min).reshape(B, n).any(axis=1) & active
-        runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & active
-        bad_pre = active & (sing | runaway)
-        if bad_pre.any():
-            self.status[active & sing] = "singular"
-            self.status[active & runaway & ~sing] = "diverged"
-            active = active & ~bad_pre
+        # (NaN fails every comparison, so it counts as runaway)
+        sc = self.scenario
+        if B == 1:
+            fine = bool(np.abs(det).min() >= sc.det_min), bool(np.abs(tau).max() <= _TAU_LIMIT)
+            sing, runaway = np.array([not fine[0]]), np.array([fine[0] and not fine[1]])
+        else:
+            sing = (np.abs(det) < sc.det_min).reshape(B, n).any(axis=1)
+            runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & ~sing
+        sing &= active
+        runaway &= active
+        if sing.any() or runaway.any():
+            self.status[sing] = "singular"
+            self.status[runaway] = "diverged"
+            active = active & ~(sing | runaway)
             keep = np.repeat(active, n)[:, None]
             tau = np.where(keep, tau, 0.0)
             if F is not None:
@@ -230,21 +238,15 @@ class ClosedLoop:
         self.tau[:] = tau
         if F is not None:
             self.force[:] = F
-        else:
+        elif self._forced:
             self.force[:] = 0.0
-        self.world.step(tau, F, active if not active.all() else None)
-        self.steps[active] += 1
+        self._forced = F is not None
         w = self.world
-        sc = self.scenario
-        finite = w.finite()
-        gap_ok = (w.gap <= sc.gap_limit).reshape(B, n).all(axis=1)
-        speed_ok = (np.abs(w.dq) <= sc.speed_limit).reshape(B, 2 * n).all(axis=1)
-        good = finite & gap_ok & speed_ok
-        if np.all(good[active]):
-            if active.all():
-                np.copyto(self.q, w.q), np.copyto(self.dq, w.dq), np.copyto(self.x, w.x), np.copyto(self.dx, w.dx)
-            else:
-                self._copy_state(active)
+        w.step(tau, F, None if active.all() else active)
+        self.steps[active] += 1
+        good = w.healthy(sc.gap_limit, sc.speed_limit)
+        if active.all() and good.all():
+            np.copyto(self.q, w.q), np.copyto(self.dq, w.dq), np.copyto(self.x, w.x), np.copyto(self.dx, w.dx)
         else:
             self.status[active & ~good] = "diverged"
             self._copy_state(active & good)

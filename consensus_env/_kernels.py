@@ -1,0 +1,214 @@
+"""Optional compiled fast path (numba) for the two per-period hot spots.
+
+The numpy implementations (:meth:`consensus_env.control.Controller.step` and
+:meth:`consensus_env.physics.World.read`) are the reference; these kernels compute the same
+equations arm by arm and are compared against them in the tests (to ~1e-12: the order of
+floating-point operations and the libm ``sin``/``cos`` differ, so the two paths agree closely
+but not bit for bit; each is bit-for-bit reproducible on its own).
+
+Selected with the environment variable ``CONSENSUS_ENV_KERNELS``: ``auto`` (default: numba
+when it is installed, the ``fast`` extra), ``numba``, or ``numpy``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["AVAILABLE", "backend", "controller_kernel", "read_kernel"]
+
+_choice = os.environ.get("CONSENSUS_ENV_KERNELS", "auto").strip().lower()
+if _choice not in ("auto", "numba", "numpy"):
+    raise ValueError(f"CONSENSUS_ENV_KERNELS must be 'auto', 'numba' or 'numpy', got {_choice!r}")
+
+try:
+    if _choice == "numpy":
+        raise ImportError
+    import numba
+    AVAILABLE = True
+except ImportError:
+    if _choice == "numba":
+        raise ImportError("CONSENSUS_ENV_KERNELS=numba but numba is not installed: pip install 'consensus_env[fast]'")
+    AVAILABLE = False
+
+
+def backend() -> str:
+    """Which implementation runs the control period: ``"numba"`` or ``"numpy"``."""
+    return "numba" if AVAILABLE else "numpy"
+
+
+if AVAILABLE:
+    _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+    @_jit
+    def controller_kernel(q, dq, x, k, n, L, nb, w, d, dynamic, alpha, beta, lam, K, Gamma, Lambda, KP, KI,
+                          dt, det_min, lo, hi, xo, int_s, int_dxo, int_sq, theta_hat, vartheta_hat, hist, hist_rate,
+                          xo_rate, qr_dot, tau, det):  # pragma: no cover - compiled
+        """One control period for all arms; same equations as Controller.step_reference."""
+        N = q.shape[0]
+        Kn = w.shape[1]
+        # pass 1: publish x_o(t) so that zero-delay neighbours read the current value
+        for i in range(N):
+            slot = k[i // n] % L
+            hist[slot, i, 0] = xo[i, 0]
+            hist[slot, i, 1] = xo[i, 1]
+        # pass 2: kinematic loop (eq. 6-8, 14)
+        e = np.empty((N, 2))
+        s_star = np.empty((N, 2))
+        dxo = np.empty((N, 2))
+        theta_rate = np.empty((N, 2))
+        adj = np.empty((N, 4))
+        trig = np.empty((N, 6))
+        for i in range(N):
+            kk = k[i // n]
+            e0 = 0.0
+            e1 = 0.0
+            for m in range(Kn):
+                st = kk - d[i, m]
+                if st >= 0:
+                    r_ = st % L
+                    j = nb[i, m]
+                    e0 += w[i, m] * (xo[i, 0] - hist[r_, j, 0])
+                    e1 += w[i, m] * (xo[i, 1] - hist[r_, j, 1])
+                else:
+                    e0 += w[i, m] * xo[i, 0]
+                    e1 += w[i, m] * xo[i, 1]
+            e[i, 0] = e0
+            e[i, 1] = e1
+            q1 = q[i, 0]
+            q12 = q[i, 0] + q[i, 1]
+            s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12)
+            s2, c2 = np.sin(q[i, 1]), np.cos(q[i, 1])
+            trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3], trig[i, 4], trig[i, 5] = s1, c1, s12, c12, s2, c2
+            l1, l2 = theta_hat[i, 0], theta_hat[i, 1]
+            A0, A1, C0, C1 = l1 * s1, l2 * s12, l1 * c1, l2 * c12
+            dt_ = l1 * l2 * s2
+            det[i] = dt_
+            if abs(dt_) < det_min:
+                dt_ = -det_min if dt_ < 0 else det_min
+            # J_hat^{-1} = [[C1, A1], [-(C0 + C1), -(A0 + A1)]] / det
+            a00, a01, a10, a11 = C1 / dt_, A1 / dt_, -(C0 + C1) / dt_, -(A0 + A1) / dt_
+            adj[i, 0], adj[i, 1], adj[i, 2], adj[i, 3] = a00, a01, a10, a11
+            v0 = -e0 - alpha * int_s[i, 0]
+            v1 = -e1 - alpha * int_s[i, 1]
+            qr0 = a00 * v0 + a01 * v1
+            qr1 = a10 * v0 + a11 * v1
+            qr_dot[i, 0], qr_dot[i, 1] = qr0, qr1
+            d0 = xo[i, 0] - x[i, 0]
+            d1 = xo[i, 1] - x[i, 1]
+            dxo[i, 0], dxo[i, 1] = d0, d1
+            r0 = v0 - beta * d0 - lam * int_dxo[i, 0]
+            r1 = v1 - beta * d1 - lam * int_dxo[i, 1]
+            xo_rate[i, 0], xo_rate[i, 1] = r0, r1
+            s_star[i, 0], s_star[i, 1] = r0 + e0, r1 + e1
+            if dynamic:
+                slot = kk % L
+                hist_rate[slot, i, 0] = r0
+                hist_rate[slot, i, 1] = r1
+            z0 = qr0
+            z1 = qr0 + qr1
+            theta_rate[i, 0] = (c1 * d1 - s1 * d0) * z0 * (-Lambda[0])
+            theta_rate[i, 1] = (c12 * d1 - s12 * d0) * z1 * (-Lambda[1])
+        # pass 3: servo (eq. 12-13 or the PI servo) and integration
+        for i in range(N):
+            kk = k[i // n]
+            qr0, qr1 = qr_dot[i, 0], qr_dot[i, 1]
+            sv0 = dq[i, 0] - qr0
+            sv1 = dq[i, 1] - qr1
+            if dynamic:
+                de0 = 0.0
+                de1 = 0.0
+                for m in range(Kn):
+                    st = kk - d[i, m]
+                    if st >= 0:
+                        r_ = st % L
+                        j = nb[i, m]
+                        de0 += w[i, m] * (xo_rate[i, 0] - hist_rate[r_, j, 0])
+                        de1 += w[i, m] * (xo_rate[i, 1] - hist_rate[r_, j, 1])
+                    else:
+                        de0 += w[i, m] * xo_rate[i, 0]
+                        de1 += w[i, m] * xo_rate[i, 1]
+                dv0 = -de0 - alpha * s_star[i, 0]
+                dv1 = -de1 - alpha * s_star[i, 1]
+                s1, c1, s12, c12, s2, c2 = trig[i, 0], trig[i, 1], trig[i, 2], trig[i, 3], trig[i, 4], trig[i, 5]
+                l1, l2 = theta_hat[i, 0], theta_hat[i, 1]
+                z0 = qr0
+                z1 = qr0 + qr1
+                dq1 = dq[i, 0]
+                dq12 = dq[i, 0] + dq[i, 1]
+                a = l1 * z0 * dq1
+                b = l2 * z1 * dq12
+                rt0 = z0 * theta_rate[i, 0]
+                rt1 = z1 * theta_rate[i, 1]
+                jd0 = -((a * c1 + b * c12) + (s1 * rt0 + s12 * rt1))
+                jd1 = (c1 * rt0 + c12 * rt1) - (a * s1 + b * s12)
+                u0 = dv0 - jd0
+                u1 = dv1 - jd1
+                dz1 = adj[i, 0] * u0 + adj[i, 1] * u1
+                dz2 = adj[i, 2] * u0 + adj[i, 3] * u1
+                y12 = c2 * (2.0 * dz1 + dz2) - s2 * (dq[i, 1] * qr0 + dq12 * qr1)
+                y22 = c2 * dz1 + s2 * dq1 * qr0
+                y23 = dz1 + dz2
+                th1, th2, th3 = vartheta_hat[i, 0], vartheta_hat[i, 1], vartheta_hat[i, 2]
+                tau[i, 0] = sv0 * (-K[0]) + (dz1 * th1 + y12 * th2 + dz2 * th3)
+                tau[i, 1] = sv1 * (-K[1]) + (y22 * th2 + y23 * th3)
+                vartheta_hat[i, 0] += (dz1 * sv0) * (-dt * Gamma[0])
+                vartheta_hat[i, 1] += (y12 * sv0 + y22 * sv1) * (-dt * Gamma[1])
+                vartheta_hat[i, 2] += (dz2 * sv0 + y23 * sv1) * (-dt * Gamma[2])
+            else:
+                tau[i, 0] = -KP[0] * sv0 - KI[0] * int_sq[i, 0]
+                tau[i, 1] = -KP[1] * sv1 - KI[1] * int_sq[i, 1]
+                int_sq[i, 0] += dt * sv0
+                int_sq[i, 1] += dt * sv1
+            for c in range(2):
+                xo[i, c] += dt * xo_rate[i, c]
+                int_s[i, c] += dt * s_star[i, c]
+                int_dxo[i, c] += dt * dxo[i, c]
+                t_ = theta_hat[i, c] + dt * theta_rate[i, c]
+                theta_hat[i, c] = min(max(t_, lo), hi)
+
+    @_jit
+    def read_kernel(raw, ca, cw, cp, cv, n, tip, back1, back2, fwd1, base, q, dq, x, dx, r_ee, gap, speed):  # pragma: no cover
+        """Joint and end-effector state, pivot gaps and the largest joint speed (NaN if any velocity
+        is NaN) of each group, from the stacked raw body records."""
+        N = q.shape[0]
+        B = gap.shape[0]
+        for b in range(B):
+            gap[b] = 0.0
+            speed[b] = 0.0
+        for i in range(N):
+            r1 = 2 * i
+            r2 = 2 * i + 1
+            a1, a2 = raw[r1, ca], raw[r2, ca]
+            w1, w2 = raw[r1, cw], raw[r2, cw]
+            q[i, 0] = a1
+            q[i, 1] = a2 - a1
+            dq[i, 0] = w1
+            dq[i, 1] = w2 - w1
+            u1x, u1y, u2x, u2y = np.cos(a1), np.sin(a1), np.cos(a2), np.sin(a2)
+            rx, ry = u2x * tip[i], u2y * tip[i]
+            r_ee[i, 0], r_ee[i, 1] = rx, ry
+            k = i % n
+            x[i, 0] = (raw[r2, cp] + rx) - base[k, 0]
+            x[i, 1] = (raw[r2, cp + 1] + ry) - base[k, 1]
+            dx[i, 0] = -ry * w2 + raw[r2, cv]
+            dx[i, 1] = rx * w2 + raw[r2, cv + 1]
+            g1x = (raw[r1, cp] - u1x * back1[i]) - base[k, 0]
+            g1y = (raw[r1, cp + 1] - u1y * back1[i]) - base[k, 1]
+            g2x = ((raw[r2, cp] - u2x * back2[i]) - raw[r1, cp]) - u1x * fwd1[i]
+            g2y = ((raw[r2, cp + 1] - u2y * back2[i]) - raw[r1, cp + 1]) - u1y * fwd1[i]
+            m = max(g1x * g1x + g1y * g1y, g2x * g2x + g2y * g2y)
+            b = i // n
+            if gap[b] == gap[b] and not m <= gap[b]:  # a NaN gap, once seen, stays
+                gap[b] = m
+            sp = max(abs(dq[i, 0]), abs(dq[i, 1]))
+            if dx[i, 0] != dx[i, 0] or dx[i, 1] != dx[i, 1]:
+                sp = np.nan
+            if speed[b] == speed[b] and not sp <= speed[b]:
+                speed[b] = sp
+        for b in range(B):
+            gap[b] = np.sqrt(gap[b])
+else:  # pragma: no cover - exercised when numba is absent
+    controller_kernel = None
+    read_kernel = None

@@ -1,0 +1,100 @@
+"""The optional numba fast path against its numpy reference (and both against step_reference)."""
+
+import copy
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import consensus_env as ce
+from consensus_env import _kernels
+
+needs_numba = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed (the 'fast' extra)")
+
+STATE = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat", "hist")
+
+
+def _drive(mode, noise, steps=400, seed=3):
+    """Step a loop; before each period run the numpy controller on a deep copy with the same
+    measurements and yield both controllers and torques."""
+    sc = ce.paper_scenario(controller=mode, noise=noise, alpha=0.05)
+    loop = ce.ClosedLoop(sc, seed=seed)
+    rng = np.random.default_rng(seed)
+    for k in range(steps):
+        ref = copy.deepcopy(loop.controller)
+        q, dq, x = loop.q + 1e-3 * rng.standard_normal(loop.q.shape), loop.dq.copy(), loop.x.copy()
+        tau_np, det_np = ref.step_numpy(q, dq, x)
+        tau_fast, det_fast = loop.controller.step(q, dq, x)
+        yield ref, loop.controller, tau_np.copy(), tau_fast.copy(), det_np.copy(), det_fast.copy()
+        F = np.zeros((6, 2))
+        F[0] = 20 * np.sin(0.01 * k), 10.0
+        loop.world.step(tau_fast, F)
+        loop._copy_state(np.array([True]))
+
+
+@needs_numba
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_numba_controller_matches_numpy(mode):
+    worst = 0.0
+    for ref, fast, t_np, t_fast, d_np, d_fast in _drive(mode, None):
+        scale = 1.0 + np.abs(t_np).max()
+        worst = max(worst, np.abs(t_np - t_fast).max() / scale)
+        np.testing.assert_allclose(d_fast, d_np, rtol=1e-13, atol=1e-15)
+        for name in STATE:
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12,
+                                       err_msg=name)
+    assert worst < 1e-11
+
+
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_numpy_step_matches_reference(mode):
+    """The fused numpy step against the one-equation-per-call reference."""
+    sc = ce.paper_scenario(controller=mode, alpha=0.05)
+    loop = ce.ClosedLoop(sc, seed=0)
+    for k in range(300):
+        a = copy.deepcopy(loop.controller)
+        b = copy.deepcopy(loop.controller)
+        t1, _ = a.step_numpy(loop.q, loop.dq, loop.x)
+        t2, _ = b.step_reference(loop.q, loop.dq, loop.x)
+        np.testing.assert_allclose(t1, t2, rtol=1e-11, atol=1e-11)
+        for name in STATE:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-11, atol=1e-12, err_msg=name)
+        loop.step()
+
+
+@needs_numba
+def test_numba_read_matches_numpy():
+    loop = ce.ClosedLoop(ce.paper_scenario(), seeds=[0, 1])
+    for _ in range(50):
+        loop.step()
+    w = loop.world
+    w.read()
+    fast = [a.copy() for a in (w.q, w.dq, w.x, w.dx, w.gap, w.speed)]
+    w._read_numpy()
+    ref = (w.q, w.dq, w.x, w.dx, w.gap, w.speed)
+    for a, b in zip(fast, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
+
+
+@needs_numba
+def test_numpy_backend_reproduces_sec_va_like_numba():
+    """A whole run with CONSENSUS_ENV_KERNELS=numpy in a fresh process ends where the compiled
+    path ends, and both at Theorem 1's value."""
+    code = ("import numpy as np, consensus_env as ce; from consensus_env import _kernels;"
+            "t = ce.simulate(ce.paper_scenario(), 20.0, record_every=100);"
+            "print(_kernels.backend(), repr(t.x[-1].tolist()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, CONSENSUS_ENV_KERNELS="numpy")).stdout.split(" ", 1)
+    assert out[0] == "numpy"
+    x_numpy = np.array(eval(out[1]))  # noqa: S307 - our own repr of a list of floats
+    traj = ce.simulate(ce.paper_scenario(), 20.0, record_every=100)
+    np.testing.assert_allclose(traj.x[-1], x_numpy, atol=1e-9)
+
+
+def test_backend_choice_is_validated():
+    code = "import consensus_env"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=dict(os.environ, CONSENSUS_ENV_KERNELS="fortran"))
+    assert r.returncode != 0 and "CONSENSUS_ENV_KERNELS" in r.stderr
