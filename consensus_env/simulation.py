@@ -203,7 +203,11 @@ class ClosedLoop:
 
         Returns the status (a string for one copy, an array of strings for several).
         """
-        F = self._check_forces(forces)
+        return self.advance(self._check_forces(forces), active=active)
+
+    def advance(self, F: np.ndarray | None, *, active=None) -> np.ndarray | str:
+        """:meth:`step` without input validation: ``F`` is None or a finite (N, 2) float array.
+        For callers that validated their forces once for many periods (the environments)."""
         running = self.status == "ok"
         if active is not None:
             running = running & np.asarray(active, dtype=bool)

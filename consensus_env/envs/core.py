@@ -294,8 +294,8 @@ class OperatorTask:
         forces[:] = 0.0
         forces[self.arm_rows.reshape(-1)] = F.reshape(-1, 2)
         loop = self.loop
-        for _ in range(cfg.periods_per_action):
-            loop.step(forces, active=active)
+        for _ in range(cfg.periods_per_action):  # forces are finite by construction (clipped actions)
+            loop.advance(forces, active=active)
         dt_a = cfg.action_period
         c = self.consensus()
         d2 = np.sum((c[:, None, :] - self.targets) ** 2, axis=2)
