@@ -7,8 +7,11 @@ PZ_ID = "consensus_env/Operator-v0"
 
 
 def register_envs() -> None:
-    """Register ``consensus_env/Operator-v0`` (idempotent).  Called on ``import consensus_env``
-    and through the ``gymnasium.envs`` entry point."""
+    """Register ``consensus_env/Operator-v0`` (idempotent).  Called on ``import consensus_env``.
+
+    Gymnasium 1.x no longer scans package entry points for environments, so without a prior
+    ``import consensus_env`` use the module-prefixed id, which imports the package first:
+    ``gymnasium.make("consensus_env:consensus_env/Operator-v0")``."""
     import gymnasium
 
     if GYM_ID not in gymnasium.registry:
