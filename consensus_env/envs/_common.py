@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from .core import OperatorTask
+from .core import OperatorTask, TaskConfig
 from .rendering import Renderer
 
 RENDER_MODES = ("human", "rgb_array")
@@ -39,15 +39,19 @@ def action_space(seed=None) -> spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32, seed=seed)
 
 
-def observation_space(task: OperatorTask) -> spaces.Box:
-    lo, hi = task.obs_bounds()
+def observation_space(cfg: TaskConfig) -> spaces.Box:
+    lo, hi = cfg.obs_bounds()
     return spaces.Box(lo, hi, dtype=np.float32)
 
 
-def state_space(task: OperatorTask) -> spaces.Box:
-    n, A = task.n, task.A
-    dim = 4 * n + 2 + 4 * A + 1
-    return spaces.Box(-10.0, 10.0, shape=(dim,), dtype=np.float32)
+def state_space(cfg: TaskConfig) -> spaces.Box:
+    return spaces.Box(-10.0, 10.0, shape=(cfg.state_dim,), dtype=np.float32)
+
+
+def render_fps(cfg: TaskConfig):
+    """Frames per second of one frame per agent step (an int when exact)."""
+    fps = 1.0 / cfg.action_period
+    return int(round(fps)) if abs(fps - round(fps)) < 1e-9 else fps
 
 
 def global_state(task: OperatorTask, b: int = 0) -> np.ndarray:

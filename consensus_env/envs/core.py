@@ -74,6 +74,18 @@ class TaskConfig:
     def obs_dim(self) -> int:
         return 9 + (2 * self.scenario.n if self.observe == "network" else 0)
 
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of one agent's observation (the values are clipped to them)."""
+        hi = np.array([POS_BOUND] * 2 + [VEL_BOUND] * 2 + [POS_BOUND] * 2 + [1.0, 1.0, 1.0]
+                      + [POS_BOUND] * (self.obs_dim - 9), dtype=np.float32)
+        lo = -hi
+        lo[8] = 0.0
+        return lo, hi
+
+    @property
+    def state_dim(self) -> int:
+        return 4 * self.scenario.n + 2 + 4 * len(self.operators) + 1
+
 
 def _number(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
     if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool) or not np.isfinite(value):
@@ -236,14 +248,14 @@ class OperatorTask:
             self.loop.restore(b, warm.snapshot(0), warm.rngs[0])
         else:
             self.loop.restore(b, warmup_snapshot(cfg.scenario, cfg.engage_steps), noise_seed)
-        drawn = None
+        shared = draw_target(rng, cfg.scenario) if isinstance(target, str) else None
         for a, name in enumerate(cfg.agents):
+            if shared is not None:  # target="random": one draw shared by every agent
+                self.targets[b, a] = shared
+                continue
             t = target[name] if isinstance(target, dict) else target
-            if isinstance(t, str):  # "random": one draw shared by all agents that ask for it
-                if drawn is None:
-                    drawn = draw_target(rng, cfg.scenario)
-                t = drawn
-            self.targets[b, a] = t
+            # {agent: "random"}: each such agent gets a draw of its own, in agent order
+            self.targets[b, a] = draw_target(rng, cfg.scenario) if isinstance(t, str) else t
         self.rngs[b] = rng
         self.F[b] = 0.0
         self.steps[b] = 0
@@ -273,13 +285,6 @@ class OperatorTask:
             rel = (x[:, None, :, :] - tgt[:, :, None, :]) / L  # (B, A, n, 2)
             parts.append(np.clip(rel, -POS_BOUND, POS_BOUND).reshape(self.B, self.A, -1))
         return np.concatenate(parts, axis=2).astype(np.float32)
-
-    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        hi = np.array([POS_BOUND] * 2 + [VEL_BOUND] * 2 + [POS_BOUND] * 2 + [1.0, 1.0, 1.0]
-                      + [POS_BOUND] * (self.cfg.obs_dim - 9), dtype=np.float32)
-        lo = -hi
-        lo[8] = 0.0
-        return lo, hi
 
     # --- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, active: np.ndarray | None = None):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import gymnasium as gym
 from gymnasium.utils import seeding
@@ -9,13 +11,23 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _common
-from .core import OperatorTask, make_config
+from .core import OperatorTask, TaskConfig, make_config
 from .parallel import ENV_DOC
 from .rendering import Renderer
 
 __all__ = ["OperatorEnv", "OperatorVectorEnv"]
 
 AGENT = "operator_0"
+
+
+def _single_operator_config(robot, kwargs) -> TaskConfig:
+    """The config of the one-operator envs; ``robot`` errors name ``robot``."""
+    if not isinstance(robot, (int, np.integer)) or isinstance(robot, bool) or robot < 0:
+        raise ValueError(f"robot must be a non-negative arm index, got {robot!r}")
+    cfg = make_config(operators={AGENT: 0}, **kwargs)
+    if robot >= cfg.scenario.n:
+        raise ValueError(f"robot={robot!r} is not an arm of the scenario (n={cfg.scenario.n})")
+    return dataclasses.replace(cfg, operators=((AGENT, int(robot)),))
 
 
 class OperatorEnv(gym.Env):
@@ -31,11 +43,11 @@ class OperatorEnv(gym.Env):
             raise ValueError("OperatorEnv takes robot=<arm index>, not operators; use consensus_env.parallel_env "
                              "for several operators")
         self.render_mode = _common.check_render_mode(render_mode)
-        self.config = make_config(operators={AGENT: robot}, **kwargs)
-        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.config = _single_operator_config(robot, kwargs)
+        self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
         self.action_space = _common.action_space()
+        self.observation_space = _common.observation_space(self.config)
         self._task = None
-        self._obs_space = None
         self._renderer = None
         self._done = False
         self._started = False
@@ -45,16 +57,6 @@ class OperatorEnv(gym.Env):
         if self._task is None:
             self._task = OperatorTask(self.config)
         return self._task
-
-    @property
-    def observation_space(self):
-        if self._obs_space is None:
-            self._obs_space = _common.observation_space(self.task)
-        return self._obs_space
-
-    @observation_space.setter
-    def observation_space(self, value):
-        self._obs_space = value
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -106,8 +108,13 @@ class OperatorEnv(gym.Env):
             self._renderer = None
 
     def __getstate__(self):
+        """Pickling and copying keep the settings, spaces and generator, not the running
+        simulation (pymunk's batch buffers cannot be pickled): a copy starts unreset."""
         state = self.__dict__.copy()
         state["_renderer"] = None
+        state["_task"] = None
+        state["_started"] = False
+        state["_done"] = False
         return state
 
 
@@ -139,11 +146,11 @@ class OperatorVectorEnv(VectorEnv):
             raise ValueError("OperatorVectorEnv takes robot=<arm index>, not operators")
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.config = make_config(operators={AGENT: robot}, **kwargs)
-        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.config = _single_operator_config(robot, kwargs)
+        self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
         self.task = OperatorTask(self.config, copies=self.num_envs)
         self.single_action_space = _common.action_space()
-        self.single_observation_space = _common.observation_space(self.task)
+        self.single_observation_space = _common.observation_space(self.config)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs

@@ -73,8 +73,8 @@ ENV_DOC = r"""
     ``info`` carries ``reward_track`` and ``reward_effort`` (the two terms), ``effort_l2``
     (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``consensus``,
     ``distance`` (||c - x_h||), ``spread`` (largest distance of an arm from c), ``shift`` and
-    ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (actions clipped so
-    far), ``status`` ("ok", "diverged", "singular"), ``time`` and ``max_gap``.
+    ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (agent steps so far whose
+    action had a component outside [-1, 1]), ``status`` ("ok", "diverged", "singular"), ``time`` and ``max_gap``.
 
     ## Starting State
 
@@ -82,10 +82,12 @@ ENV_DOC = r"""
     graph and q0 are a documented reconstruction), then runs ``engage_time`` seconds of the
     closed loop with no operator force, which the agents do not see.  Without measurement noise
     this warm-up is identical every time and is computed once per process and restored bit for
-    bit.  ``target=(2.6, 0.9)`` (Sec. V-B) by default; ``target="random"`` draws one per episode
-    from the seeded generator inside every arm's reachable workspace; a mapping gives each agent
-    its own target (same target: cooperation; different: a tug of war).
-    ``reset(options={"target": ...})`` overrides it for one episode.
+    bit.  ``target=(2.6, 0.9)`` (Sec. V-B) by default; ``target="random"`` draws one per episode,
+    shared by all agents, from the seeded generator inside every arm's reachable workspace; a
+    mapping gives each agent its own target, a pair or ``"random"`` (a draw of its own) — same
+    target: cooperation; different targets: a tug of war.  ``reset(options={"target": ...})``
+    overrides it for one episode (other option keys are ignored).  If the warm-up itself goes
+    bad, ``reset`` reports the status and the first step truncates.
 
     ## Episode End
 
@@ -109,7 +111,8 @@ ENV_DOC = r"""
     | ``scenario`` | Sec. V-A | a :class:`~consensus_env.Scenario` |
     | any Scenario field | | e.g. ``alpha=0.05``, ``controller="kinematic"``, ``KI=0``, ``noise=(...)`` |
 
-    Unknown keyword arguments raise ``ValueError``.
+    Unknown keyword arguments raise ``ValueError``.  Pickling and ``copy.deepcopy`` keep the
+    settings, spaces and random generator but not a running simulation: a copy must be reset.
 
     ## Version History
 
@@ -126,12 +129,13 @@ class ConsensusOperatorParallelEnv(ParallelEnv):
     def __init__(self, render_mode=None, **kwargs):
         self.render_mode = _common.check_render_mode(render_mode)
         self.config = make_config(**kwargs)
-        self.metadata = dict(self.metadata, render_fps=max(1, int(round(1.0 / self.config.action_period))))
+        self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
         self.possible_agents = list(self.config.agents)
         self.agents = []
         self._task = None
-        self._obs_space = None
+        self._obs_spaces = {a: _common.observation_space(self.config) for a in self.possible_agents}
         self._act_spaces = {a: _common.action_space() for a in self.possible_agents}
+        self.state_space = _common.state_space(self.config)
         self._np_random = None
         self._renderer = None
         self._closed = False
@@ -146,18 +150,12 @@ class ConsensusOperatorParallelEnv(ParallelEnv):
     def observation_space(self, agent):
         if agent not in self.possible_agents:
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
-        if self._obs_space is None:
-            self._obs_space = {a: _common.observation_space(self.task) for a in self.possible_agents}
-        return self._obs_space[agent]
+        return self._obs_spaces[agent]
 
     def action_space(self, agent):
         if agent not in self.possible_agents:
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
         return self._act_spaces[agent]
-
-    @property
-    def state_space(self):
-        return _common.state_space(self.task)
 
     # --- API -------------------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
@@ -227,8 +225,13 @@ class ConsensusOperatorParallelEnv(ParallelEnv):
         self._closed = True
 
     def __getstate__(self):
+        """Pickling and copying keep the settings, spaces and generator, not the running
+        simulation (pymunk's batch buffers cannot be pickled): a copy starts unreset, and after
+        ``reset()`` behaves exactly as the original would."""
         state = self.__dict__.copy()
         state["_renderer"] = None
+        state["_task"] = None
+        state["agents"] = []
         return state
 
 
