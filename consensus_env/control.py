@@ -209,13 +209,12 @@ class Controller:
 
     # --- one control period ----------------------------------------------------------------------
     def _work(self):
-        N, K = self.N, self.w.shape[1]
+        N = self.N
         z = lambda *shape: np.zeros(shape)  # noqa: E731
         self._ang = z(N, 3)          # q1, q1 + q2, q2
         self._S, self._C = z(N, 3), z(N, 3)
         self._Adj = z(N, 2, 2)       # J_hat^{-1}
         self._deg = self.w.sum(axis=1, keepdims=True)
-        self._tmp = z(N, 2)
         self._dmax = int(self.d.max())
         self._arange = np.arange(N)
 

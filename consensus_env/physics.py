@@ -20,7 +20,7 @@ import pymunk
 import pymunk.batch as pb
 
 from . import _kernels
-from .model import ArmParams, stack_arms
+from .model import stack_arms
 
 __all__ = ["World", "DEFAULT_SUBSTEPS", "DEFAULT_ITERATIONS"]
 

@@ -33,7 +33,6 @@ import math
 import os
 import re
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -41,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import atomic_write, atomic_write_text
 from .scenarios import PRESETS, preset
 from .simulation import PDOperator, simulate
 
@@ -246,27 +246,8 @@ def format_markdown(rows: list[dict], duration_scale: float = 1.0) -> str:
 
 
 # --- atomic output ------------------------------------------------------------------------------------
-def _atomic_write(path: Path, write) -> None:
-    """Call ``write(binary_file)`` on a temporary file beside ``path``, then move it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    data = text.encode("utf-8")
-    _atomic_write(path, lambda f: f.write(data))
+_atomic_write = atomic_write
+_atomic_write_text = atomic_write_text
 
 
 def _csv_text(rows: list[dict]) -> str:

@@ -49,7 +49,7 @@ class Renderer:
         surf.fill((250, 250, 250))
         for i, a in enumerate(self.arms):
             pg.draw.rect(surf, (220, 220, 220), (PANEL * i, 0, PANEL, PANEL), 1)
-            q1, q12 = q[i, 0], q[i, 0] + q[i, 1]
+            q1 = q[i, 0]
             elbow = (a.l1 * np.cos(q1), a.l1 * np.sin(q1))
             tip = x[i]
             if np.all(np.isfinite(q[i])) and np.all(np.isfinite(tip)):

@@ -1,0 +1,119 @@
+"""Execution backends of the benchmark: a local process pool or Ray tasks.
+
+Both run ``fn(task)`` for every task and hand each ``(task, result)`` to ``on_done`` in the
+calling process as soon as it is ready (the caller stores results and shows progress there, so
+workers, local or on a Ray cluster, never touch the output directory).  ``fn`` must be a
+module-level function and tasks plain picklable values; results are then the same whatever the
+backend, the number of workers or the order of completion, as long as ``fn`` is a pure function
+of its task.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+
+__all__ = ["BACKENDS", "MAX_WORKERS", "RAY_LOCAL_CPUS", "check_options", "default_workers", "import_ray", "run_tasks"]
+
+BACKENDS = ("local", "ray")
+#: Default (and suggested maximum) number of local worker processes.
+MAX_WORKERS = 2
+#: CPUs of the local Ray instance started when no ``address`` is given.
+RAY_LOCAL_CPUS = 2
+
+
+def default_workers(n_tasks: int) -> int:
+    """``min(MAX_WORKERS, CPU count, n_tasks)``, at least 1."""
+    return max(1, min(MAX_WORKERS, os.cpu_count() or 1, n_tasks))
+
+
+def check_options(backend, workers, address) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
+        raise ValueError(f"workers must be None or a positive integer, got {workers!r}")
+    if address is not None:
+        if backend != "ray":
+            raise ValueError(f"address applies only to backend='ray', got address={address!r} with backend={backend!r}")
+        if not isinstance(address, str) or not address:
+            raise ValueError(f"address must be a non-empty string such as 'auto' or 'ray://host:10001', got {address!r}")
+    if workers is not None and backend == "ray":
+        raise ValueError("workers applies only to backend='local' (Ray schedules by the CPUs of its cluster)")
+
+
+def run_tasks(fn: Callable, tasks: Sequence, on_done: Callable, *, backend: str = "local",
+              workers: int | None = None, address: str | None = None) -> None:
+    """Run ``fn(task)`` for each task on ``backend``; call ``on_done(task, result)`` for each.
+
+    ``local``: a process pool of ``workers`` processes (default :func:`default_workers`;
+    ``workers=1`` runs in this process, in order).  ``ray``: one Ray task per task, on the
+    running Ray instance if there is one, else on ``ray.init(address=address)`` or, without an
+    address, on a local instance with :data:`RAY_LOCAL_CPUS` CPUs that is shut down afterwards.
+    An exception in a task is raised here (remaining tasks are cancelled)."""
+    check_options(backend, workers, address)
+    tasks = list(tasks)
+    if not tasks:
+        return
+    if backend == "local":
+        _run_local(fn, tasks, on_done, default_workers(len(tasks)) if workers is None else min(workers, len(tasks)))
+    else:
+        _run_ray(fn, tasks, on_done, address)
+
+
+def _run_local(fn, tasks, on_done, workers: int) -> None:
+    if workers == 1:
+        for task in tasks:
+            on_done(task, fn(task))
+        return
+    # "spawn": fresh interpreters, the same on every platform, and safe next to tqdm's thread
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        pending = {pool.submit(fn, task): task for task in tasks}
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    task = pending.pop(fut)
+                    on_done(task, fut.result())
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+
+
+def import_ray():
+    """``import ray``, or an ImportError that says how to install it."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("the ray backend needs Ray: pip install 'consensus_env[distributed]' "
+                          f"(or use --backend local): {exc}") from exc
+    return ray
+
+
+def _run_ray(fn, tasks, on_done, address) -> None:
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        if address is not None:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=RAY_LOCAL_CPUS, include_dashboard=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(fn)
+        refs = {remote.remote(task): task for task in tasks}
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    on_done(refs[ref], ray.get(ref))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref)
+            raise
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,215 @@
+"""baselines.benchmark: the quick sweep, resume, local vs Ray, the summary, argument checks."""
+
+import csv
+import json
+import sys
+import types
+
+import pytest
+
+from baselines import backends
+from baselines import benchmark as bm
+from baselines.scripted import ZeroPolicy
+from consensus_env.cli import main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+FIGURES = ["effort_vs_alpha.png", "shift_vs_alpha.png", "gain_vs_alpha.png", "kinematic_KI.png", "trajectories.png"]
+#: A tiny grid: 2 dynamic + 1 kinematic setting x 2 operators, 2 short episodes each.
+TINY = dict(alphas=(10.0, 0.0), KIs=(10.0,), operators=("zero", "pd"), episodes=2, duration=0.5)
+
+
+def _rows(out):
+    return json.loads((out / "results.json").read_text())["rows"]
+
+
+def test_quick_cli_writes_table_results_and_figures(tmp_path, capsys):
+    out = tmp_path / "bench"
+    rc = main(["benchmark", "--quick", "--out", str(out), "--no-progress"])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    q = bm.QUICK
+    n_cells = (len(q["alphas"]) + len(q["KIs"])) * len(q["operators"])
+    payload = json.loads((out / "results.json").read_text())
+    assert len(payload["rows"]) == n_cells
+    assert len(list((out / "cells").glob("*.json"))) == n_cells
+    with open(out / "results.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == n_cells and list(table[0]) == list(bm.ROW_COLUMNS)
+    assert {r["operator"] for r in table} == set(q["operators"])
+    for name in FIGURES:
+        assert (out / "figures" / name).read_bytes()[:8] == PNG, name
+    assert sorted(payload["figures"]) == sorted(f"figures/{n}" for n in FIGURES)
+    assert payload["settings"]["duration"] == q["duration"] and payload["settings"]["episodes"] == q["episodes"]
+    for r in payload["rows"]:
+        assert r["all_ok"], r
+        if r["operator"] == "zero":
+            assert r["mean_effort_l2"] == 0.0 and r["gain"] is None
+        else:
+            assert r["mean_effort_l2"] > 0 and r["gain"] > 0
+    # the table and the summary are printed; the summary checks the paper's statements on these numbers
+    assert printed.count("\n| dynamic |") + printed.count("\n| kinematic |") == n_cells
+    checks = payload["summary"]["checks"]
+    assert checks["shift_grows_as_alpha_falls"] is True and checks["KI_lowers_shift"] is True
+    assert "grows as alpha falls" in payload["summary"]["text"]
+    assert (out / "results.md").read_text().startswith("| controller |")
+
+
+def test_resume_recomputes_only_missing_or_stale_cells(tmp_path, monkeypatch):
+    calls = []
+    real = bm.run_cell
+
+    def counting(settings):
+        calls.append(bm.cell_name(settings))
+        return real(settings)
+
+    monkeypatch.setattr(bm, "run_cell", counting)
+    out = tmp_path / "bench"
+    first = bm.benchmark(out, workers=1, progress=False, figures=False, **TINY)
+    names = [bm.cell_name(s) for s in bm.grid(**TINY)[0]]
+    assert sorted(calls) == sorted(names) and len(names) == 6
+    assert sorted(first["cells"]["computed"]) == sorted(names) and first["cells"]["reused"] == []
+    rows1 = _rows(out)
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "cells").glob("*.json")}
+
+    # an interrupted sweep: one cell missing, one half-written (unreadable)
+    missing, broken = names[1], names[4]
+    (out / "cells" / f"{missing}.json").unlink()
+    (out / "cells" / f"{broken}.json").write_text('{"format": 1, "settings": {')
+    calls.clear()
+    again = bm.benchmark(out, workers=1, progress=False, figures=False, **TINY)
+    assert sorted(calls) == sorted([missing, broken])
+    assert sorted(again["cells"]["computed"]) == sorted([missing, broken])
+    assert _rows(out) == rows1  # the same numbers as the uninterrupted sweep
+    for name, t in mtimes.items():
+        if name[:-5] not in (missing, broken):
+            assert (out / "cells" / name).stat().st_mtime_ns == t, name
+
+    # nothing left to do
+    calls.clear()
+    bm.benchmark(out, workers=1, progress=False, figures=False, **TINY)
+    assert calls == []
+
+    # other settings (more episodes) make every cell stale
+    bm.benchmark(out, workers=1, progress=False, figures=False, **{**TINY, "episodes": 1})
+    assert sorted(calls) == sorted(names)
+    assert all(r["episodes"] == 1 for r in _rows(out))
+
+
+def test_local_and_ray_backends_give_identical_numbers(tmp_path):
+    ray = pytest.importorskip("ray")
+    assert not ray.is_initialized()
+    tiny = dict(alphas=(0.05,), KIs=(0.0,), operators=("pd",), episodes=2, duration=1.0, target="random",
+                progress=False, figures=False)
+    local = bm.benchmark(tmp_path / "local", backend="local", workers=2, **tiny)
+    remote = bm.benchmark(tmp_path / "ray", backend="ray", **tiny)  # a local Ray instance, num_cpus=2
+    assert not ray.is_initialized()  # the backend shut down the instance it started
+    assert local["rows"] == remote["rows"]
+    assert remote["settings"]["backend"] == "ray"
+    # the seeds matter here (random targets), so equality is not a coincidence of identical episodes
+    cells = [json.loads(p.read_text()) for p in sorted((tmp_path / "ray" / "cells").glob("*.json"))]
+    for c in cells:
+        eps = c["result"]["per_episode"]
+        assert eps[0]["target"] != eps[1]["target"]
+
+
+def test_missing_ray_is_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ImportError, match="distributed"):
+        backends.run_tasks(abs, [1], lambda t, r: None, backend="ray")
+
+
+def test_local_backend_runs_every_task_once_in_a_pool():
+    seen = {}
+    backends.run_tasks(abs, [-3, 2, -1], lambda t, r: seen.__setitem__(t, r), backend="local", workers=2)
+    assert seen == {-3: 3, 2: 2, -1: 1}
+
+
+def test_trained_cells_only_where_a_model_ships(monkeypatch):
+    def trained_policy(alpha, controller="dynamic", path=None):
+        if controller != "dynamic" or alpha not in (0.05, 0.0):
+            raise FileNotFoundError(alpha)
+        return ZeroPolicy(reach=4.2, max_force=40.0)
+
+    fake = types.ModuleType("baselines.sb3")
+    fake.trained_policy = trained_policy
+    monkeypatch.setitem(sys.modules, "baselines.sb3", fake)
+    cells, notes = bm.grid(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0))
+    trained = [(c["controller"], c["alpha"]) for c in cells if c["operator"] == "trained"]
+    assert trained == [("dynamic", 0.05), ("dynamic", 0.0)]
+    assert len(cells) == 5 * 3 + 2 and "0.05" in notes[0]
+
+    monkeypatch.setitem(sys.modules, "baselines.sb3", None)  # not importable
+    cells, notes = bm.grid(alphas=(10.0, 0.05), KIs=())
+    assert {c["operator"] for c in cells} == set(bm.SCRIPTED_OPERATORS)
+    assert "skipped" in notes[0]
+    with pytest.raises(ImportError, match="trained"):
+        bm.grid(alphas=(0.05,), KIs=(), operators=("pd", "trained"))
+
+
+def _row(controller, alpha, KI, operator, shift, effort, status="ok"):
+    return dict(controller=controller, alpha=alpha, KI=KI, operator=operator, episodes=1, seed=0, duration=1.0,
+                engage_time=10.0, target=[2.6, 0.9], mean_return=-1.0, std_return=0.0, mean_effort_l2=effort,
+                std_effort_l2=0.0, mean_effort_l1=1.0, std_effort_l1=0.0, mean_final_distance=0.1, std_final_distance=0.0,
+                mean_shift=shift, std_shift=0.0, gain=shift / effort ** 0.5, std_gain=0.0, gain_episodes=1,
+                statuses=status, all_ok=status == "ok")
+
+
+def test_summary_says_when_the_numbers_contradict_the_theory():
+    good = [_row("dynamic", 10.0, None, "pd", 0.1, 100.0), _row("dynamic", 0.0, None, "pd", 0.5, 50.0),
+            _row("kinematic", 0.0, 10.0, "pd", 0.2, 80.0), _row("kinematic", 0.0, 0.0, "pd", 0.4, 60.0)]
+    s = bm.summarise(good)
+    assert all(s["checks"][k] for k in ("shift_grows_as_alpha_falls", "gain_grows_as_alpha_falls",
+                                         "gain_largest_at_alpha_0", "KI_lowers_shift", "KI_lowers_gain"))
+    assert "NOT" not in s["text"]
+    bad = [_row("dynamic", 10.0, None, "pd", 0.5, 100.0), _row("dynamic", 0.0, None, "pd", 0.1, 50.0, "diverged"),
+           _row("kinematic", 0.0, 10.0, "pd", 0.4, 80.0), _row("kinematic", 0.0, 0.0, "pd", 0.2, 60.0)]
+    s = bm.summarise(bad)
+    assert s["checks"]["shift_grows_as_alpha_falls"] is False and s["checks"]["KI_lowers_shift"] is False
+    assert s["text"].count("NOT") >= 2 and "diverged" in s["text"]
+    table = bm.format_markdown(bad, s)
+    assert sum(line.startswith("| ") for line in table.splitlines()) == 1 + len(bad) and "∞" in table
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(backend="spark"), "backend"),
+    (dict(address="auto"), "address"),  # with the local backend
+    (dict(backend="ray", workers=2), "workers"),
+    (dict(workers=0), "workers"),
+    (dict(alphas=(-1.0,)), "alphas"),
+    (dict(alphas=(1.0, 1.0)), "alphas"),
+    (dict(alphas="10"), "alphas"),
+    (dict(KIs=(float("inf"),)), "KIs"),
+    (dict(alphas=(), KIs=()), "grid"),
+    (dict(operators=("pd", "human")), "operators"),
+    (dict(operators=()), "operators"),
+    (dict(episodes=0), "episodes"),
+    (dict(seed=-1), "seed"),
+    (dict(duration=0.0), "duration"),
+    (dict(target="moon"), "target"),
+])
+def test_invalid_arguments_raise_value_error_naming_them(tmp_path, kwargs, name):
+    args = dict(TINY, progress=False, figures=False)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=name):
+        bm.benchmark(tmp_path / "bench", **args)
+    assert not (tmp_path / "bench").exists()  # nothing is written before the arguments are checked
+
+
+@pytest.mark.parametrize("argv, name", [
+    (["--backend", "spark"], "--backend"),
+    (["--episodes", "0"], "--episodes"),
+    (["--seed", "x"], "--seed"),
+    (["--operators", "pd,human"], "--operators"),
+    (["--duration", "-1"], "--duration"),
+    (["--workers", "0"], "--workers"),
+])
+def test_cli_rejects_bad_arguments(argv, name, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["benchmark", "--out", str(tmp_path / "b")] + argv)
+    assert exc.value.code == 2
+    assert name in capsys.readouterr().err
+
+
+def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
+    rc = main(["benchmark", "--quick", "--out", str(tmp_path / "b"), "--address", "auto", "--no-progress"])
+    assert rc == 2 and "address" in capsys.readouterr().err
