@@ -71,3 +71,30 @@ def render_frame(renderer: Renderer, task: OperatorTask, b: int = 0) -> np.ndarr
     return renderer.draw(task.loop.q[b * n:(b + 1) * n], task.loop.x[b * n:(b + 1) * n], task.consensus()[b],
                          {int(arms[a]): task.targets[b, a] for a in range(task.A)},
                          {int(arms[a]): task.F[b, a] for a in range(task.A)}, task.cfg.max_force)
+
+
+class RenderMixin:
+    """``render()`` and renderer clean-up shared by the ParallelEnv and the Gymnasium env.
+    The class provides ``render_mode``, ``config``, ``metadata``, ``task`` and ``_ready()``."""
+
+    _renderer: Renderer | None = None
+
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if not self._ready():
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
+        frame = render_frame(self._renderer, self.task)
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -30,7 +30,7 @@ def _single_operator_config(robot, kwargs) -> TaskConfig:
     return dataclasses.replace(cfg, operators=((AGENT, int(robot)),))
 
 
-class OperatorEnv(gym.Env):
+class OperatorEnv(_common.RenderMixin, gym.Env):
     __doc__ = ("One operator pushing arm ``robot`` (default 0) of the paper's networked arms, as a "
                "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v0``; everything below holds "
                "with the single agent ``operator_0``; the keyword ``robot`` replaces ``operators``.\n" + ENV_DOC)
@@ -88,24 +88,11 @@ class OperatorEnv(gym.Env):
             raise RuntimeError("state() called before reset()")
         return _common.global_state(self.task)
 
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        if not self._started:
-            return None
-        if self._renderer is None:
-            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
-        frame = _common.render_frame(self._renderer, self.task)
-        if self.render_mode == "human":
-            self._renderer.show(frame)
-            return None
-        return frame
+    def _ready(self) -> bool:
+        return self._started
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
 
     def __getstate__(self):
         """Pickling and copying keep the settings, spaces and generator, not the running

@@ -9,7 +9,6 @@ from pettingzoo.utils import conversions
 
 from . import _common
 from .core import OperatorTask, make_config
-from .rendering import Renderer
 
 __all__ = ["ConsensusOperatorParallelEnv", "parallel_env", "env", "raw_env"]
 
@@ -120,7 +119,7 @@ ENV_DOC = r"""
 """
 
 
-class ConsensusOperatorParallelEnv(ParallelEnv):
+class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
     __doc__ = "Operators of the paper's networked arms, as a PettingZoo ParallelEnv.\n" + ENV_DOC
 
     metadata = {"render_modes": list(_common.RENDER_MODES), "name": "consensus_operator_v0",
@@ -203,25 +202,11 @@ class ConsensusOperatorParallelEnv(ParallelEnv):
             raise RuntimeError("state() called before reset()")
         return _common.global_state(self.task)
 
-    def render(self):
-        if self.render_mode is None:
-            import gymnasium
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        if self._closed or self._task is None or self._np_random is None:
-            return None
-        if self._renderer is None:
-            self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
-        frame = _common.render_frame(self._renderer, self.task)
-        if self.render_mode == "human":
-            self._renderer.show(frame)
-            return None
-        return frame
+    def _ready(self) -> bool:
+        return not self._closed and self._task is not None and self._np_random is not None
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._close_renderer()
         self._closed = True
 
     def __getstate__(self):
