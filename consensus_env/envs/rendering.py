@@ -12,7 +12,6 @@ import os
 import numpy as np
 
 PANEL = 160          # pixels per arm panel (square)
-MARGIN = 8
 
 
 class Renderer:
@@ -21,7 +20,7 @@ class Renderer:
         self.n = len(self.arms)
         self.fps = fps
         self.reach = max(a.l1 + a.l2 for a in self.arms)
-        self.scale = (PANEL / 2 - MARGIN) / self.reach
+        self.scale = 0.7 * PANEL / self.reach  # the reachable right half-plane fills the panel
         self.size = (PANEL * self.n, PANEL)
         self._window = None
         self._clock = None
@@ -37,7 +36,7 @@ class Renderer:
         return self._pg
 
     def _to_px(self, i: int, p) -> tuple[int, int]:
-        cx, cy = PANEL * i + PANEL / 2, PANEL / 2
+        cx, cy = PANEL * i + 0.25 * PANEL, 0.6 * PANEL  # base left of centre: arms reach rightwards
         return int(round(cx + p[0] * self.scale)), int(round(cy - p[1] * self.scale))
 
     def draw(self, q, x, consensus, targets, forces, max_force: float) -> np.ndarray:
