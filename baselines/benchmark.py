@@ -601,6 +601,8 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
     out = Path(out_dir)
     cell_dir = out / "cells"
     cell_dir.mkdir(parents=True, exist_ok=True)
+    for stale in (*cell_dir.glob(".*.tmp"), *out.glob(".*.tmp")):  # left by a killed sweep
+        stale.unlink(missing_ok=True)
 
     names = [cell_name(s) for s in cells]
     if len(set(names)) != len(names):  # cannot happen with validated grids; guard the file layout

@@ -18,6 +18,8 @@ __all__ = ["Network", "PAPER_EDGES"]
 PAPER_EDGES: tuple[tuple[int, int], ...] = ((1, 6), (2, 1), (3, 2), (4, 3), (5, 4), (5, 1), (6, 5), (6, 1))
 
 _DELAY_TOL = 1e-9
+#: Longest supported delay (s): each arm keeps max-delay / dt past observer values.
+MAX_DELAY = 60.0
 
 
 def _as_matrix(name: str, value, n: int | None = None) -> np.ndarray:
@@ -61,6 +63,10 @@ class Network:
         if np.any(W < 0):
             bad = tuple(int(v) for v in np.argwhere(W < 0)[0])
             raise ValueError(f"weights must be non-negative, got w[{bad[0]},{bad[1]}]={W[bad]}")
+        with np.errstate(over="ignore"):
+            degrees = W.sum(axis=1)
+        if not np.all(np.isfinite(degrees)):
+            raise ValueError(f"weights are too large: a row sum (an arm's degree) overflows, max weight {W.max()!r}")
         if np.any(np.diag(W) != 0):
             i = int(np.flatnonzero(np.diag(W))[0])
             raise ValueError(f"weights must have a zero diagonal (w_ii = 0), got w[{i},{i}]={W[i, i]}")
@@ -74,6 +80,9 @@ class Network:
             raise ValueError(f"delays must be finite, got {T.tolist()}")
         if np.any(T < 0):
             raise ValueError(f"delays must be non-negative, got min {T.min()}")
+        if np.any((W > 0) & (T > MAX_DELAY)):
+            raise ValueError(f"delays must be at most {MAX_DELAY:g} s (the delay buffers grow with the delay), "
+                             f"got {T[W > 0].max()!r} s")
         T = np.where(W > 0, T, 0.0)
         steps = np.rint(T / dt)
         off = np.abs(steps * dt - T)
@@ -151,8 +160,11 @@ class Network:
         return int(roots[0]) if roots.size else None
 
     def _left_eigenvector(self) -> np.ndarray:
-        L = self.laplacian
-        # gamma^T L = 0, sum(gamma) = 1: solve the augmented least-squares system exactly.
+        # gamma^T L = 0, sum(gamma) = 1: solve the augmented least-squares system.  gamma does not
+        # depend on the scale of the weights, so solve with W / max(W) (well conditioned).
+        scale = float(self._W.max()) if self._W.max() > 0 else 1.0
+        W = self._W / scale
+        L = np.diag(W.sum(axis=1)) - W
         A = np.vstack([L.T, np.ones((1, self.n))])
         b = np.zeros(self.n + 1)
         b[-1] = 1.0

@@ -92,6 +92,7 @@ class ClosedLoop:
         self.q, self.dq = self.world.q.copy(), self.world.dq.copy()
         self.x, self.dx = self.world.x.copy(), self.world.dx.copy()
         self.force = np.zeros((self.N, 2))
+        self._max_gap = np.zeros(self.B)
         self._forced = False
         self.tau = np.zeros((self.N, 2))
         self.xo0 = np.zeros((self.N, 2))
@@ -107,6 +108,7 @@ class ClosedLoop:
         self.rngs[b] = np.random.default_rng(seed)
         self.status[b] = "ok"
         self.steps[b] = 0
+        self._max_gap[b] = self.world.gap[b]
         self.q[sl], self.dq[sl] = self.world.q[sl], self.world.dq[sl]
         self.x[sl], self.dx[sl] = self.world.x[sl], self.world.dx[sl]
         self.force[sl] = 0.0
@@ -124,7 +126,7 @@ class ClosedLoop:
         """Everything needed to continue copy ``b`` later (plant bodies, controller, clock).
         The noise generator is not included: a restored copy is given a new one."""
         return {"world": self.world.snapshot(b), "controller": self.controller.snapshot(b),
-                "steps": int(self.steps[b]), "status": str(self.status[b]),
+                "steps": int(self.steps[b]), "status": str(self.status[b]), "max_gap": float(self._max_gap[b]),
                 "xo0": self.xo0[b * self.n:(b + 1) * self.n].copy()}
 
     def restore(self, b: int, snap: dict, seed) -> None:
@@ -137,6 +139,7 @@ class ClosedLoop:
         self.rngs[b] = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.steps[b] = snap["steps"]
         self.status[b] = snap["status"]
+        self._max_gap[b] = snap.get("max_gap", self.world.gap[b])
         self.xo0[sl] = snap["xo0"]
         self.force[sl] = 0.0
         self.tau[sl] = 0.0
@@ -163,8 +166,9 @@ class ClosedLoop:
 
     @property
     def max_gap(self):
-        """Largest pivot gap seen so far (m): float for one copy, array for several."""
-        g = self.world.max_gap
+        """Largest pivot gap (m) over the healthy states of the run: float for one copy, array
+        for several.  (The state that ended a diverged run is not counted: it may be inf.)"""
+        g = self._max_gap
         return float(g[0]) if self.B == 1 else g.copy()
 
     @property
@@ -251,7 +255,10 @@ class ClosedLoop:
         good = w.healthy(sc.gap_limit, sc.speed_limit)
         if active.all() and good.all():
             np.copyto(self.q, w.q), np.copyto(self.dq, w.dq), np.copyto(self.x, w.x), np.copyto(self.dx, w.dx)
+            np.maximum(self._max_gap, w.gap, out=self._max_gap)
         else:
+            ok = active & good
+            self._max_gap[ok] = np.maximum(self._max_gap[ok], w.gap[ok])
             self.status[active & ~good] = "diverged"
             self._copy_state(active & good)
         return self._status_out()

@@ -87,14 +87,22 @@ class TaskConfig:
         return 4 * self.scenario.n + 2 + 4 * len(self.operators) + 1
 
 
-def _number(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
+def _number(name: str, value, *, positive: bool = False, nonneg: bool = False, at_most: float | None = None) -> float:
     if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool) or not np.isfinite(value):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
     if nonneg and value < 0:
         raise ValueError(f"{name} must be >= 0, got {value!r}")
+    if at_most is not None and value > at_most:
+        raise ValueError(f"{name} must be <= {at_most:g}, got {value!r}")
     return float(value)
+
+
+#: Upper bounds that keep every reward and info finite (and the task physical).
+MAX_FORCE_LIMIT = 1e6   # N
+WEIGHT_LIMIT = 1e6
+TARGET_LIMIT = 100.0    # m, per coordinate
 
 
 def _whole_periods(name: str, value: float, dt: float, minimum: int) -> None:
@@ -104,6 +112,8 @@ def _whole_periods(name: str, value: float, dt: float, minimum: int) -> None:
 
 
 def _check_target(name: str, t):
+    if isinstance(t, (bytes, bytearray)):
+        raise ValueError(f"{name} must be an (x, y) pair in metres or 'random', got {t!r}")
     if isinstance(t, str):
         if t != "random":
             raise ValueError(f"{name} must be an (x, y) pair or 'random', got {t!r}")
@@ -114,6 +124,8 @@ def _check_target(name: str, t):
         raise ValueError(f"{name} must be an (x, y) pair in metres or 'random', got {t!r}") from None
     if len(arr) != 2 or not all(np.isfinite(arr)):
         raise ValueError(f"{name} must be a finite (x, y) pair in metres, got {t!r}")
+    if max(abs(v) for v in arr) > TARGET_LIMIT:
+        raise ValueError(f"{name} must lie within {TARGET_LIMIT:g} m of the bases in each coordinate, got {t!r}")
     return arr
 
 
@@ -169,9 +181,10 @@ def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, acti
         raise ValueError(f"observe must be one of {OBSERVE}, got {observe!r}")
     return TaskConfig(scenario=scenario, operators=tuple(ops), target=normalise_target(target, [a for a, _ in ops]),
                       engage_time=engage_time, action_period=action_period, duration=duration,
-                      max_force=_number("max_force", max_force, positive=True), observe=observe,
-                      w_track=_number("w_track", w_track, nonneg=True),
-                      w_effort=_number("w_effort", w_effort, nonneg=True))
+                      max_force=_number("max_force", max_force, positive=True, at_most=MAX_FORCE_LIMIT),
+                      observe=observe,
+                      w_track=_number("w_track", w_track, nonneg=True, at_most=WEIGHT_LIMIT),
+                      w_effort=_number("w_effort", w_effort, nonneg=True, at_most=WEIGHT_LIMIT))
 
 
 # --- warm-up cache ---------------------------------------------------------------------------------
@@ -333,5 +346,5 @@ class OperatorTask:
             "clipped": int(self.clipped[b, a]),
             "status": str(self.loop.status[b]),
             "time": float(self.steps[b] * self.cfg.action_period),
-            "max_gap": float(self.loop.world.max_gap[b]),
+            "max_gap": float(self.loop._max_gap[b]),
         }

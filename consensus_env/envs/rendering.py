@@ -37,7 +37,10 @@ class Renderer:
 
     def _to_px(self, i: int, p) -> tuple[int, int]:
         cx, cy = PANEL * i + 0.25 * PANEL, 0.6 * PANEL  # base left of centre: arms reach rightwards
-        return int(round(cx + p[0] * self.scale)), int(round(cy - p[1] * self.scale))
+        lim = 50.0 * PANEL  # far off-panel points are drawn clipped, never as absurd pixel values
+        px = float(np.clip(cx + p[0] * self.scale, -lim, lim))
+        py = float(np.clip(cy - p[1] * self.scale, -lim, lim))
+        return int(round(px)), int(round(py))
 
     def draw(self, q, x, consensus, targets, forces, max_force: float) -> np.ndarray:
         """Draw a frame; returns it as an (H, W, 3) uint8 array.
