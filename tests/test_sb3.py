@@ -1,0 +1,273 @@
+"""baselines.sb3: training end to end (PPO, SAC, shared-parameter multi-operator), the SB3 VecEnv
+adapters against the envs they wrap, determinism, loading, and the shipped operators."""
+
+import csv
+import json
+import zipfile
+
+import gymnasium
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import consensus_env
+from baselines import sb3
+from baselines.scripted import PDPolicy
+
+SHORT = dict(duration=1.0)  # 20 agent steps per episode: several episodes end in a short run
+TINY_PPO = dict(n_envs=2, n_steps=64, batch_size=64, eval_episodes=2, n_evals=2, progress=False, **SHORT)
+
+
+def _read_curve(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return rows
+
+
+def _check_run(result, tmp_path, timesteps):
+    out = tmp_path
+    for name in ("model.zip", "learning_curve.csv", "learning_curve.png", "settings.json"):
+        assert (out / name).is_file(), name
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")], "temporary files left behind"
+    rows = _read_curve(out / "learning_curve.csv")
+    assert list(rows[0]) == list(sb3.CSV_COLUMNS)
+    t = [int(r["timesteps"]) for r in rows]
+    assert t[0] == 0 and all(b > a for a, b in zip(t, t[1:])), t
+    assert t[-1] == result["timesteps_done"] >= timesteps
+    assert all(np.isfinite(float(r[c])) for r in rows for c in sb3.CSV_COLUMNS if c != "train_return")
+    assert np.isfinite(float(rows[-1]["train_return"]))  # episodes of 20 steps have ended by then
+    assert (out / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["run_name"] == result["run_name"]
+    assert settings["eval_seeds"] == result["eval_seeds"]
+    assert min(settings["eval_seeds"]) >= sb3.EVAL_SEED
+    with zipfile.ZipFile(out / "model.zip") as zf:
+        meta = json.loads(zf.read(sb3.METADATA_MEMBER))
+    assert meta["config"] == settings["config"]
+    return rows
+
+
+def _check_policy(policy, obs_dim=9):
+    rng = np.random.default_rng(0)
+    single = policy(rng.uniform(-0.5, 0.5, obs_dim).astype(np.float32))
+    assert single.shape == (2,) and single.dtype == np.float32
+    batch = policy(rng.uniform(-0.5, 0.5, (5, obs_dim)).astype(np.float32))
+    assert batch.shape == (5, 2) and batch.dtype == np.float32
+    assert np.all(np.abs(single) <= 1.0) and np.all(np.abs(batch) <= 1.0)
+    big = policy(np.full((3, obs_dim), 3.0, dtype=np.float32))
+    assert np.all(np.abs(big) <= 1.0)
+
+
+@pytest.mark.parametrize("normalize_obs", [False, True])
+def test_ppo_end_to_end(tmp_path, normalize_obs):
+    result = sb3.train("ppo", alpha=0.05, timesteps=256, seed=3, out=tmp_path, normalize_obs=normalize_obs,
+                       **TINY_PPO)
+    assert result["run_name"] == "Operator-v0__ppo__dynamic__alpha0.05__seed3"
+    _check_run(result, tmp_path, 256)
+    policy = sb3.trained_policy(path=tmp_path / "model.zip")
+    assert ("obs_normalization" in policy.metadata) == normalize_obs
+    _check_policy(policy)
+    # the reloaded policy is the trained one (with its observation statistics): its evaluation
+    # reproduces the last row of the learning curve
+    again = sb3.evaluate(policy, seeds=result["eval_seeds"], alpha=0.05, **SHORT)
+    assert again["mean_return"] == pytest.approx(result["final_eval"]["mean_return"], rel=1e-9)
+    assert again["mean_effort_l2"] == pytest.approx(result["final_eval"]["mean_effort_l2"], rel=1e-9)
+
+
+def test_sac_end_to_end(tmp_path):
+    result = sb3.train("sac", alpha=0.05, timesteps=300, seed=4, out=tmp_path, n_envs=1, batch_size=64,
+                       eval_episodes=1, n_evals=2, progress=True, **SHORT)
+    rows = _check_run(result, tmp_path, 300)
+    assert len(rows) >= 2
+    policy = sb3.trained_policy(path=tmp_path / "model.zip")
+    assert type(policy.model).__name__ == "SAC"
+    _check_policy(policy)
+
+
+def test_same_seed_same_learning_curve(tmp_path):
+    curves = []
+    for run, seed in (("a", 5), ("b", 5), ("c", 6)):
+        sb3.train("ppo", alpha=0.05, timesteps=256, seed=seed, out=tmp_path / run, **TINY_PPO)
+        curves.append((tmp_path / run / "learning_curve.csv").read_bytes())
+    assert curves[0] == curves[1]
+    assert curves[0] != curves[2]  # the seed matters
+
+
+def test_invalid_algo_and_settings_raise(tmp_path):
+    with pytest.raises(ValueError, match="dqn"):
+        sb3.train("dqn", alpha=0.05, timesteps=10, seed=0, out=tmp_path)
+    with pytest.raises(ValueError, match="overlap"):
+        sb3.train("ppo", alpha=0.05, timesteps=10, seed=9_999, out=tmp_path, n_envs=2)
+    with pytest.raises(ValueError, match="not_an_option"):
+        sb3.train("ppo", alpha=0.05, timesteps=10, seed=0, out=tmp_path, not_an_option=1)
+    with pytest.raises(ValueError, match="dqn"):
+        sb3.trained_policy(alpha=0.05, algo="dqn")
+
+
+def test_missing_shipped_model_names_alpha(tmp_path):
+    with pytest.raises(FileNotFoundError, match="alpha=123"):
+        sb3.trained_policy(alpha=123.0)
+    with pytest.raises(FileNotFoundError):
+        sb3.trained_policy(path=tmp_path / "nothing.zip")
+
+
+def test_gym_vec_env_matches_single_envs():
+    """Slot i of the SB3 adapter is Operator-v0 reset with seed + i; episodes end and restart."""
+    kwargs = dict(alpha=0.05, duration=0.5, target="random")  # 10 steps, seed-dependent targets
+    venv = sb3.make_vec_env(2, **kwargs)
+    venv.seed(40)
+    obs = venv.reset()
+    envs = [gymnasium.make(sb3.ENV_ID, **kwargs) for _ in range(2)]
+    ref = [e.reset(seed=40 + i)[0] for i, e in enumerate(envs)]
+    np.testing.assert_array_equal(obs, np.stack(ref))
+    rng = np.random.default_rng(1)
+    total = np.zeros(2)
+    for t in range(10):
+        act = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        obs, rew, dones, infos = venv.step(act)
+        steps = [e.step(act[i]) for i, e in enumerate(envs)]
+        np.testing.assert_allclose(rew, [s[1] for s in steps], rtol=1e-6)
+        total += [s[1] for s in steps]
+        if t < 9:
+            assert not dones.any()
+            np.testing.assert_array_equal(obs, np.stack([s[0] for s in steps]))
+    assert dones.all()
+    for i in range(2):
+        np.testing.assert_array_equal(infos[i]["terminal_observation"], steps[i][0])
+        assert infos[i]["TimeLimit.truncated"] is True
+        assert infos[i]["episode"]["l"] == 10
+        assert infos[i]["episode"]["r"] == pytest.approx(total[i], rel=1e-6)
+    assert obs[0, 8] == 0.0  # restarted: elapsed fraction back to 0
+    venv.close()
+
+
+def test_parallel_vec_env_slots_and_resets():
+    """Slot m*A + i is agent i of copy m (seeded seed + m*A); copies reset when their episode ends."""
+    ops = {"operator_0": 0, "operator_3": 3}
+    kwargs = dict(alpha=0.05, duration=0.5, target="random")
+    venv = sb3.make_shared_vec_env(ops, 2, **kwargs)
+    assert venv.num_envs == 4
+    venv.seed(7)
+    obs = venv.reset()
+    refs = [consensus_env.parallel_env(operators=ops, **kwargs) for _ in range(2)]
+    first = [r.reset(seed=7 + 2 * m)[0] for m, r in enumerate(refs)]
+    np.testing.assert_array_equal(obs, np.stack([first[m][a] for m in range(2) for a in ops]))
+    assert not np.array_equal(obs[0], obs[2])  # the copies differ (their targets do)
+    rng = np.random.default_rng(2)
+    for t in range(10):
+        act = rng.uniform(-1, 1, (4, 2)).astype(np.float32)
+        obs, rew, dones, infos = venv.step(act)
+        steps = [r.step({a: act[2 * m + i] for i, a in enumerate(ops)}) for m, r in enumerate(refs)]
+        np.testing.assert_allclose(rew, [steps[m][1][a] for m in range(2) for a in ops], rtol=1e-6)
+    assert dones.all()
+    for m in range(2):
+        for i, a in enumerate(ops):
+            np.testing.assert_array_equal(infos[2 * m + i]["terminal_observation"], steps[m][0][a])
+            assert infos[2 * m + i]["episode"]["l"] == 10
+    assert np.all(obs[:, 8] == 0.0)
+    venv.close()
+
+
+def test_train_shared_smoke(tmp_path):
+    ops = {"operator_0": 0, "operator_3": 3}
+    result = sb3.train_shared("ppo", operators=ops, alpha=0.05, timesteps=300, seed=0, out=tmp_path, n_envs=2,
+                              n_steps=32, batch_size=64, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+    assert result["run_name"].startswith("OperatorParallel-v0-2ops__ppo")
+    _check_run(result, tmp_path, 300)
+    _check_policy(sb3.trained_policy(path=tmp_path / "model.zip"))
+
+
+def test_evaluate_matches_single_env():
+    """The batched evaluation equals episode-by-episode rollouts of the Gymnasium env."""
+    kwargs = dict(alpha=0.05, duration=0.5, target="random")
+    env = gymnasium.make(sb3.ENV_ID, **kwargs)
+    pd = PDPolicy.for_env(env)
+    got = sb3.evaluate(pd, seeds=[11, 12], **kwargs)
+    rets, dist = [], []
+    for s in (11, 12):
+        obs, _ = env.reset(seed=s)
+        ret, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, info = env.step(pd(obs))
+            ret += r
+            done = term or trunc
+        rets.append(ret)
+        dist.append(info["distance"])
+    assert got["returns"] == pytest.approx(rets, rel=1e-12)
+    assert got["mean_final_distance"] == pytest.approx(np.mean(dist), rel=1e-12)
+    assert got["std_return"] > 0  # random targets: the seeds differ
+
+
+def test_cli_train(tmp_path, capsys):
+    from consensus_env.cli import main
+
+    out = tmp_path / "run"
+    rc = main(["train", "--algo", "ppo", "--alpha", "10", "--timesteps", "64", "--seed", "2", "--out", str(out),
+               "--n-envs", "2", "--n-steps", "32", "--batch-size", "64", "--eval-episodes", "1", "--n-evals", "1",
+               "--no-progress"])
+    assert rc == 0
+    assert (out / "model.zip").is_file()
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["command"].startswith("consensus-env train --algo ppo --alpha 10 --timesteps 64 --seed 2")
+    assert "held-out seeds" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("cfg", [
+    sb3.TrainConfig(algo="ppo", alpha=0.05, timesteps=400_000, seed=1),
+    sb3.TrainConfig(algo="sac", alpha=0.0, controller="kinematic", KI=10.0, timesteps=1000, seed=3, n_envs=1,
+                    learning_rate=1e-3, lr_schedule="constant", gamma=0.99, gae_lambda=0.9, net_arch=(32,),
+                    log_std_init=-3.0, n_steps=64, batch_size=32, normalize_obs=True, normalize_reward=False,
+                    sde_sample_freq=4, eval_episodes=2, eval_seed=20_000, n_evals=3,
+                    env_kwargs={"target": (2.5, 1.0), "w_effort": 0.002}),
+    sb3.TrainConfig(alpha=1.0, timesteps=500, seed=0, operators={"operator_0": 0, "operator_2": 2}, n_envs=2,
+                    env_kwargs={"target": "random"}),
+])
+def test_recorded_command_reproduces_the_config(cfg):
+    """settings.json's command, parsed by the CLI, gives back the same TrainConfig."""
+    from consensus_env.cli import build_parser
+
+    argv = cfg.command("runs/x").split()
+    assert argv[0] == "consensus-env"
+    args = build_parser().parse_args(argv[1:])
+    assert args.out == "runs/x"
+    assert sb3.config_from_args(args) == cfg
+
+
+def test_command_is_none_for_options_the_cli_lacks():
+    assert sb3.TrainConfig(alpha=0.05, env_kwargs={"duration": 2.0}).command("x") is None
+
+
+# --- shipped operators ---------------------------------------------------------------------------
+SHIPPED_ALPHAS = (10.0, 0.05, 0.0)
+
+
+@pytest.mark.parametrize("alpha", SHIPPED_ALPHAS)
+def test_shipped_operator_small_loads_and_acts(alpha):
+    name = sb3.shipped_name("ppo", "dynamic", alpha)
+    info = sb3.shipped_models().get(name[:-4])
+    assert info is not None, f"{name} is not shipped in {sb3.MODELS_DIR}"
+    assert info["bytes"] < sb3.MAX_MODEL_BYTES
+    assert info["alpha"] == alpha and info["controller"] == "dynamic" and info["algo"] == "ppo"
+    assert info["command"].startswith(f"consensus-env train --algo ppo --alpha {alpha:g} ")
+    policy = sb3.trained_policy(alpha=alpha)
+    _check_policy(policy)
+    env = gymnasium.make(sb3.ENV_ID, alpha=alpha)
+    obs, _ = env.reset(seed=sb3.EVAL_SEED)
+    a = policy(obs)
+    assert env.action_space.contains(a)
+
+
+@pytest.mark.slow
+def test_shipped_ppo_beats_pd_at_alpha_005():
+    """Acceptance: at alpha = 0.05 the shipped PPO operator earns a higher mean return than the
+    paper's PD operator over 10 held-out seeds."""
+    seeds = range(sb3.EVAL_SEED, sb3.EVAL_SEED + 10)
+    env = gymnasium.make(sb3.ENV_ID, alpha=0.05)
+    ppo = sb3.evaluate(sb3.trained_policy(alpha=0.05), seeds=seeds, alpha=0.05)
+    pd = sb3.evaluate(PDPolicy.for_env(env), seeds=seeds, alpha=0.05)
+    assert ppo["episodes"] == pd["episodes"] == 10
+    assert ppo["mean_return"] > pd["mean_return"]
+    assert ppo["mean_final_distance"] < pd["mean_final_distance"]  # and it ends closer to the target
+    # Not asserted: less effort.  The return-optimal operator at the default weights pays more
+    # effort than PD (see the module docstring of baselines.sb3 and the issue note).
