@@ -594,9 +594,13 @@ def _versions() -> dict:
 
 # --- training -------------------------------------------------------------------------------------
 def _build_model(cfg: TrainConfig, env):
-    from stable_baselines3.common.utils import get_linear_fn
-
-    lr = cfg.learning_rate if cfg.lr_schedule == "constant" else get_linear_fn(cfg.learning_rate, 0.0, 1.0)
+    lr = cfg.learning_rate
+    if cfg.lr_schedule == "linear":
+        try:
+            from stable_baselines3.common.utils import LinearSchedule
+        except ImportError:  # stable-baselines3 < 2.5: the same schedule as a function
+            from stable_baselines3.common.utils import get_linear_fn as LinearSchedule
+        lr = LinearSchedule(cfg.learning_rate, 0.0, 1.0)
     if cfg.algo == "ppo":
         from stable_baselines3 import PPO
 
