@@ -41,6 +41,14 @@ normalisation (training only), MLP 64-64.  Why these: the consensus moves on a t
 (credit over ~1 s) or a large initial std PPO's deterministic policy learnt an almost constant
 push that overshot the target, its effort growing through training; lambda = 1 removed that.
 
+Return versus effort.  PPO maximises the return, whose effort weight ``w_effort`` = 1e-3 sets
+the price of force; at alpha = 0.05 the return-optimal operator pushes harder and earlier than
+the paper's PD human, so the shipped operator earns a higher return and ends closer to the
+target than PD while paying more effort.  Scripted feedback laws show the same trade-off: of
+132 laws F = -kq (x - x_h) - kc (c - x_h) - kd x' (some with an early boost), every one that
+beats PD's return by more than 0.06 pays more effort than PD.  An operator that wants less
+effort is a different objective: train with a larger ``--w-effort``.
+
 Only the ``train`` extra (stable-baselines3) is needed; torch and SB3 are imported on first use,
 so that ``consensus-env --help`` stays fast.
 """
@@ -527,17 +535,16 @@ def evaluate(policy: Callable, *, seeds, operators: Mapping | None = None, **env
 
 def _pd_reference(cfg: TrainConfig) -> dict:
     """The paper's PD operator on the same held-out seeds (the learning curve's yardstick)."""
-    from consensus_env.envs.core import make_config
+    import consensus_env
 
     from .scripted import PDPolicy
 
-    ops = cfg.operators or {"operator_0": 0}
-    task_cfg = make_config(operators=ops, **cfg.env_options())
-    pd = PDPolicy(reach=task_cfg.reach, max_force=task_cfg.max_force)
+    pd = PDPolicy.for_env(consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0},
+                                                      **cfg.env_options()))
     return evaluate(pd, seeds=cfg.eval_seeds, operators=cfg.operators, **cfg.env_options())
 
 
-# --- atomic files ---------------------------------------------------------------------------------
+# --- output files ---------------------------------------------------------------------------------
 def _csv_bytes(rows) -> bytes:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -623,13 +630,13 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
     from stable_baselines3.common.utils import set_random_seed
 
     out = Path(out) if out is not None else Path("runs") / cfg.run_name
-    out.mkdir(parents=True, exist_ok=True)
     env_opts = cfg.env_options()
-    # build the envs first: invalid env options fail before anything is trained
+    # build the envs first: invalid env options fail before anything is written or trained
     if cfg.operators is None:
         env = make_vec_env(cfg.n_envs, **env_opts)
     else:
         env = make_shared_vec_env(cfg.operators, cfg.n_envs, **env_opts)
+    out.mkdir(parents=True, exist_ok=True)
     if cfg.normalize_obs or cfg.normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
 

@@ -100,7 +100,8 @@ def test_invalid_algo_and_settings_raise(tmp_path):
     with pytest.raises(ValueError, match="overlap"):
         sb3.train("ppo", alpha=0.05, timesteps=10, seed=9_999, out=tmp_path, n_envs=2)
     with pytest.raises(ValueError, match="not_an_option"):
-        sb3.train("ppo", alpha=0.05, timesteps=10, seed=0, out=tmp_path, not_an_option=1)
+        sb3.train("ppo", alpha=0.05, timesteps=10, seed=0, out=tmp_path / "run", not_an_option=1)
+    assert not (tmp_path / "run").exists()  # nothing written for an invalid run
     with pytest.raises(ValueError, match="dqn"):
         sb3.trained_policy(alpha=0.05, algo="dqn")
 
