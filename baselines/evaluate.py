@@ -343,16 +343,26 @@ def format_summary(result: dict) -> str:
 
 
 # --- command line -------------------------------------------------------------------------------------
-def _arg_nonneg(name: str):
+def _arg_number(name: str, *, positive: bool):
+    """argparse type: a finite number, > 0 if ``positive`` else >= 0."""
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number >= 0, got {text!r}")
+        if not math.isfinite(v) or v < 0 or (positive and v == 0):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, "
+                                             f"got {text!r}")
         return v
     return parse
+
+
+def _arg_nonneg(name: str):
+    return _arg_number(name, positive=False)
+
+
+def _arg_positive(name: str):
+    return _arg_number(name, positive=True)
 
 
 def _arg_int(name: str, minimum: int):
@@ -363,18 +373,6 @@ def _arg_int(name: str, minimum: int):
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
         if v < minimum:
             raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {text!r}")
-        return v
-    return parse
-
-
-def _arg_positive(name: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
         return v
     return parse
 

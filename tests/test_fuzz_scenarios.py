@@ -50,24 +50,10 @@ FUZZ = dict(deadline=None, derandomize=True, database=None, print_blob=True, pha
 TRAJ_ARRAYS = ("t", "x", "xo", "q", "dq", "force", "tau", "theta_hat", "xo0")
 
 
+from graph_reference import roots_by_search  # noqa: E402
+
+
 # --- helpers ---------------------------------------------------------------------------------------
-def roots_by_search(W: np.ndarray) -> set[int]:
-    """Arms whose information reaches every arm (w_ij > 0: i receives from j), by BFS."""
-    n = W.shape[0]
-    out = set()
-    for r in range(n):
-        seen, frontier = {r}, [r]
-        while frontier:
-            j = frontier.pop()
-            for i in np.flatnonzero(W[:, j] > 0):
-                if int(i) not in seen:
-                    seen.add(int(i))
-                    frontier.append(int(i))
-        if len(seen) == n:
-            out.add(r)
-    return out
-
-
 def names_one_of(message: str, words) -> bool:
     return any(re.search(rf"(?<![A-Za-z_]){re.escape(w)}(?![A-Za-z_0-9])", message) for w in words)
 

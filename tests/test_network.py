@@ -8,23 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from consensus_env import PAPER_EDGES, Network
-
-
-def roots_by_search(W: np.ndarray) -> set[int]:
-    """Arms whose information reaches every arm (w_ij > 0: i receives from j), by BFS."""
-    n = W.shape[0]
-    out = set()
-    for r in range(n):
-        seen, frontier = {r}, [r]
-        while frontier:
-            j = frontier.pop()
-            for i in np.flatnonzero(W[:, j] > 0):
-                if int(i) not in seen:
-                    seen.add(int(i))
-                    frontier.append(int(i))
-        if len(seen) == n:
-            out.add(r)
-    return out
+from graph_reference import roots_by_search
 
 
 def left_null_vector(L: np.ndarray) -> np.ndarray:
