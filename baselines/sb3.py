@@ -58,6 +58,7 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
+import hashlib
 import importlib.util
 import io
 import json
@@ -65,6 +66,7 @@ import math
 import os
 import platform
 import re
+import shlex
 import sys
 import time
 import zipfile
@@ -106,7 +108,10 @@ class TrainConfig:
     ``n_envs`` is the number of env copies.  ``env_kwargs`` are further env options (target,
     duration, w_effort, ...); unknown names raise ValueError when the env is built.
     ``n_steps`` and ``batch_size`` are PPO's rollout length per copy and minibatch size; SAC
-    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions."""
+    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``init`` (a model
+    zip of the same algo) warm-starts the run from that model's weights (fine-tuning): the
+    network and its action std come from the file, every other setting from this record; the
+    file's sha256 is recorded in ``settings.json``."""
 
     algo: str = "ppo"
     alpha: float = 0.05
@@ -131,6 +136,7 @@ class TrainConfig:
     sde_sample_freq: int = 0
     operators: Mapping | None = None
     env_kwargs: Mapping = field(default_factory=dict)
+    init: str | None = None
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -169,6 +175,10 @@ class TrainConfig:
                              f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed")
         if self.operators is not None:
             object.__setattr__(self, "operators", dict(self.operators))
+        if self.init is not None:
+            if not isinstance(self.init, (str, os.PathLike)) or not str(self.init):
+                raise ValueError(f"init must be the path of a model zip, got {self.init!r}")
+            object.__setattr__(self, "init", str(self.init))
         object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
         clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
         if clash:
@@ -238,6 +248,8 @@ class TrainConfig:
             if name == "target":
                 value = value if isinstance(value, str) else ",".join(f"{float(v):g}" for v in value)
             parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")
+        if self.init is not None:
+            parts.append(f"--init {shlex.quote(self.init)}")
         parts.append(f"--out {out}")
         return " ".join(parts)
 
@@ -600,14 +612,48 @@ def _versions() -> dict:
 
 
 # --- training -------------------------------------------------------------------------------------
+def _learning_rate(cfg: TrainConfig):
+    if cfg.lr_schedule == "constant":
+        return cfg.learning_rate
+    try:
+        from stable_baselines3.common.utils import LinearSchedule
+    except ImportError:  # stable-baselines3 < 2.5: the same schedule as a function
+        from stable_baselines3.common.utils import get_linear_fn as LinearSchedule
+    return LinearSchedule(cfg.learning_rate, 0.0, 1.0)
+
+
+def _load_init(cfg: TrainConfig, env):
+    """The model in ``cfg.init``, to be trained further with ``cfg``'s settings on ``env``."""
+    path = Path(cfg.init)
+    if not path.is_file():
+        raise FileNotFoundError(f"init: no model file {path}")
+    meta = _read_metadata(path)
+    algo = meta.get("config", {}).get("algo")
+    if algo is not None and algo != cfg.algo:
+        raise ValueError(f"init: {path} is a {algo} model, but algo={cfg.algo!r}")
+    if cfg.normalize_obs or "obs_normalization" in meta:
+        raise ValueError("init: warm starts with observation normalisation (normalize_obs) are not supported: "
+                         "the running statistics would restart and no longer match the network")
+    settings = {"learning_rate": _learning_rate(cfg), "gamma": cfg.gamma, "batch_size": cfg.batch_size,
+                "seed": cfg.seed, "use_sde": cfg.sde_sample_freq > 0, "sde_sample_freq": cfg.sde_sample_freq}
+    # pickled schedules are replaced (the saved closures need not unpickle across versions)
+    custom = {"lr_schedule": lambda _: 0.0}
+    if cfg.algo == "ppo":
+        from stable_baselines3 import PPO as cls
+
+        settings.update(n_steps=cfg.n_steps, gae_lambda=cfg.gae_lambda)
+        custom["clip_range"] = 0.2
+    else:
+        from stable_baselines3 import SAC as cls
+    model = cls.load(path, env=env, device="cpu", custom_objects=custom, **settings)
+    model.verbose = 0
+    return model
+
+
 def _build_model(cfg: TrainConfig, env):
-    lr = cfg.learning_rate
-    if cfg.lr_schedule == "linear":
-        try:
-            from stable_baselines3.common.utils import LinearSchedule
-        except ImportError:  # stable-baselines3 < 2.5: the same schedule as a function
-            from stable_baselines3.common.utils import get_linear_fn as LinearSchedule
-        lr = LinearSchedule(cfg.learning_rate, 0.0, 1.0)
+    if cfg.init is not None:
+        return _load_init(cfg, env)
+    lr = _learning_rate(cfg)
     if cfg.algo == "ppo":
         from stable_baselines3 import PPO
 
@@ -674,6 +720,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
         "train_seconds": round(seconds, 1),
         "steps_per_second": round(model.num_timesteps / seconds, 1),
         "eval_seeds": list(cfg.eval_seeds),
+        "init_sha256": None if cfg.init is None else hashlib.sha256(Path(cfg.init).read_bytes()).hexdigest(),
         "final_eval": final,
         "pd_reference": {k: v for k, v in reference.items() if k != "returns"},
         "versions": _versions(),
@@ -689,7 +736,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
 
 
 HYPERPARAMETERS = ("n_evals", "learning_rate", "lr_schedule", "gamma", "gae_lambda", "net_arch", "log_std_init", "n_steps",
-                   "batch_size", "normalize_obs", "normalize_reward", "sde_sample_freq")
+                   "batch_size", "normalize_obs", "normalize_reward", "sde_sample_freq", "init")
 
 
 def _split(kwargs: dict) -> tuple[dict, dict]:
@@ -896,6 +943,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scale rewards by a running estimate of the return's std (training only)")
     parser.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=d.normalize_obs,
                         help="normalise observations with running statistics (shipped inside the model zip)")
+    parser.add_argument("--init", default=None, metavar="MODEL.zip",
+                        help="warm-start from this model (same algo; fine-tuning): its network and action std, "
+                             "this command's other settings. A pickle: only files you trust")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--ship", action="store_true",
                         help="copy the model to baselines/models/<algo>_<controller>_alpha<A>.zip (must be < 2 MB)")

@@ -2,6 +2,7 @@
 adapters against the envs they wrap, determinism, loading, and the shipped operators."""
 
 import csv
+import hashlib
 import json
 import zipfile
 
@@ -92,6 +93,39 @@ def test_same_seed_same_learning_curve(tmp_path):
         curves.append((tmp_path / run / "learning_curve.csv").read_bytes())
     assert curves[0] == curves[1]
     assert curves[0] != curves[2]  # the seed matters
+
+
+def test_init_warm_starts_from_a_model(tmp_path):
+    """--init carries the weights: the warm-started run's first evaluation (before any update)
+    is the init model's final evaluation, bit for bit; training then changes the policy, and the
+    same warm start twice gives the same curve."""
+    base = sb3.train("ppo", alpha=0.05, timesteps=128, seed=3, out=tmp_path / "base", **TINY_PPO)
+    init = tmp_path / "base" / "model.zip"
+    runs = [sb3.train("ppo", alpha=0.05, timesteps=256, seed=4, out=tmp_path / run, init=init, learning_rate=1e-3,
+                      lr_schedule="constant", **TINY_PPO) for run in ("a", "b")]
+    first = runs[0]["curve"][0]
+    for key in ("mean_return", "mean_effort_l2", "mean_final_distance"):
+        assert first[key] == base["final_eval"][key]
+    assert runs[0]["final_eval"]["mean_return"] != first["mean_return"]  # it trained
+    assert (tmp_path / "a" / "learning_curve.csv").read_bytes() == (tmp_path / "b" / "learning_curve.csv").read_bytes()
+    settings = json.loads((tmp_path / "a" / "settings.json").read_text())
+    assert settings["init_sha256"] == hashlib.sha256(init.read_bytes()).hexdigest()
+    assert settings["config"]["init"] == str(init)
+
+
+def test_init_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="init"):
+        sb3.train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "x", init=tmp_path / "none.zip", **TINY_PPO)
+    sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "sac", n_envs=1, batch_size=32, eval_episodes=1,
+              n_evals=1, progress=False, **SHORT)
+    with pytest.raises(ValueError, match="sac model"):
+        sb3.train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "y", init=tmp_path / "sac" / "model.zip",
+                  **TINY_PPO)
+    with pytest.raises(ValueError, match="normalize_obs"):
+        sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "z", init=tmp_path / "sac" / "model.zip",
+                  normalize_obs=True, n_envs=1, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+    with pytest.raises(ValueError, match="init"):
+        sb3.TrainConfig(alpha=0.05, init=3)
 
 
 def test_invalid_algo_and_settings_raise(tmp_path):
@@ -223,6 +257,8 @@ def test_cli_train(tmp_path, capsys):
                     env_kwargs={"target": (2.5, 1.0), "w_effort": 0.002}),
     sb3.TrainConfig(alpha=1.0, timesteps=500, seed=0, operators={"operator_0": 0, "operator_2": 2}, n_envs=2,
                     env_kwargs={"target": "random"}),
+    sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, learning_rate=1e-4, init="runs/base/model.zip",
+                    env_kwargs={"w_effort": 0.004}),
 ])
 def test_recorded_command_reproduces_the_config(cfg):
     """settings.json's command, parsed by the CLI, gives back the same TrainConfig."""
