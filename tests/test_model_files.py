@@ -218,7 +218,9 @@ def _pickle_loads(tree: ast.AST):
 
 
 def test_only_trained_policy_loads_pickles():
-    allowed = {("baselines/sb3.py", "trained_policy")}
+    # trained_policy loads shipped models or the path it is given; _load_init loads the one file
+    # named by TrainConfig.init (``consensus-env train --init PATH``) to train it further
+    allowed = {("baselines/sb3.py", "trained_policy"), ("baselines/sb3.py", "_load_init")}
     found = []
     for pkg in ("consensus_env", "baselines"):
         for path in sorted((REPO / pkg).rglob("*.py")):
@@ -226,7 +228,7 @@ def test_only_trained_policy_loads_pickles():
             for func, line, call in _pickle_loads(ast.parse(path.read_text(), rel)):
                 if (rel, func) not in allowed:
                     found.append(f"{rel}:{line} {call} in {func}()")
-    assert not found, "pickles loaded outside baselines.sb3.trained_policy:\n" + "\n".join(found)
+    assert not found, "pickles loaded outside baselines.sb3.trained_policy and _load_init:\n" + "\n".join(found)
 
 
 def test_evaluate_passes_the_model_path_through(monkeypatch, user_model):

@@ -298,13 +298,14 @@ def test_shipped_operator_small_loads_and_acts(alpha):
 @pytest.mark.slow
 def test_shipped_ppo_beats_pd_at_alpha_005():
     """Acceptance: at alpha = 0.05 the shipped PPO operator earns a higher mean return than the
-    paper's PD operator over 10 held-out seeds."""
+    paper's PD operator over 10 held-out seeds, with less effort, and reaches the target: it
+    closes most of the gap the network leaves without an operator."""
     seeds = range(sb3.EVAL_SEED, sb3.EVAL_SEED + 10)
     env = gymnasium.make(sb3.ENV_ID, alpha=0.05)
     ppo = sb3.evaluate(sb3.trained_policy(alpha=0.05), seeds=seeds, alpha=0.05)
     pd = sb3.evaluate(PDPolicy.for_env(env), seeds=seeds, alpha=0.05)
+    zero = sb3.evaluate(lambda obs: np.zeros((len(obs), 2), dtype=np.float32), seeds=seeds, alpha=0.05)
     assert ppo["episodes"] == pd["episodes"] == 10
     assert ppo["mean_return"] > pd["mean_return"]
-    assert ppo["mean_final_distance"] < pd["mean_final_distance"]  # and it ends closer to the target
-    # Not asserted: less effort.  The return-optimal operator at the default weights pays more
-    # effort than PD (see the module docstring of baselines.sb3 and the issue note).
+    assert ppo["mean_effort_l2"] < pd["mean_effort_l2"]
+    assert ppo["mean_final_distance"] < 0.2 * zero["mean_final_distance"]
