@@ -54,8 +54,9 @@ Trained from scratch with a higher effort weight (``--w-effort 0.004``), PPO fou
 that spend less than PD but earn less (about 300 N² s, return about -2.5 under the default
 weights).
 Fine-tuned from the base run under ``w_effort`` = 0.004, the operator gives up effort step by
-step along a curve that passes above PD: the shipped model stops where it pays less effort
-than PD while still earning a higher return under the default weights (the README's table).
+step along a curve that passes above PD: the shipped model stops at the first evaluation below
+PD's effort, where it still earns a higher return under the default weights (the README's
+table; with the fixed target and no noise that evaluation is the acceptance episode itself).
 The margin is small because PD is a good operator at its effort: of 132 scripted laws
 F = -kq (x - x_h) - kc (c - x_h) - kd x' (some with an early boost), every one that beats PD's
 return by more than 0.06 pays more effort than PD.
@@ -120,9 +121,14 @@ class TrainConfig:
     duration, w_effort, ...); unknown names raise ValueError when the env is built.
     ``n_steps`` and ``batch_size`` are PPO's rollout length per copy and minibatch size; SAC
     uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``init`` (a model
-    zip of the same algo) warm-starts the run from that model's weights (fine-tuning): the
-    network and its action std come from the file, every other setting from this record; the
-    file's sha256 is recorded in ``settings.json``."""
+    zip of the same algo) warm-starts the run from that model (fine-tuning).  From the file: the
+    network weights and learnt action std (``net_arch`` and ``log_std_init`` must match the
+    model's), the optimizer state, and the algorithm settings this record does not set (PPO's
+    n_epochs, ent_coef, vf_coef, max_grad_norm; SAC's tau, train_freq, gradient_steps and
+    entropy coefficient).  From this record: learning rate and schedule, gamma, batch_size,
+    seed, gSDE, PPO's n_steps and gae_lambda (clip_range is SB3's 0.2), SAC's buffer_size and
+    learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
+    ``settings.json``."""
 
     algo: str = "ppo"
     alpha: float = 0.05
@@ -189,7 +195,7 @@ class TrainConfig:
         if self.init is not None:
             if not isinstance(self.init, (str, os.PathLike)) or not str(self.init):
                 raise ValueError(f"init must be the path of a model zip, got {self.init!r}")
-            object.__setattr__(self, "init", str(self.init))
+            object.__setattr__(self, "init", os.fspath(self.init))
         object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
         clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
         if clash:
@@ -261,7 +267,7 @@ class TrainConfig:
             parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")
         if self.init is not None:
             parts.append(f"--init {shlex.quote(self.init)}")
-        parts.append(f"--out {out}")
+        parts.append(f"--out {shlex.quote(os.fspath(out))}")
         return " ".join(parts)
 
     def to_json(self) -> dict:
@@ -633,37 +639,73 @@ def _learning_rate(cfg: TrainConfig):
     return LinearSchedule(cfg.learning_rate, 0.0, 1.0)
 
 
-def _load_init(cfg: TrainConfig, env):
-    """The model in ``cfg.init``, to be trained further with ``cfg``'s settings on ``env``."""
+def _init_bytes(cfg: TrainConfig) -> bytes:
+    """Check ``cfg.init`` before anything is written or trained; return the file's bytes (hashed
+    and loaded from these same bytes)."""
     path = Path(cfg.init)
     if not path.is_file():
         raise FileNotFoundError(f"init: no model file {path}")
-    meta = _read_metadata(path)
-    algo = meta.get("config", {}).get("algo")
+    data = path.read_bytes()
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            names = set(zf.namelist())
+            meta = json.loads(zf.read(METADATA_MEMBER)) if METADATA_MEMBER in names else {}
+            saved = json.loads(zf.read("data")) if "data" in names else None
+    except (zipfile.BadZipFile, ValueError):
+        raise ValueError(f"init: {path} is not an SB3 model zip") from None
+    if saved is None or "policy.pth" not in names:
+        raise ValueError(f"init: {path} is not an SB3 model zip (no 'data' and 'policy.pth' members)")
+    module = str(saved.get("policy_class", {}).get("__module__", ""))
+    algo = meta.get("config", {}).get("algo") or ("sac" if ".sac." in module else "ppo" if module else None)
     if algo is not None and algo != cfg.algo:
         raise ValueError(f"init: {path} is a {algo} model, but algo={cfg.algo!r}")
     if cfg.normalize_obs or "obs_normalization" in meta:
         raise ValueError("init: warm starts with observation normalisation (normalize_obs) are not supported: "
                          "the running statistics would restart and no longer match the network")
+    if bool(saved.get("use_sde", False)) != (cfg.sde_sample_freq > 0):
+        raise ValueError(f"init: {path} was trained {'with' if saved.get('use_sde') else 'without'} gSDE; "
+                         f"sde_sample_freq={cfg.sde_sample_freq} must match")
+    config = meta.get("config", {})
+    for name in ("net_arch", "log_std_init"):  # the network and its action std come from the file
+        if name in config:
+            theirs = tuple(config[name]) if name == "net_arch" else float(config[name])
+            if theirs != getattr(cfg, name):
+                raise ValueError(f"init: {name}={getattr(cfg, name)!r} differs from the model's {theirs!r}; "
+                                 f"a warm start keeps the model's network (leave {name} at {theirs!r})")
+    return data
+
+
+def _sac_learning_starts(cfg: TrainConfig) -> int:
+    return min(1000, max(cfg.batch_size, cfg.timesteps // 10))
+
+
+def _load_init(cfg: TrainConfig, env, data: bytes):
+    """The model in ``data`` (the bytes of ``cfg.init``), to be trained further with ``cfg``'s
+    settings on ``env``."""
     settings = {"learning_rate": _learning_rate(cfg), "gamma": cfg.gamma, "batch_size": cfg.batch_size,
                 "seed": cfg.seed, "use_sde": cfg.sde_sample_freq > 0, "sde_sample_freq": cfg.sde_sample_freq}
     # pickled schedules are replaced (the saved closures need not unpickle across versions)
-    custom = {"lr_schedule": lambda _: 0.0}
+    custom = {"learning_rate": cfg.learning_rate, "lr_schedule": lambda _: 0.0}
     if cfg.algo == "ppo":
         from stable_baselines3 import PPO as cls
 
         settings.update(n_steps=cfg.n_steps, gae_lambda=cfg.gae_lambda)
-        custom["clip_range"] = 0.2
+        custom["clip_range"] = 0.2  # SB3's default, as in a fresh run
     else:
         from stable_baselines3 import SAC as cls
-    model = cls.load(path, env=env, device="cpu", custom_objects=custom, **settings)
+
+        settings.update(buffer_size=cfg.timesteps, learning_starts=_sac_learning_starts(cfg))
+    try:
+        model = cls.load(io.BytesIO(data), env=env, device="cpu", custom_objects=custom, **settings)
+    except (AssertionError, KeyError, TypeError, RuntimeError, ValueError) as e:
+        raise ValueError(f"init: {cfg.init} is not a compatible {cfg.algo} model: {type(e).__name__}: {e}") from None
     model.verbose = 0
     return model
 
 
-def _build_model(cfg: TrainConfig, env):
-    if cfg.init is not None:
-        return _load_init(cfg, env)
+def _build_model(cfg: TrainConfig, env, init_data: bytes | None = None):
+    if init_data is not None:
+        return _load_init(cfg, env, init_data)
     lr = _learning_rate(cfg)
     if cfg.algo == "ppo":
         from stable_baselines3 import PPO
@@ -677,7 +719,7 @@ def _build_model(cfg: TrainConfig, env):
 
     return SAC("MlpPolicy", env, learning_rate=lr, buffer_size=cfg.timesteps,
                batch_size=cfg.batch_size, gamma=cfg.gamma, use_sde=cfg.sde_sample_freq > 0,
-               sde_sample_freq=cfg.sde_sample_freq, learning_starts=min(1000, max(cfg.batch_size, cfg.timesteps // 10)),
+               sde_sample_freq=cfg.sde_sample_freq, learning_starts=_sac_learning_starts(cfg),
                seed=cfg.seed, device="cpu", verbose=0,
                policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init})
 
@@ -688,7 +730,8 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
 
     out = Path(out) if out is not None else Path("runs") / cfg.run_name
     env_opts = cfg.env_options()
-    # build the envs first: invalid env options fail before anything is written or trained
+    # check init and build the envs first: bad input fails before anything is written or trained
+    init_data = None if cfg.init is None else _init_bytes(cfg)
     if cfg.operators is None:
         env = make_vec_env(cfg.n_envs, **env_opts)
     else:
@@ -705,7 +748,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
     try:
         set_random_seed(cfg.seed)
         reference = _pd_reference(cfg)
-        model = _build_model(cfg, env)
+        model = _build_model(cfg, env, init_data)
 
         def evaluate_fn(predict):
             policy = predict if not cfg.normalize_obs else (lambda obs: predict(env.normalize_obs(obs)))
@@ -731,7 +774,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
         "train_seconds": round(seconds, 1),
         "steps_per_second": round(model.num_timesteps / seconds, 1),
         "eval_seeds": list(cfg.eval_seeds),
-        "init_sha256": None if cfg.init is None else hashlib.sha256(Path(cfg.init).read_bytes()).hexdigest(),
+        "init_sha256": None if init_data is None else hashlib.sha256(init_data).hexdigest(),
         "final_eval": final,
         "pd_reference": {k: v for k, v in reference.items() if k != "returns"},
         "versions": _versions(),

@@ -4,6 +4,7 @@ adapters against the envs they wrap, determinism, loading, and the shipped opera
 import csv
 import hashlib
 import json
+import shlex
 import zipfile
 
 import gymnasium
@@ -113,17 +114,62 @@ def test_init_warm_starts_from_a_model(tmp_path):
     assert settings["config"]["init"] == str(init)
 
 
-def test_init_errors(tmp_path):
-    with pytest.raises(FileNotFoundError, match="init"):
-        sb3.train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "x", init=tmp_path / "none.zip", **TINY_PPO)
+def test_init_applies_this_runs_settings(tmp_path):
+    """A warm start keeps the file's network but trains with this run's settings."""
+    sb3.train("ppo", alpha=0.05, timesteps=128, seed=3, out=tmp_path / "ppo", **TINY_PPO)
+    cfg = sb3.TrainConfig(alpha=0.05, timesteps=600, seed=9, n_envs=2, n_steps=32, batch_size=16, gamma=0.9,
+                          gae_lambda=0.8, learning_rate=2e-3, lr_schedule="constant", init=str(tmp_path / "ppo" / "model.zip"))
+    env = sb3.make_vec_env(2, alpha=0.05, **SHORT)
+    model = sb3._load_init(cfg, env, sb3._init_bytes(cfg))
+    assert (model.n_steps, model.batch_size, model.gamma, model.gae_lambda, model.seed) == (32, 16, 0.9, 0.8, 9)
+    assert model.lr_schedule(1.0) == model.lr_schedule(0.0) == 2e-3
+    assert model.rollout_buffer.buffer_size == 32
     sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "sac", n_envs=1, batch_size=32, eval_episodes=1,
               n_evals=1, progress=False, **SHORT)
+    cfg = sb3.TrainConfig(algo="sac", alpha=0.05, timesteps=700, seed=2, n_envs=1, batch_size=40,
+                          init=str(tmp_path / "sac" / "model.zip"))
+    model = sb3._load_init(cfg, sb3.make_vec_env(1, alpha=0.05, **SHORT), sb3._init_bytes(cfg))
+    assert (model.buffer_size, model.learning_starts, model.batch_size) == (700, 70, 40)
+    assert model.replay_buffer.buffer_size == 700
+
+
+def test_init_errors(tmp_path):
+    def train(init, name, algo="ppo", **kw):
+        extra = dict(n_envs=1, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT) if algo == "sac" \
+            else TINY_PPO
+        sb3.train(algo, alpha=0.05, timesteps=64, seed=0, out=tmp_path / name, init=init, **{**extra, **kw})
+
+    with pytest.raises(FileNotFoundError, match="init"):
+        train(tmp_path / "none.zip", "x")
+    with pytest.raises(FileNotFoundError, match="init"):
+        train(tmp_path, "x")  # a directory
+    (tmp_path / "text.zip").write_text("not a zip")
+    with pytest.raises(ValueError, match="init: .* is not an SB3 model zip"):
+        train(tmp_path / "text.zip", "x")
+    with zipfile.ZipFile(tmp_path / "other.zip", "w") as zf:
+        zf.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match=r"init: .* \(no 'data'"):
+        train(tmp_path / "other.zip", "x")
+    assert not (tmp_path / "x").exists()  # checked before anything is written
+    sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "sac", n_envs=1, batch_size=32, eval_episodes=1,
+              n_evals=1, progress=False, **SHORT)
+    sac = tmp_path / "sac" / "model.zip"
     with pytest.raises(ValueError, match="sac model"):
-        sb3.train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "y", init=tmp_path / "sac" / "model.zip",
-                  **TINY_PPO)
+        train(sac, "y")
+    # without our metadata member the algorithm is read from SB3's own record
+    with zipfile.ZipFile(sac) as src, zipfile.ZipFile(tmp_path / "bare.zip", "w") as dst:
+        for name in src.namelist():
+            if name != sb3.METADATA_MEMBER:
+                dst.writestr(name, src.read(name))
+    with pytest.raises(ValueError, match="sac model"):
+        train(tmp_path / "bare.zip", "y")
     with pytest.raises(ValueError, match="normalize_obs"):
-        sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "z", init=tmp_path / "sac" / "model.zip",
-                  normalize_obs=True, n_envs=1, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+        train(sac, "z", algo="sac", normalize_obs=True)
+    with pytest.raises(ValueError, match="net_arch"):
+        train(sac, "z", algo="sac", net_arch=(32, 32))
+    with pytest.raises(ValueError, match="gSDE"):
+        train(sac, "z", algo="sac", sde_sample_freq=4)
+    assert not (tmp_path / "y").exists() and not (tmp_path / "z").exists()
     with pytest.raises(ValueError, match="init"):
         sb3.TrainConfig(alpha=0.05, init=3)
 
@@ -259,15 +305,16 @@ def test_cli_train(tmp_path, capsys):
                     env_kwargs={"target": "random"}),
     sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, learning_rate=1e-4, init="runs/base/model.zip",
                     env_kwargs={"w_effort": 0.004}),
+    sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, init="my runs/it's/model.zip"),
 ])
 def test_recorded_command_reproduces_the_config(cfg):
     """settings.json's command, parsed by the CLI, gives back the same TrainConfig."""
     from consensus_env.cli import build_parser
 
-    argv = cfg.command("runs/x").split()
+    argv = shlex.split(cfg.command("out dir/x"))
     assert argv[0] == "consensus-env"
     args = build_parser().parse_args(argv[1:])
-    assert args.out == "runs/x"
+    assert args.out == "out dir/x"
     assert sb3.config_from_args(args) == cfg
 
 
