@@ -1,4 +1,4 @@
-"""The ``consensus-env`` command: reproduce | benchmark | train | evaluate | speed.
+"""The ``consensus-env`` command: reproduce | benchmark | train | evaluate | speed | optimal.
 
 Each subcommand lives in its own module, imported only when used, so that ``reproduce`` does
 not need the training extras and ``--help`` stays fast.
@@ -17,6 +17,7 @@ SUBCOMMANDS = {
     "evaluate": ("baselines.evaluate", "evaluate an operator policy on the Gymnasium env"),
     "benchmark": ("baselines.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
     "train": ("baselines.sb3", "train an operator with stable-baselines3"),
+    "optimal": ("baselines.optimal", "the open-loop optimal force sequence of one deterministic episode"),
 }
 
 

@@ -1,0 +1,125 @@
+"""The open-loop optimal operator (baselines.optimal): solver against closed forms, the episode
+it reports against the env's own numbers, and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from baselines import optimal
+from baselines.scripted import PDPolicy
+from consensus_env.cli import main
+
+SHORT = dict(duration=2.0)  # 40 agent steps
+
+
+def test_levenberg_marquardt_solves_a_linear_least_squares_problem_exactly():
+    """For affine residuals r(p) = r0 + A p the damped Gauss-Newton iteration converges to the
+    least-squares solution, which numpy's lstsq gives in closed form."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((50, 6))
+    r0 = rng.standard_normal(50)
+    p, history = optimal.levenberg_marquardt(lambda ps: r0 + ps @ A.T, np.zeros(6), step=0.3, iterations=8)
+    exact = np.linalg.lstsq(A, -r0, rcond=None)[0]
+    np.testing.assert_allclose(p, exact, rtol=1e-6, atol=1e-8)
+    assert history[-1]["cost"] == pytest.approx(float(np.sum((r0 + A @ exact) ** 2)), rel=1e-9)
+    costs = [h["cost"] for h in history]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))  # never worse
+
+
+def test_levenberg_marquardt_minimises_a_nonlinear_problem():
+    """Rosenbrock as residuals (10 (y - x^2), 1 - x): minimum 0 at (1, 1)."""
+    def residuals(ps):
+        x, y = ps[:, 0], ps[:, 1]
+        return np.stack([10 * (y - x**2), 1 - x], axis=1)
+
+    p, history = optimal.levenberg_marquardt(residuals, np.array([-1.2, 1.0]), step=1e-7, iterations=200)
+    np.testing.assert_allclose(p, [1.0, 1.0], atol=1e-5)
+
+
+def test_levenberg_marquardt_rejects_a_non_finite_start():
+    with pytest.raises(ValueError, match="finite"):
+        optimal.levenberg_marquardt(lambda ps: np.full((len(ps), 3), np.nan), np.zeros(2), step=0.1, iterations=1)
+
+
+def test_blocks_tile_the_episode():
+    for n in (1, 7, 40, 600, 1000):
+        blocks = optimal.default_blocks(n)
+        assert blocks[0][0] == 0 and blocks[-1][1] == n
+        assert all(a < b for a, b in blocks) and all(b == a2 for (_, b), (a2, _) in zip(blocks, blocks[1:]))
+        B = optimal.block_basis(blocks, n)
+        np.testing.assert_array_equal(B.sum(axis=2), np.ones((n, 2)))  # every step in exactly one block per axis
+    with pytest.raises(ValueError, match="tile"):
+        optimal.block_basis([(0, 3), (4, 6)], 6)
+    with pytest.raises(ValueError, match="end"):
+        optimal.block_basis([(0, 3)], 6)
+    with pytest.raises(ValueError, match="n_steps"):
+        optimal.default_blocks(0)
+
+
+@pytest.fixture(scope="module")
+def short_result():
+    return optimal.optimise(alpha=0.05, iterations=2, w_effort=4e-3, **SHORT)
+
+
+def test_optimum_improves_on_pd_and_is_what_the_env_measures(short_result):
+    """The optimum starts at the PD operator's forces and never does worse; its return, effort
+    and distance are the env's own, reproduced by replaying the forces as a policy."""
+    import gymnasium
+
+    from baselines.sb3 import evaluate
+
+    r = short_result
+    env = gymnasium.make(optimal.ENV_ID, alpha=0.05, w_effort=4e-3, **SHORT)
+    pd = evaluate(PDPolicy.for_env(env), seeds=[10_000], alpha=0.05, w_effort=4e-3, **SHORT)
+    assert r.start["mean_return"] == pytest.approx(pd["mean_return"], rel=1e-12)
+    assert r.history[0]["return"] == pytest.approx(pd["mean_return"], rel=1e-9)  # residuals = the env's return
+    assert r.mean_return > r.start["mean_return"]
+    assert r.mean_return == pytest.approx(r.history[-1]["return"], rel=1e-9)
+    replay = evaluate(r.policy(), seeds=[10_000], alpha=0.05, w_effort=4e-3, **SHORT)
+    assert replay["mean_return"] == pytest.approx(r.mean_return, rel=1e-12)
+    assert replay["mean_effort_l2"] == pytest.approx(r.effort_l2, rel=1e-12)
+    assert replay["mean_final_distance"] == pytest.approx(r.final_distance, rel=1e-12)
+    assert r.forces.shape == (40, 2) and np.all(np.abs(r.forces) <= 40.0)
+
+
+def test_open_loop_policy_reads_the_step_from_the_observation():
+    F = np.arange(8.0).reshape(4, 2)
+    pol = optimal.OpenLoopPolicy(F, max_force=10.0)
+    obs = np.zeros((4, 9), dtype=np.float32)
+    obs[:, 8] = np.arange(4) / 4
+    np.testing.assert_allclose(pol(obs), F / 10.0, rtol=1e-6)
+    with pytest.raises(ValueError, match="forces"):
+        optimal.OpenLoopPolicy(np.zeros(3), max_force=1.0)
+    with pytest.raises(ValueError, match="max_force"):
+        optimal.OpenLoopPolicy(F, max_force=0.0)
+    with pytest.raises(ValueError, match="obs"):
+        pol(np.zeros(5))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(target="random"), "target"),
+    (dict(noise=(0.0, 0.0, 0.01)), "noise"),
+    (dict(iterations=0), "iterations"),
+    (dict(step=-1.0), "step"),
+    (dict(seed=-1), "seed"),
+    (dict(operators={"a": 0}), "operators"),
+    (dict(bogus=1), "bogus"),
+])
+def test_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        optimal.optimise(alpha=0.05, **{**SHORT, **kwargs})
+
+
+def test_cli(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(optimal, "default_blocks", lambda n: [(0, n // 2), (n // 2, n)])  # 4 parameters: fast
+    out = tmp_path / "opt.json"
+    # the CLI runs the default 30 s episode; a short one keeps the test fast
+    real = optimal.optimise
+    monkeypatch.setattr(optimal, "optimise", lambda **kw: real(**{**kw, **SHORT}))
+    assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    saved = json.loads(out.read_text())
+    assert summary["mean_return"] == saved["mean_return"] >= summary["start"]["mean_return"]
+    assert np.asarray(saved["forces"]).shape == (40, 2)
+    assert main(["optimal", "--alpha", "-1", "--iterations", "1"]) == 2
