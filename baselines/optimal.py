@@ -28,13 +28,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from consensus_env.envs.core import _number
+
 __all__ = ["default_blocks", "block_basis", "levenberg_marquardt", "OpenLoopPolicy", "OptimalResult", "optimise",
-           "add_arguments", "run"]
+           "phase_returns", "add_arguments", "run"]
 
 ENV_ID = "consensus_env/Operator-v0"
 ELAPSED = 8  # index of the elapsed-fraction entry of an operator observation
@@ -76,15 +78,14 @@ def levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray], p0: np.nd
     Returns the best p and one history row per iteration (cost, damping, accepted)."""
     p = np.asarray(p0, dtype=np.float64).copy()
     P = p.size
-    batch = np.vstack([p, p + step * np.eye(P)])
-    R = residuals(batch)
-    r = R[0]
+    R = residuals(np.vstack([p, p + step * np.eye(P)]))
+    r, probes = R[0], R[1:]
     if not np.all(np.isfinite(r)):
         raise ValueError("the starting point's residuals are not finite")
     cost = float(r @ r)
     history = [{"iteration": 0, "cost": cost, "damping": damping, "accepted": True}]
     for it in range(1, iterations + 1):
-        J = (R[1:] - r).T / step  # (M, P)
+        J = (probes - r).T / step  # (M, P)
         J[:, ~np.all(np.isfinite(J), axis=0)] = 0.0  # columns whose probe failed: no information
         JtJ = J.T @ J
         g = J.T @ r
@@ -105,8 +106,7 @@ def levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray], p0: np.nd
         if not accepted:
             break
         if it < iterations:
-            R = residuals(np.vstack([p, p + step * np.eye(P)]))
-            r = R[0]
+            probes = residuals(p + step * np.eye(P))
     return p, history
 
 
@@ -122,8 +122,7 @@ class OpenLoopPolicy:
         F = np.asarray(self.forces, dtype=np.float64)
         if F.ndim != 2 or F.shape[1] != 2 or len(F) < 1 or not np.all(np.isfinite(F)):
             raise ValueError(f"forces must be a finite (T, 2) array, got shape {F.shape}")
-        if not (isinstance(self.max_force, (int, float)) and self.max_force > 0):
-            raise ValueError(f"max_force must be positive, got {self.max_force!r}")
+        object.__setattr__(self, "max_force", _number("max_force", self.max_force, positive=True))
         object.__setattr__(self, "forces", F)
 
     def __call__(self, obs):
@@ -131,7 +130,13 @@ class OpenLoopPolicy:
         if obs.shape[-1] <= ELAPSED:
             raise ValueError(f"obs must have at least {ELAPSED + 1} entries, got shape {obs.shape}")
         T = len(self.forces)
-        k = np.clip(np.rint(obs[..., ELAPSED] * T).astype(np.int64), 0, T - 1)
+        steps = obs[..., ELAPSED] * T
+        k = np.rint(steps)
+        tol = min(0.25, max(1e-3, 8 * T * 2.0**-24))  # the env's fraction is float32
+        if np.any(np.abs(steps - k) > tol) or np.any(k > T - 1) or np.any(k < 0):
+            raise ValueError(f"the observation's elapsed fraction does not fall on one of the {T} steps of this "
+                             f"sequence: the env's episode length differs from the optimised one")
+        k = k.astype(np.int64)
         return np.clip(self.forces[k] / self.max_force, -1.0, 1.0).astype(np.float32)
 
 
@@ -193,29 +198,40 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
     ``env_kwargs`` are the env's options (w_effort, w_track, target, duration, controller, ...);
     the target must be fixed (not "random") and there may be no measurement noise, since the
     optimum is for one deterministic episode.  ``step`` is the finite-difference probe (N)."""
-    from consensus_env.envs.core import make_config
+    from consensus_env.envs.gym_env import AGENT, _single_operator_config
 
     from .scripted import PDPolicy
 
     if not isinstance(iterations, (int, np.integer)) or isinstance(iterations, bool) or iterations < 1:
         raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-    if not isinstance(step, (int, float)) or isinstance(step, bool) or not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step must be a positive number of newtons, got {step!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if "operators" in env_kwargs:
-        raise ValueError("optimise is for the single-operator env; operators is not an option")
+        raise ValueError("optimise is for the single-operator env; operators is not an option (use robot=)")
     env_kwargs = {"alpha": alpha, **env_kwargs}
-    cfg = make_config(**env_kwargs)  # validates every option
-    if isinstance(cfg.target, str):
-        raise ValueError(f"target must be fixed for an open-loop optimum, got target={cfg.target!r}")
+    cfg = _single_operator_config(env_kwargs.get("robot", 0),
+                                  {k: v for k, v in env_kwargs.items() if k != "robot"})  # validates every option
+    step = _number("step", step, positive=True)
+    if step < 1e-5 * cfg.max_force:
+        raise ValueError(f"step must be >= 1e-5 * max_force = {1e-5 * cfg.max_force:g} N (the env sees float32 "
+                         f"actions), got {step!r}")
+    target = cfg.target[AGENT] if isinstance(cfg.target, Mapping) else cfg.target
+    if isinstance(target, str):
+        raise ValueError(f"target must be fixed for an open-loop optimum, got target={target!r}")
     if cfg.scenario.noise is not None and any(cfg.scenario.noise):
         raise ValueError(f"the open-loop optimum is for a deterministic episode: noise must be None, "
                          f"got {cfg.scenario.noise!r}")
     T = cfg.max_agent_steps
-    blocks = default_blocks(T) if blocks is None else [tuple(int(v) for v in b) for b in blocks]
+    if blocks is None:
+        blocks = default_blocks(T)
+    else:
+        arr = np.asarray(blocks, dtype=object)
+        if arr.ndim != 2 or arr.shape[1] != 2 or not all(
+                isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in arr.ravel()):
+            raise ValueError(f"blocks must be a sequence of (start, stop) integer step pairs, got {blocks!r}")
+        blocks = [(int(a), int(b)) for a, b in arr]
     B = block_basis(blocks, T)
-    target = np.asarray(cfg.target, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
     dt = cfg.action_period
     s_track, s_effort = math.sqrt(cfg.w_track * dt), math.sqrt(cfg.w_effort * dt)
 
@@ -279,6 +295,33 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
                          history=history, settings=settings)
 
 
+def phase_returns(policy: Callable, split: float, *, seed: int = 10_000, **env_kwargs) -> tuple[float, float]:
+    """The return of one episode of ``policy`` before and after ``split`` seconds of engagement
+    (agent steps ending at or before ``split`` count as before)."""
+    import gymnasium
+
+    import consensus_env  # noqa: F401
+
+    env = gymnasium.make(ENV_ID, **env_kwargs)
+    try:
+        cfg = env.unwrapped.config
+        split = _number("split", split, nonneg=True, at_most=cfg.duration)
+        obs, _ = env.reset(seed=int(seed))
+        before = after = 0.0
+        k, done = 0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            k += 1
+            if k * cfg.action_period <= split + 1e-9:
+                before += float(r)
+            else:
+                after += float(r)
+            done = term or trunc
+    finally:
+        env.close()
+    return before, after
+
+
 # --- command line ---------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--alpha", type=float, required=True, help="the controller's integral gain alpha")
@@ -289,6 +332,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=10_000, help="the episode's seed (default %(default)s)")
     parser.add_argument("--iterations", type=int, default=6, help="Levenberg-Marquardt iterations (default 6)")
     parser.add_argument("--out", default=None, metavar="FILE.json", help="also write the result, with the forces")
+    parser.add_argument("--split", type=float, default=None, metavar="SECONDS",
+                        help="also report the returns before and after this time of the optimum, of PD and of the "
+                             "shipped trained operator for alpha (if there is one and the train extra is installed)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -307,6 +353,26 @@ def run(args) -> int:
         print(f"consensus-env optimal: {exc}", file=__import__("sys").stderr)
         return 2
     summary = result.summary()
+    if args.split is not None:
+        import gymnasium
+
+        from .scripted import PDPolicy
+
+        env_kwargs = result.settings["env_kwargs"]
+        policies = {"optimum": result.policy(), "pd": PDPolicy.for_env(gymnasium.make(ENV_ID, **env_kwargs))}
+        try:
+            from .sb3 import trained_policy
+
+            policies["trained"] = trained_policy(alpha=args.alpha, controller=args.controller, KI=args.KI)
+        except (ImportError, FileNotFoundError):
+            pass
+        try:
+            summary["phase_returns"] = {"split": args.split, **{
+                name: dict(zip(("before", "after"), phase_returns(pol, args.split, seed=args.seed, **env_kwargs)))
+                for name, pol in policies.items()}}
+        except ValueError as exc:
+            print(f"consensus-env optimal: {exc}", file=__import__("sys").stderr)
+            return 2
     if args.out:
         atomic_write_bytes(args.out, (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode())
     if args.json:
@@ -318,4 +384,7 @@ def run(args) -> int:
               f"final distance {result.final_distance:.4f} m ({len(result.history) - 1} iterations)")
         print(f"  PD (start): return {s['mean_return']:.4f}, effort_l2 {s['effort_l2']:.1f} N^2 s, "
               f"final distance {s['final_distance']:.4f} m")
+        for name, ph in summary.get("phase_returns", {}).items():
+            if name != "split":
+                print(f"  {name}: return {ph['before']:.4f} up to {args.split:g} s, {ph['after']:.4f} after")
     return 0

@@ -2,6 +2,7 @@
 it reports against the env's own numbers, and bad input."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -83,6 +84,36 @@ def test_optimum_improves_on_pd_and_is_what_the_env_measures(short_result):
     assert r.forces.shape == (40, 2) and np.all(np.abs(r.forces) <= 40.0)
 
 
+def test_residuals_are_the_return_where_forces_clip():
+    """With max_force = 5 N the PD operator's first forces (~17 N) clip: the start and the optimum
+    still score exactly what the env measures."""
+    from baselines.sb3 import evaluate
+
+    r = optimal.optimise(alpha=0.05, iterations=1, max_force=5.0, **SHORT)
+    assert np.max(np.abs(r.forces)) <= 5.0
+    replay = evaluate(r.policy(), seeds=[10_000], alpha=0.05, max_force=5.0, **SHORT)
+    assert replay["mean_return"] == pytest.approx(r.mean_return, rel=1e-12)
+    assert r.history[0]["return"] == pytest.approx(r.start["mean_return"], rel=1e-9)
+
+
+def test_robot_and_kinematic_controller():
+    r = optimal.optimise(alpha=0.0, controller="kinematic", KI=1.0, robot=2, iterations=1, **SHORT)
+    assert r.mean_return >= r.start["mean_return"]
+
+
+def test_open_loop_policy_over_a_long_episode():
+    """The env's elapsed fraction is float32 steps / T; the policy recovers every step exactly."""
+    T = 100_000
+    F = np.stack([np.arange(T, dtype=np.float64), -np.arange(T, dtype=np.float64)], axis=1)
+    pol = optimal.OpenLoopPolicy(F, max_force=float(T))
+    obs = np.zeros((T, 9), dtype=np.float32)
+    obs[:, 8] = (np.arange(T) / T).astype(np.float32)
+    np.testing.assert_array_equal(pol(obs)[:, 0], (np.arange(T) / T).astype(np.float32))
+    obs[:, 8] = (np.arange(T) / (T + 7)).astype(np.float32)  # an env with another episode length
+    with pytest.raises(ValueError, match="episode length"):
+        pol(obs)
+
+
 def test_open_loop_policy_reads_the_step_from_the_observation():
     F = np.arange(8.0).reshape(4, 2)
     pol = optimal.OpenLoopPolicy(F, max_force=10.0)
@@ -105,10 +136,32 @@ def test_open_loop_policy_reads_the_step_from_the_observation():
     (dict(seed=-1), "seed"),
     (dict(operators={"a": 0}), "operators"),
     (dict(bogus=1), "bogus"),
+    (dict(step=1e-9), "step"),
+    (dict(step=True), "step"),
+    (dict(robot=9), "robot"),
+    (dict(blocks=5), "blocks"),
+    (dict(blocks=[(0, 10, 20), (20, 40, 40)]), "blocks"),
+    (dict(blocks=[(0, 10.7), (10.7, 40)]), "blocks"),
+    (dict(blocks=[(0, 10), (12, 40)]), "tile"),
 ])
 def test_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         optimal.optimise(alpha=0.05, **{**SHORT, **kwargs})
+
+
+def test_phase_returns_add_up_to_the_return():
+    import gymnasium
+
+    from baselines.sb3 import evaluate
+
+    pd = PDPolicy.for_env(gymnasium.make(optimal.ENV_ID, alpha=0.05, **SHORT))
+    total = evaluate(pd, seeds=[10_000], alpha=0.05, **SHORT)["mean_return"]
+    before, after = optimal.phase_returns(pd, 1.0, alpha=0.05, **SHORT)
+    assert before + after == pytest.approx(total, rel=1e-12)
+    assert before < 0 and after < 0
+    assert optimal.phase_returns(pd, 2.0, alpha=0.05, **SHORT)[1] == 0.0
+    with pytest.raises(ValueError, match="split"):
+        optimal.phase_returns(pd, 3.0, alpha=0.05, **SHORT)
 
 
 def test_cli(tmp_path, capsys, monkeypatch):
@@ -122,4 +175,8 @@ def test_cli(tmp_path, capsys, monkeypatch):
     saved = json.loads(out.read_text())
     assert summary["mean_return"] == saved["mean_return"] >= summary["start"]["mean_return"]
     assert np.asarray(saved["forces"]).shape == (40, 2)
+    assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--split", "1.0"]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"optimum: return -?\d+\.\d+ up to 1 s", text) and "pd: return" in text
+    assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--split", "5.0"]) == 2  # beyond the episode
     assert main(["optimal", "--alpha", "-1", "--iterations", "1"]) == 2
