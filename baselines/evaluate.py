@@ -50,7 +50,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["evaluate", "make_operator", "OPERATORS", "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA",
+__all__ = ["evaluate", "run_episodes", "make_operator", "OPERATORS", "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA",
            "PAPER_TARGET", "format_summary", "add_arguments", "run"]
 
 #: Operator names understood by :func:`evaluate` (and ``--operator``).
@@ -199,8 +199,11 @@ def summarise(per_episode: list[dict]) -> dict:
 
 
 # --- the evaluation -----------------------------------------------------------------------------------
-def _run_chunk(env, policy, seeds: list[int], trajectories: bool, bar) -> list[dict]:
-    """Run one episode in each world of ``env`` (reset with ``seeds``); return their metrics."""
+def run_episodes(env, policy, seeds: list[int], trajectories: bool = False, bar=None) -> list[dict]:
+    """Run one episode in each world of the batched ``Operator-v0`` env ``env`` (world ``i``
+    reset with ``seeds[i]``) with ``policy`` (obs (B, D) -> actions (B, 2)); return each
+    episode's metrics (see the module doc), and its consensus trajectory if ``trajectories``.
+    ``bar``, a tqdm bar, advances by one per live world and agent step."""
     B = env.num_envs
     obs, info = env.reset(seed=seeds)
     done = np.zeros(B, dtype=bool)
@@ -293,7 +296,7 @@ def evaluate(operator, *, episodes: int, seed: int, alpha: float = DEFAULT_ALPHA
 
                         bar = tqdm(total=episodes * cfg.max_agent_steps, desc=f"evaluate {_operator_name(operator)}",
                                    unit="step", file=sys.stderr)
-                per_episode += _run_chunk(env, policy, [seed + start + i for i in range(size)], trajectories, bar)
+                per_episode += run_episodes(env, policy, [seed + start + i for i in range(size)], trajectories, bar)
             finally:
                 env.close()
             start += size

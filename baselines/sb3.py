@@ -519,31 +519,24 @@ def evaluate(policy: Callable, *, seeds, operators: Mapping | None = None, **env
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("evaluate needs at least one seed")
-    returns, effort, distance = [], [], []
     if operators is None:
         import gymnasium
 
-        import consensus_env  # (registers the env)
+        import consensus_env  # noqa: F401  (registers the env)
 
-        venv = gymnasium.make_vec(ENV_ID, num_envs=len(seeds), vectorization_mode="vector_entry_point", **env_kwargs)
+        from .evaluate import run_episodes
+
+        n = len(seeds)
+        venv = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs)
         try:
-            obs, _ = venv.reset(seed=seeds)
-            n = len(seeds)
-            ret = np.zeros(n)
-            done = np.zeros(n, dtype=bool)
-            effort, distance = [0.0] * n, [0.0] * n
-            while not done.all():
-                obs, rew, term, trunc, info = venv.step(np.asarray(policy(obs), dtype=np.float32).reshape(n, 2))
-                ret += np.where(done, 0.0, rew)
-                for b in np.flatnonzero((term | trunc) & ~done):
-                    effort[b], distance[b] = float(info["effort_l2"][b]), float(info["distance"][b])
-                done |= term | trunc
-            returns = list(ret)
+            episodes = run_episodes(venv, lambda obs: np.asarray(policy(obs), dtype=np.float32).reshape(n, 2), seeds)
         finally:
             venv.close()
-        return _summary(returns, effort, distance)
+        return _summary([e["return"] for e in episodes], [e["effort_l2"] for e in episodes],
+                        [e["final_distance"] for e in episodes])
     import consensus_env
 
+    returns, effort, distance = [], [], []
     env = consensus_env.parallel_env(operators=dict(operators), **env_kwargs)
     try:
         for s in seeds:
