@@ -346,5 +346,5 @@ class OperatorTask:
             "clipped": int(self.clipped[b, a]),
             "status": str(self.loop.status[b]),
             "time": float(self.steps[b] * self.cfg.action_period),
-            "max_gap": float(self.loop._max_gap[b]),
+            "max_gap": float(np.atleast_1d(self.loop.max_gap)[b]),
         }
