@@ -28,12 +28,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from consensus_env.envs.core import _number
+
+from .evaluate import _check_int
 
 __all__ = ["default_blocks", "block_basis", "levenberg_marquardt", "OpenLoopPolicy", "OptimalResult", "optimise",
            "phase_returns", "add_arguments", "run"]
@@ -202,10 +205,8 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
 
     from .scripted import PDPolicy
 
-    if not isinstance(iterations, (int, np.integer)) or isinstance(iterations, bool) or iterations < 1:
-        raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    iterations = _check_int("iterations", iterations, 1)
+    seed = _check_int("seed", seed, 0)
     if "operators" in env_kwargs:
         raise ValueError("optimise is for the single-operator env; operators is not an option (use robot=)")
     env_kwargs = {"alpha": alpha, **env_kwargs}
@@ -242,7 +243,7 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
 
     env = gymnasium.make(ENV_ID, **env_kwargs)
     pd = PDPolicy.for_env(env)
-    obs, _ = env.reset(seed=int(seed))
+    obs, _ = env.reset(seed=seed)
     F0 = np.zeros((T, 2))
     for t in range(T):
         a = pd(obs)
@@ -257,7 +258,7 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
         F = forces_of(ps)
         # the env sees F / max_force as float32: score what it applies
         F = (F / cfg.max_force).astype(np.float32).astype(np.float64) * cfg.max_force
-        C, _, _, _, ok = _episode(F, int(seed), env_kwargs, cfg.max_force)
+        C, _, _, _, ok = _episode(F, seed, env_kwargs, cfg.max_force)
         r = np.concatenate([s_track * (C - target).reshape(len(ps), -1), s_effort * F.reshape(len(ps), -1)], axis=1)
         r[~ok] = np.nan
         return r
@@ -274,17 +275,17 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
             bar.set_postfix(ret=f"{-row['cost']:.4f}")
 
     try:
-        p, history = levenberg_marquardt(residuals, np.zeros(B.shape[-1]), step=float(step), iterations=int(iterations),
+        p, history = levenberg_marquardt(residuals, np.zeros(B.shape[-1]), step=step, iterations=iterations,
                                          progress=report)
     finally:
         if bar is not None:
             bar.close()
     F_start = forces_of(np.zeros((1, B.shape[-1])))
     F_best = forces_of(p[None])
-    _, ret, effort, dist, ok = _episode(np.concatenate([F_start, F_best]), int(seed), env_kwargs, cfg.max_force)
+    _, ret, effort, dist, ok = _episode(np.concatenate([F_start, F_best]), seed, env_kwargs, cfg.max_force)
     for h in history:
         h["return"] = -h.pop("cost")
-    settings = {"alpha": float(alpha), "seed": int(seed), "iterations": int(iterations), "step": float(step),
+    settings = {"alpha": float(alpha), "seed": seed, "iterations": iterations, "step": step,
                 "blocks": [list(b) for b in blocks], "max_force": float(cfg.max_force), "w_track": cfg.w_track,
                 "w_effort": cfg.w_effort, "target": [float(v) for v in target], "env_kwargs":
                 {k: (list(v) if isinstance(v, tuple) else v) for k, v in env_kwargs.items()}}
@@ -350,7 +351,7 @@ def run(args) -> int:
         result = optimise(alpha=args.alpha, seed=args.seed, iterations=args.iterations,
                           progress=not (args.no_progress or args.json), **kwargs)
     except ValueError as exc:
-        print(f"consensus-env optimal: {exc}", file=__import__("sys").stderr)
+        print(f"consensus-env optimal: {exc}", file=sys.stderr)
         return 2
     summary = result.summary()
     if args.split is not None:
@@ -371,7 +372,7 @@ def run(args) -> int:
                 name: dict(zip(("before", "after"), phase_returns(pol, args.split, seed=args.seed, **env_kwargs)))
                 for name, pol in policies.items()}}
         except ValueError as exc:
-            print(f"consensus-env optimal: {exc}", file=__import__("sys").stderr)
+            print(f"consensus-env optimal: {exc}", file=sys.stderr)
             return 2
     if args.out:
         atomic_write_bytes(args.out, (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode())

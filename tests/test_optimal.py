@@ -97,8 +97,17 @@ def test_residuals_are_the_return_where_forces_clip():
 
 
 def test_robot_and_kinematic_controller():
-    r = optimal.optimise(alpha=0.0, controller="kinematic", KI=1.0, robot=2, iterations=1, **SHORT)
+    """robot and the controller settings reach the episode: the start is PD pushing arm 2."""
+    import gymnasium
+
+    from baselines.sb3 import evaluate
+
+    kw = dict(alpha=0.0, controller="kinematic", KI=1.0, **SHORT)
+    r = optimal.optimise(robot=2, iterations=1, **kw)
     assert r.mean_return >= r.start["mean_return"]
+    pd = PDPolicy.for_env(gymnasium.make(optimal.ENV_ID, robot=2, **kw))
+    assert r.start["mean_return"] == pytest.approx(evaluate(pd, seeds=[10_000], robot=2, **kw)["mean_return"], rel=1e-12)
+    assert r.start["mean_return"] != pytest.approx(evaluate(pd, seeds=[10_000], **kw)["mean_return"], rel=1e-6)
 
 
 def test_open_loop_policy_over_a_long_episode():
