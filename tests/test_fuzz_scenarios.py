@@ -469,14 +469,9 @@ def test_network_is_valid_or_raises_the_documented_error(case):
 @pytest.mark.parametrize("scale", [1e-9, 1e-6, 1e-3, 1e3, 1e6, 1e9, 1e12, 1e15, 1e20, 1e100, 1e300])
 def test_gamma_is_independent_of_the_weight_scale(scale):
     """Lemma 1's gamma is a property of the graph's shape and relative weights: scaling every
-    weight by the same factor must leave it unchanged (or, if the package refuses such weights,
-    it must say so with a ValueError naming the weights) -- never a silently wrong gamma."""
+    weight by the same factor must leave it unchanged -- never a silently wrong gamma."""
     base = Network.random(6, 3)
-    try:
-        net = Network(np.asarray(base.weights) * scale, base.delays)
-    except ValueError as exc:
-        assert_documented_value_error(exc, {"weights"})
-        return
+    net = Network(np.asarray(base.weights) * scale, base.delays)
     assert abs(net.gamma.sum() - 1.0) < 1e-9, f"gamma = {net.gamma} does not sum to 1 at scale {scale:g}"
     np.testing.assert_allclose(net.gamma, base.gamma, atol=1e-9)
 
@@ -486,11 +481,11 @@ _NETWORK_IN_SUBPROCESS = textwrap.dedent("""
     from consensus_env import Network
     W = np.array({W!r})
     try:
-        net = Network(W, 0.0)
+        Network(W, 0.0)
     except ValueError as exc:
         print("ValueError", type(exc).__name__, exc)
         sys.exit(0)
-    print("built", net.gamma.tolist())
+    print("built")
 """)
 
 
@@ -509,39 +504,21 @@ def test_weights_whose_degree_overflows_are_rejected_promptly(W):
         pytest.fail(f"Network({W}) did not return within 20 s (hangs in numpy.linalg.lstsq)")
     assert res.returncode == 0, res.stderr[-2000:]
     out = res.stdout.strip()
-    if out.startswith("built"):
-        gamma = np.array(eval(out[len("built"):]))  # noqa: S307 - our own output
-        assert np.all(np.isfinite(gamma)) and abs(gamma.sum() - 1) < 1e-9, out
-    else:
-        assert out.startswith("ValueError ValueError"), f"not a plain ValueError: {out}"
-        assert "weights" in out, out
+    assert out.startswith("ValueError ValueError"), f"not a plain ValueError: {out}"
+    assert "weights" in out, out
     assert "DLASCL" not in res.stdout + res.stderr, "LAPACK complained on the console"
 
 
-def test_a_long_delay_does_not_exhaust_memory():
-    """A valid network with a long (1e5 s) but finite delay: the delay buffer must not try to
-    allocate gigabytes up front (x_oj is 0 for the first 1e5 s anyway).  Either the documented
-    ValueError at construction or a short run; never a MemoryError from numpy.  In a subprocess
-    whose address space is capped at 2 GiB so that the machine is safe."""
-    code = textwrap.dedent("""
-        import resource, sys
-        resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))
-        import consensus_env as ce
-        try:
-            sc = ce.paper_scenario(network=ce.Network.ring(6, delay=1e5))
-            traj = ce.simulate(sc, 0.2)
-        except ValueError as exc:
-            print("ValueError", exc)
-            sys.exit(0)
-        except MemoryError as exc:
-            print("MemoryError", exc)
-            sys.exit(3)
-        print("ran", traj.status)
-    """)
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, f"exit {res.returncode}: {res.stdout.strip()} {res.stderr[-1500:]}"
-    out = res.stdout.strip()
-    assert out.startswith("ran") or ("delay" in out), out
+def test_delays_beyond_the_bound_are_rejected_and_the_longest_runs():
+    """A delay buffer holds max-delay / dt past observer values per arm, so delays are bounded
+    (MAX_DELAY): a 1e5 s delay is rejected before anything is allocated, and a network at the
+    bound simulates normally."""
+    from consensus_env.network import MAX_DELAY
+
+    with pytest.raises(ValueError, match="delays must be at most"):
+        ce.Network.ring(6, delay=1e5)
+    traj = ce.simulate(ce.paper_scenario(network=ce.Network.ring(6, delay=MAX_DELAY)), 0.2)
+    assert traj.status == "ok"
 
 
 # --- Scenario and simulate ----------------------------------------------------------------------------
@@ -893,8 +870,16 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
         env.close()
 
 
+from consensus_env.envs.core import MAX_FORCE_LIMIT, TARGET_LIMIT, WEIGHT_LIMIT  # noqa: E402
+
+#: Beyond the documented bounds: rejected with a ValueError naming the option.
 ABSURD = [dict(max_force=1e300), dict(max_force=1e200, w_effort=0.0), dict(max_force=1e160), dict(w_effort=1e308),
           dict(w_track=1.7e308), dict(target=(1e300, 0.0)), dict(target=(-1e155, 1e155))]
+#: At the bounds: accepted, and where an overflow could happen if the bounds were too loose.
+EXTREME = [dict(max_force=MAX_FORCE_LIMIT), dict(max_force=MAX_FORCE_LIMIT, w_effort=WEIGHT_LIMIT),
+           dict(w_track=WEIGHT_LIMIT, target=(TARGET_LIMIT, -TARGET_LIMIT)),
+           dict(w_track=WEIGHT_LIMIT, w_effort=WEIGHT_LIMIT, max_force=MAX_FORCE_LIMIT,
+                target=(-TARGET_LIMIT, TARGET_LIMIT))]
 
 
 def _absurd_id(kw):
@@ -903,40 +888,44 @@ def _absurd_id(kw):
 
 @pytest.mark.parametrize("kw", ABSURD, ids=_absurd_id)
 @pytest.mark.parametrize("api", ["parallel", "gym"])
-def test_absurd_but_accepted_reward_settings_keep_rewards_and_infos_finite(api, kw):
-    """Options that make_config accepts (finite, positive) must not turn rewards or infos into
-    inf/NaN: either reject them with a ValueError naming the option, or keep the numbers finite."""
-    kw = dict(kw, engage_time=0.1, duration=0.5)
-    try:
-        env = _make_env(api, kw)
-    except ValueError as exc:
-        assert_documented_value_error(exc, set(kw) - {"engage_time", "duration"})
-        return
-    obs = env.reset(seed=0)[0]
+def test_reward_settings_beyond_the_bounds_are_rejected(api, kw):
+    with pytest.raises(ValueError) as exc:
+        _make_env(api, dict(kw, engage_time=0.1, duration=0.5))
+    assert_documented_value_error(exc.value, set(kw))
+
+
+@pytest.mark.parametrize("kw", EXTREME, ids=_absurd_id)
+@pytest.mark.parametrize("api", ["parallel", "gym"])
+def test_extreme_accepted_reward_settings_keep_rewards_and_infos_finite(api, kw):
+    """The largest settings make_config accepts must not turn rewards or infos into inf/NaN."""
+    env = _make_env(api, dict(kw, engage_time=0.1, duration=0.5))
+    env.reset(seed=0)
     agent = "operator_0"
     done = False
     while not done:
         if api == "gym":
-            obs, r, term, trunc, info = env.step(np.array([1.0, -1.0]))
-            done = trunc
+            _, r, _, done, info = env.step(np.array([1.0, -1.0]))
         else:
-            o, rr, tt, tr, ii = env.step({agent: np.array([1.0, -1.0])})
-            obs, r, trunc, info = o[agent], rr[agent], tr[agent], ii[agent]
+            _, rr, _, _, ii = env.step({agent: np.array([1.0, -1.0])})
+            r, info = rr[agent], ii[agent]
             done = not env.agents
         assert math.isfinite(r), f"reward {r!r} (status {info['status']})"
         assert_finite_tree(info)
+    env.close()
 
 
-@pytest.mark.parametrize("target", [(1e300, 0.0), (-1e155, 1e155), (1e12, 1e12)], ids=str)
+@pytest.mark.parametrize("target", [(TARGET_LIMIT, -TARGET_LIMIT), (-TARGET_LIMIT, TARGET_LIMIT), (1e300, 0.0)], ids=str)
 @pytest.mark.parametrize("api", ["parallel", "gym"])
-def test_rendering_an_absurd_but_accepted_target_does_not_crash(api, target):
-    """make_config accepts any finite target; drawing it must not raise inside pygame."""
+def test_rendering_a_far_target_does_not_crash(api, target):
+    """The farthest accepted targets are drawn (clipped) without raising inside pygame; beyond
+    the bound the target is rejected."""
     kw = dict(target=target, engage_time=0.0, duration=0.1, render_mode="rgb_array")
-    try:
-        env = _make_env(api, kw)
-    except ValueError as exc:
-        assert_documented_value_error(exc, {"target"})
+    if max(abs(v) for v in target) > TARGET_LIMIT:
+        with pytest.raises(ValueError) as exc:
+            _make_env(api, kw)
+        assert_documented_value_error(exc.value, {"target"})
         return
+    env = _make_env(api, kw)
     env.reset(seed=0)
     frame = env.render()
     assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
