@@ -300,7 +300,9 @@ def test_vector_env_action_is_clipped_or_rejected(case):
     if expected is None:
         with pytest.raises(ValueError) as info:
             env.step(acts)
-        note(str(info.value))
+        msg = str(info.value)
+        note(msg)
+        assert "operator_0" in msg or "actions must have shape" in msg, f"undocumented rejection: {msg}"
         obs = env.step(np.zeros((2, 2)))[0]
         assert _same(obs, _reference("vector")), "a rejected action changed the worlds"
         return
@@ -328,6 +330,14 @@ def test_vector_env_error_names_the_world(bad):
         assert "operator_0[1]" in msg, msg
     else:
         assert "shape" in msg, msg
+    env.close()
+
+
+def test_vector_env_ragged_batch_gets_the_documented_error():
+    env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions must have shape \(2, 2\)"):
+        env.step([[0.1, [0.2]], [0.1, [0.2]]])
     env.close()
 
 

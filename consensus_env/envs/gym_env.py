@@ -166,7 +166,11 @@ class OperatorVectorEnv(VectorEnv):
     def step(self, actions):
         if not self._started:
             raise RuntimeError("step() called before reset(): call reset() first")
-        acts = np.asarray(actions)
+        try:
+            acts = np.asarray(actions)
+        except (ValueError, TypeError):  # ragged nesting numpy cannot make an array of
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), one row per world, "
+                             f"got {actions!r}") from None
         if acts.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
         acts = np.stack([_common.check_action(f"{AGENT}[{b}]", acts[b]) for b in range(self.num_envs)])
