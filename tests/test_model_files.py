@@ -221,13 +221,15 @@ def test_only_trained_policy_loads_pickles():
     # trained_policy loads shipped models or the path it is given; _load_init loads the one file
     # named by TrainConfig.init (``consensus-env train --init PATH``) to train it further
     allowed = {("baselines/sb3.py", "trained_policy"), ("baselines/sb3.py", "_load_init")}
-    found = []
+    found, seen = [], set()
     for pkg in ("consensus_env", "baselines"):
         for path in sorted((REPO / pkg).rglob("*.py")):
             rel = path.relative_to(REPO).as_posix()
             for func, line, call in _pickle_loads(ast.parse(path.read_text(), rel)):
+                seen.add((rel, func))
                 if (rel, func) not in allowed:
                     found.append(f"{rel}:{line} {call} in {func}()")
+    assert seen >= allowed, f"the scanner no longer sees the allowed loaders {sorted(allowed - seen)}"
     assert not found, "pickles loaded outside baselines.sb3.trained_policy and _load_init:\n" + "\n".join(found)
 
 
