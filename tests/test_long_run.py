@@ -26,7 +26,7 @@ DT = 0.005
 STEPS = 120_000                    # 600 s
 MINUTE = 12_000                    # 60 s: memory baseline and the reference consensus
 CHECK_EVERY = 200
-PAPER_VB_ALPHA10_X = 2.1111        # paper Sec. V-B, final mean X at alpha = 10
+PAPER_VB_ALPHA10_X = ce.PRESETS["V-B alpha=10"]["paper_x"]  # paper Sec. V-B, final mean X at alpha = 10
 X_TOL = 0.015                      # issue 2's tolerance for the reproduced Sec. V-B values
 SPREAD_TOL = 1e-2                  # every arm within 1 cm of the mean
 DRIFT_TOL = 1e-3                   # the consensus does not wander after t = 60 s
@@ -42,7 +42,7 @@ def _all_finite(loop) -> bool:
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_ten_minutes_with_the_pd_operator(capsys):
-    sc = ce.paper_scenario()
+    sc = ce.preset("V-B alpha=10")
     op = ce.PDOperator()           # robot 1, x_h = (2.6, 0.9), kd 15, kp 30, from t = 10 s
     loop = ce.ClosedLoop(sc, seed=0)
     start = time.perf_counter()
