@@ -155,9 +155,11 @@ def _reference(kind: str):
 
 
 def _same(a, b) -> bool:
+    """Bit-identical (so -0.0 differs from 0.0), per agent for dicts."""
     if isinstance(a, dict):
-        return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
-    return np.array_equal(a, b)
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 def teardown_module(module):

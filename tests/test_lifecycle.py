@@ -26,10 +26,10 @@ def zeros(env):
     return {a: np.zeros(2) for a in env.agents}
 
 
-def run_parallel_to_end(env, action=None):
+def run_parallel_to_end(env):
     steps, last = 0, None
     while env.agents:
-        last = env.step({a: (np.zeros(2) if action is None else action) for a in env.agents})
+        last = env.step({a: np.zeros(2) for a in env.agents})
         steps += 1
         assert steps <= 10_000
     return steps, last
