@@ -156,9 +156,8 @@ def test_the_digests_see_the_seed(probe):
     assert probe["parallel_episode"](action_seed=99) != probe["parallel_episode"](action_seed=98)
 
 
-def test_repeating_in_one_process_is_bit_identical(probe):
-    first = probe["all_digests"]()
-    assert probe["all_digests"]() == first
+def test_repeating_in_one_process_is_bit_identical(probe, digests):
+    assert probe["all_digests"]() == digests["here"]  # a second run in this process
 
 
 # --- results files: temporary file + rename; a killed run leaves no half-written file ---------------------
