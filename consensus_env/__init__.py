@@ -14,7 +14,7 @@ from .envs import OperatorEnv, OperatorVectorEnv, env, parallel_env, register_en
 
 register_envs()
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 
 __all__ = [
     "ArmParams", "PAPER_ARMS", "PAPER_THETA_HAT0", "PAPER_Q0", "PAPER_EDGES",

@@ -65,6 +65,9 @@ class World:
         pymunk steps per control period.
     iterations:
         Constraint-solver iterations per pymunk step.
+    elbow_limits:
+        None, or ``(low, high)`` in rad: a :class:`pymunk.RotaryLimitJoint` between the two links
+        keeps the elbow angle ``q2`` inside ``[low, high]`` (a hard, inelastic stop).
 
     Attributes ``q, dq, x, dx`` are ``(B * n, 2)`` arrays refreshed by :meth:`read`; ``x`` and
     ``dx`` are the end-effector position and velocity in each arm's own base frame; ``gap`` is
@@ -72,7 +75,7 @@ class World:
     """
 
     def __init__(self, arms, q0, *, dt: float = 0.005, substeps: int = DEFAULT_SUBSTEPS,
-                 iterations: int = DEFAULT_ITERATIONS):
+                 iterations: int = DEFAULT_ITERATIONS, elbow_limits: tuple | None = None):
         arms = tuple(arms)
         p = stack_arms(arms)
         n = len(arms)
@@ -87,6 +90,12 @@ class World:
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
         if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+        if elbow_limits is not None:
+            lo, hi = (float(v) for v in elbow_limits)
+            if not (-np.pi <= lo < hi <= np.pi):
+                raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {elbow_limits!r}")
+            elbow_limits = (lo, hi)
+        self.elbow_limits = elbow_limits
         B = q0.shape[0]
         self.n, self.B, self.N = n, B, B * n
         self.arms = arms
@@ -157,6 +166,8 @@ class World:
             j1 = pymunk.PivotJoint(static, b1, (bx, by), (-a.lc1, 0.0))
             j2 = pymunk.PivotJoint(b1, b2, (a.l1 - a.lc1, 0.0), (-a.lc2, 0.0))
             space.add(b1, b2, j1, j2)
+            if self.elbow_limits is not None:
+                space.add(pymunk.RotaryLimitJoint(b1, b2, *self.elbow_limits))
             bodies += [b1, b2]
         buf = pb.Buffer()
         pb.get_space_bodies(space, pb.BodyFields.BODY_ID, buf)

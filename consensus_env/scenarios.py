@@ -27,6 +27,8 @@ PAPER_Q0: np.ndarray = np.array([
 PAPER_Q0.setflags(write=False)
 
 CONTROLLERS = ("dynamic", "kinematic")
+#: Plants a scenario can run on: the pymunk reference, or the batched closed-form integrator.
+PLANTS = ("pymunk", "analytic")
 
 # gain name -> number of entries of its diagonal
 _GAINS = {"K": 2, "Gamma": 3, "Lambda": 2, "KP": 2, "KI": 2}
@@ -67,6 +69,8 @@ class Scenario:
     det_min       1e-3         |det J_hat| below this ends the run with status "singular", m^2
     gap_limit     0.05         a pivot gap beyond this ends the run with status "diverged", m
     speed_limit   1000         |q'| beyond this ends the run with status "diverged", rad/s
+    plant         "pymunk"     "pymunk" (the reference) or "analytic" (batched closed-form dynamics)
+    elbow_limits  None         None, or (low, high) rad: a hard stop on the elbow angle q2 in the plant
     ============  ===========  ================================================================
     """
 
@@ -93,6 +97,8 @@ class Scenario:
     det_min: float = 1e-3
     gap_limit: float = 0.05
     speed_limit: float = 1000.0
+    plant: str = "pymunk"
+    elbow_limits: tuple | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -150,6 +156,19 @@ class Scenario:
         set_("theta_bounds", (lo, hi))
         if np.any(self.theta_hat0 < lo) or np.any(self.theta_hat0 > hi):
             raise ValueError(f"theta_hat0 must lie inside theta_bounds={self.theta_bounds}, got {self.theta_hat0.tolist()}")
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant must be one of {PLANTS}, got {self.plant!r}")
+        if self.elbow_limits is not None:
+            try:
+                elo, ehi = (float(b) for b in self.elbow_limits)
+            except (TypeError, ValueError):
+                raise ValueError(f"elbow_limits must be None or (low, high) in rad, got {self.elbow_limits!r}") from None
+            if not (-np.pi <= elo < ehi <= np.pi):
+                raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {self.elbow_limits!r}")
+            q2 = self.q0[:, 1]
+            if np.any(q2 < elo) or np.any(q2 > ehi):
+                raise ValueError(f"q0's elbow angles {q2.tolist()} must lie inside elbow_limits={(elo, ehi)}")
+            set_("elbow_limits", (elo, ehi))
 
     @property
     def n(self) -> int:

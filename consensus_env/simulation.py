@@ -11,13 +11,27 @@ from .control import Controller
 from .physics import World
 from .scenarios import Scenario
 
-__all__ = ["ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES"]
+__all__ = ["ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES", "make_world"]
 
 #: Run statuses: "ok" while running; "diverged" (non-finite or runaway state, joints pulling
 #: apart) and "singular" (|det J_hat| below ``Scenario.det_min``) end a run.
 STATUSES = ("ok", "diverged", "singular")
 
 _TAU_LIMIT = 1e7  # N m; a torque beyond this is treated as divergence before it reaches pymunk
+
+
+def make_world(scenario: Scenario, copies: int = 1):
+    """The plant of ``scenario`` for ``copies`` independent worlds, every arm at rest at ``q0``:
+    the pymunk :class:`~consensus_env.physics.World` or, for ``plant="analytic"``, the batched
+    :class:`~consensus_env.plants.analytic.AnalyticWorld` (same interface)."""
+    sc = scenario
+    q0 = np.broadcast_to(sc.q0, (copies, sc.n, 2))
+    if sc.plant == "analytic":
+        from .plants.analytic import AnalyticWorld
+
+        return AnalyticWorld(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, elbow_limits=sc.elbow_limits)
+    return World(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, iterations=sc.iterations,
+                 elbow_limits=sc.elbow_limits)
 
 
 @dataclass(frozen=True)
@@ -83,8 +97,7 @@ class ClosedLoop:
         self.n, self.B = sc.n, len(seeds)
         self.N = self.n * self.B
         self.dt = sc.dt
-        self.world = World(sc.arms, np.broadcast_to(sc.q0, (self.B, sc.n, 2)), dt=sc.dt,
-                           substeps=sc.substeps, iterations=sc.iterations)
+        self.world = make_world(sc, self.B)
         self.controller = Controller(sc, copies=self.B)
         self.rngs: list[np.random.Generator] = [None] * self.B  # type: ignore[list-item]
         self.status = np.array(["ok"] * self.B, dtype=object)
