@@ -1,10 +1,13 @@
 """Optional compiled fast path (numba) for the two per-period hot spots.
 
-The numpy implementations (:meth:`consensus_env.control.Controller.step` and
-:meth:`consensus_env.physics.World.read`) are the reference; these kernels compute the same
-equations arm by arm and are compared against them in the tests (to ~1e-12: the order of
-floating-point operations and the libm ``sin``/``cos`` differ, so the two paths agree closely
-but not bit for bit; each is bit-for-bit reproducible on its own).
+The readable implementations (:meth:`consensus_env.control.Controller.step_reference`, composed
+of the cited laws, and :meth:`consensus_env.physics.World._read_numpy`) are the reference; these
+kernels compute the same equations arm by arm and are compared against them in the tests.  On a
+healthy run the two paths agree to about 1e-12 (the order of floating-point operations and the
+libm ``sin``/``cos`` differ, so not bit for bit); each is bit-for-bit reproducible on its own.
+What is *not* guaranteed is agreement near an instability: there the last-bit differences grow
+like any perturbation of an unstable system, and the two paths may end far apart, even with
+different statuses.
 
 Selected with the environment variable ``CONSENSUS_ENV_KERNELS``: ``auto`` (default: numba
 when it is installed, the ``fast`` extra), ``numba``, or ``numpy``.
@@ -16,7 +19,7 @@ import os
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "backend", "controller_kernel", "read_kernel"]
+__all__ = ["AVAILABLE", "backend", "controller_kernel", "controller_parameters", "read_kernel", "PARAMETERS"]
 
 _choice = os.environ.get("CONSENSUS_ENV_KERNELS", "auto").strip().lower()
 if _choice not in ("auto", "numba", "numpy"):
@@ -38,14 +41,37 @@ def backend() -> str:
     return "numba" if AVAILABLE else "numpy"
 
 
+#: Layout of the parameter vector of :func:`controller_kernel` (see :func:`controller_parameters`).
+PARAMETERS = ("alpha", "beta", "lam", "dt", "det_min", "theta_lo", "theta_hi", "sigma", "e_mod", "torque_limit",
+              "K0", "K1", "Gamma0", "Gamma1", "Gamma2", "Lambda0", "Lambda1", "KP0", "KP1", "KI0", "KI1",
+              "vartheta_lo0", "vartheta_lo1", "vartheta_lo2", "vartheta_hi0", "vartheta_hi1", "vartheta_hi2")
+
+
+def controller_parameters(ctl) -> np.ndarray:
+    """The scalars of a :class:`~consensus_env.control.Controller` packed as :data:`PARAMETERS`
+    (absent limits as +-inf)."""
+    diag = lambda g, m: list(np.broadcast_to(np.asarray(g, float), (m,)))  # noqa: E731
+    vb = ctl.vartheta_bounds if ctl.vartheta_bounds is not None else (-np.inf, np.inf)
+    vlo, vhi = (list(np.broadcast_to(np.asarray(b, float), (3,))) for b in vb)
+    values = [ctl.alpha, ctl.beta, ctl.lam, ctl.dt, ctl.det_min, ctl.theta_bounds[0], ctl.theta_bounds[1],
+              ctl.sigma, ctl.e_mod, np.inf if ctl.torque_limit is None else ctl.torque_limit,
+              *diag(ctl.K, 2), *diag(ctl.Gamma, 3), *diag(ctl.Lambda, 2), *diag(ctl.KP, 2), *diag(ctl.KI, 2),
+              *vlo, *vhi]
+    assert len(values) == len(PARAMETERS)
+    return np.array(values, dtype=np.float64)
+
+
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
     @_jit
-    def controller_kernel(q, dq, x, k, n, L, nb, w, d, dynamic, alpha, beta, lam, K, Gamma, Lambda, KP, KI,
-                          dt, det_min, lo, hi, xo, int_s, int_dxo, int_sq, theta_hat, vartheta_hat, hist, hist_rate,
-                          xo_rate, qr_dot, tau, det):  # pragma: no cover - compiled
-        """One control period for all arms; same equations as Controller.step_reference."""
+    def controller_kernel(q, dq, x, k, n, L, mode, nb, w, d, par, theta0, vartheta0, xo, int_s, int_dxo, int_sq,
+                          theta_hat, vartheta_hat, hist, hist_rate, xo_rate, qr_dot, tau, det):  # pragma: no cover
+        """One control period for all arms; the equations of Controller.step_reference.
+        ``mode`` 0: adaptive torque servo (eq. 12-13), 1: PI velocity servo; ``par``: PARAMETERS."""
+        alpha, beta, lam, dt, det_min, lo, hi = par[0], par[1], par[2], par[3], par[4], par[5], par[6]
+        sigma, e_mod, tlim = par[7], par[8], par[9]
+        robust = sigma > 0.0 or e_mod > 0.0
         N = q.shape[0]
         Kn = w.shape[1]
         # pass 1: publish x_o(t) so that zero-delay neighbours read the current value
@@ -102,21 +128,25 @@ if AVAILABLE:
             r1 = v1 - beta * d1 - lam * int_dxo[i, 1]
             xo_rate[i, 0], xo_rate[i, 1] = r0, r1
             s_star[i, 0], s_star[i, 1] = r0 + e0, r1 + e1
-            if dynamic:
+            if mode == 0:
                 slot = kk % L
                 hist_rate[slot, i, 0] = r0
                 hist_rate[slot, i, 1] = r1
             z0 = qr0
             z1 = qr0 + qr1
-            theta_rate[i, 0] = (c1 * d1 - s1 * d0) * z0 * (-Lambda[0])
-            theta_rate[i, 1] = (c12 * d1 - s12 * d0) * z1 * (-Lambda[1])
+            theta_rate[i, 0] = (c1 * d1 - s1 * d0) * z0 * (-par[15])
+            theta_rate[i, 1] = (c12 * d1 - s12 * d0) * z1 * (-par[16])
+            if robust:
+                kl = sigma + e_mod * np.sqrt(d0 * d0 + d1 * d1)
+                theta_rate[i, 0] = theta_rate[i, 0] + (-par[15]) * kl * (theta_hat[i, 0] - theta0[i, 0])
+                theta_rate[i, 1] = theta_rate[i, 1] + (-par[16]) * kl * (theta_hat[i, 1] - theta0[i, 1])
         # pass 3: servo (eq. 12-13 or the PI servo) and integration
         for i in range(N):
             kk = k[i // n]
             qr0, qr1 = qr_dot[i, 0], qr_dot[i, 1]
             sv0 = dq[i, 0] - qr0
             sv1 = dq[i, 1] - qr1
-            if dynamic:
+            if mode == 0:
                 de0 = 0.0
                 de1 = 0.0
                 for m in range(Kn):
@@ -151,16 +181,32 @@ if AVAILABLE:
                 y22 = c2 * dz1 + s2 * dq1 * qr0
                 y23 = dz1 + dz2
                 th1, th2, th3 = vartheta_hat[i, 0], vartheta_hat[i, 1], vartheta_hat[i, 2]
-                tau[i, 0] = sv0 * (-K[0]) + (dz1 * th1 + y12 * th2 + dz2 * th3)
-                tau[i, 1] = sv1 * (-K[1]) + (y22 * th2 + y23 * th3)
-                vartheta_hat[i, 0] += (dz1 * sv0) * (-dt * Gamma[0])
-                vartheta_hat[i, 1] += (y12 * sv0 + y22 * sv1) * (-dt * Gamma[1])
-                vartheta_hat[i, 2] += (dz2 * sv0 + y23 * sv1) * (-dt * Gamma[2])
+                t0 = sv0 * (-par[10]) + (dz1 * th1 + y12 * th2 + dz2 * th3)
+                t1 = sv1 * (-par[11]) + (y22 * th2 + y23 * th3)
+                tau[i, 0] = min(max(t0, -tlim), tlim)
+                tau[i, 1] = min(max(t1, -tlim), tlim)
+                g0 = (dz1 * sv0) * (-par[12])
+                g1 = (y12 * sv0 + y22 * sv1) * (-par[13])
+                g2 = (dz2 * sv0 + y23 * sv1) * (-par[14])
+                if robust:
+                    kl = sigma + e_mod * np.sqrt(sv0 * sv0 + sv1 * sv1)
+                    g0 = g0 + (-par[12]) * kl * (th1 - vartheta0[i, 0])
+                    g1 = g1 + (-par[13]) * kl * (th2 - vartheta0[i, 1])
+                    g2 = g2 + (-par[14]) * kl * (th3 - vartheta0[i, 2])
+                vartheta_hat[i, 0] = min(max(th1 + dt * g0, par[21]), par[24])
+                vartheta_hat[i, 1] = min(max(th2 + dt * g1, par[22]), par[25])
+                vartheta_hat[i, 2] = min(max(th3 + dt * g2, par[23]), par[26])
             else:
-                tau[i, 0] = -KP[0] * sv0 - KI[0] * int_sq[i, 0]
-                tau[i, 1] = -KP[1] * sv1 - KI[1] * int_sq[i, 1]
-                int_sq[i, 0] += dt * sv0
-                int_sq[i, 1] += dt * sv1
+                t0 = -par[17] * sv0 - par[19] * int_sq[i, 0]
+                t1 = -par[18] * sv1 - par[20] * int_sq[i, 1]
+                c0 = min(max(t0, -tlim), tlim)
+                c1_ = min(max(t1, -tlim), tlim)
+                tau[i, 0] = c0
+                tau[i, 1] = c1_
+                if c0 == t0:
+                    int_sq[i, 0] += dt * sv0
+                if c1_ == t1:
+                    int_sq[i, 1] += dt * sv1
             for c in range(2):
                 xo[i, c] += dt * xo_rate[i, c]
                 int_s[i, c] += dt * s_star[i, c]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .control.servos import CONTROLLERS
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import Network
 from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
@@ -26,7 +27,6 @@ PAPER_Q0: np.ndarray = np.array([
 ])
 PAPER_Q0.setflags(write=False)
 
-CONTROLLERS = ("dynamic", "kinematic")
 #: Plants a scenario can run on: the pymunk reference, or the batched closed-form integrator.
 PLANTS = ("pymunk", "analytic")
 
@@ -71,7 +71,16 @@ class Scenario:
     speed_limit   1000         |q'| beyond this ends the run with status "diverged", rad/s
     plant         "pymunk"     "pymunk" (the reference) or "analytic" (batched closed-form dynamics)
     elbow_limits  None         None, or (low, high) rad: a hard stop on the elbow angle q2 in the plant
+    sigma         0            sigma-modification of eq. 13 and 14: leak toward the initial estimates, 1/s
+    e_mod         0            e-modification of eq. 13 and 14: leak proportional to the error norm
+    vartheta_bounds None       None, or (low, high) (scalars or 3-vectors): projection box of vartheta_hat
+    torque_limit  None         None, or the actuator limit |tau_j| (N m); the PI servo stops integrating
+                               on a saturated joint (anti-windup)
     ============  ===========  ================================================================
+
+    Robust options (``sigma``, ``e_mod``, ``vartheta_bounds``, ``torque_limit``,
+    ``elbow_limits``) are off by default, so that the defaults are the paper's; see
+    :data:`ROBUST` for the combination that keeps every operator episode up.
     """
 
     network: Network = field(default_factory=_default_network)
@@ -99,6 +108,10 @@ class Scenario:
     speed_limit: float = 1000.0
     plant: str = "pymunk"
     elbow_limits: tuple | None = None
+    sigma: float = 0.0
+    e_mod: float = 0.0
+    vartheta_bounds: tuple | None = None
+    torque_limit: float | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -120,7 +133,8 @@ class Scenario:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         for name, positive in (("alpha", False), ("beta", True), ("lam", False), ("obs_offset", None),
-                               ("det_min", True), ("gap_limit", True), ("speed_limit", True)):
+                               ("det_min", True), ("gap_limit", True), ("speed_limit", True), ("sigma", False),
+                               ("e_mod", False)):
             v = getattr(self, name)
             if not _is_real(v) or not np.isfinite(v):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
@@ -169,6 +183,23 @@ class Scenario:
             if np.any(q2 < elo) or np.any(q2 > ehi):
                 raise ValueError(f"q0's elbow angles {q2.tolist()} must lie inside elbow_limits={(elo, ehi)}")
             set_("elbow_limits", (elo, ehi))
+        if self.vartheta_bounds is not None:
+            try:
+                vlo, vhi = (_gain_bound("vartheta_bounds", b) for b in self.vartheta_bounds)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"vartheta_bounds must be None or (low, high), each a number or 3 numbers, "
+                                 f"got {self.vartheta_bounds!r}") from exc
+            if not np.all(np.asarray(vlo) < np.asarray(vhi)):
+                raise ValueError(f"vartheta_bounds must have low < high in every entry, got {self.vartheta_bounds!r}")
+            if np.any(self.vartheta_hat0 < np.asarray(vlo)) or np.any(self.vartheta_hat0 > np.asarray(vhi)):
+                raise ValueError(f"vartheta_hat0 must lie inside vartheta_bounds={(vlo, vhi)}, "
+                                 f"got {self.vartheta_hat0.tolist()}")
+            set_("vartheta_bounds", (vlo, vhi))
+        if self.torque_limit is not None:
+            v = self.torque_limit
+            if not _is_real(v) or not np.isfinite(v) or v <= 0:
+                raise ValueError(f"torque_limit must be None or a finite number > 0 (N m), got {v!r}")
+            set_("torque_limit", float(v))
 
     @property
     def n(self) -> int:
@@ -200,6 +231,18 @@ class Scenario:
 
 def _is_real(v) -> bool:
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _gain_bound(name: str, value):
+    """A finite scalar or a length-3 tuple of finite numbers (one box bound of vartheta_hat)."""
+    if _is_real(value):
+        if not np.isfinite(value):
+            raise ValueError(f"{name} entries must be finite, got {value!r}")
+        return float(value)
+    vals = tuple(float(v) for v in value)
+    if len(vals) != 3 or not all(np.isfinite(vals)) or any(isinstance(v, bool) for v in value):
+        raise ValueError(f"{name} entries must be a number or 3 finite numbers, got {value!r}")
+    return vals
 
 
 def _frozen_array(name: str, value, shape) -> np.ndarray:

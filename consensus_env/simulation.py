@@ -13,11 +13,16 @@ from .scenarios import Scenario
 
 __all__ = ["ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES", "make_world"]
 
-#: Run statuses: "ok" while running; "diverged" (non-finite or runaway state, joints pulling
-#: apart) and "singular" (|det J_hat| below ``Scenario.det_min``) end a run.
+#: Run statuses: "ok" while running; "diverged" (non-finite or runaway state of the plant or of
+#: the controller, joints pulling apart) and "singular" (|det J_hat| below ``Scenario.det_min``,
+#: or a sign change of det J_hat between two periods: the elbow passed through a singular
+#: configuration between samples) end a run.
 STATUSES = ("ok", "diverged", "singular")
 
 _TAU_LIMIT = 1e7  # N m; a torque beyond this is treated as divergence before it reaches pymunk
+#: Longest ``simulate`` run (s) and most recorded values (samples x arms) it allocates.
+MAX_DURATION = 3600.0
+MAX_RECORDED = 2_000_000
 
 
 def make_world(scenario: Scenario, copies: int = 1):
@@ -109,6 +114,7 @@ class ClosedLoop:
         self._forced = False
         self.tau = np.zeros((self.N, 2))
         self.xo0 = np.zeros((self.N, 2))
+        self._det_sign = np.ones(self.N)
         for b, s in enumerate(seeds):
             self._reset_copy(b, s, rebuild=False)
 
@@ -128,6 +134,7 @@ class ClosedLoop:
         self.tau[sl] = 0.0
         self.controller.reset_copy(b, self.world.x[sl])
         self.xo0[sl] = self.controller.xo[sl]
+        self._det_sign[sl] = 0.0  # unknown until the first period
 
     def reset_copy(self, b: int, seed) -> None:
         """Rebuild copy ``b`` from the scenario with a fresh space and generator ``seed``."""
@@ -156,6 +163,7 @@ class ClosedLoop:
         self.xo0[sl] = snap["xo0"]
         self.force[sl] = 0.0
         self.tau[sl] = 0.0
+        self._det_sign[sl] = np.sign(self.controller.det[sl])
         self._copy_state(np.arange(self.B) == b)
 
     @property
@@ -227,7 +235,11 @@ class ClosedLoop:
         For callers that validated their forces once for many periods (the environments)."""
         running = self.status == "ok"
         if active is not None:
-            running = running & np.asarray(active, dtype=bool)
+            mask = np.asarray(active)
+            if mask.shape != (self.B,) or mask.dtype != bool:
+                raise ValueError(f"active must be a boolean mask of shape ({self.B},), one entry per copy, "
+                                 f"got {active!r}")
+            running = running & mask
         active = running
         if not active.any():
             return self._status_out()
@@ -237,15 +249,22 @@ class ClosedLoop:
         tau, det = self.controller.step(qm, dqm, xm)
         for b, snap in frozen:  # stopped copies keep their controller state
             self.controller.restore(b, snap)
-        # stop copies whose estimated Jacobian went singular or whose torques ran away
-        # (NaN fails every comparison, so it counts as runaway)
+        # stop copies whose estimated Jacobian went singular (or changed sign since the last
+        # period: the elbow passed through a singular configuration between samples), whose
+        # torques ran away or whose controller state is no longer finite (NaN fails every
+        # comparison, so it counts as runaway)
         sc = self.scenario
+        sign = np.sign(det)
+        crossed = sign * self._det_sign < 0
+        self._det_sign[:] = sign
         if B == 1:
-            fine = bool(np.abs(det).min() >= sc.det_min), bool(np.abs(tau).max() <= _TAU_LIMIT)
+            fine = (bool(np.abs(det).min() >= sc.det_min) and not crossed.any(),
+                    bool(np.abs(tau).max() <= _TAU_LIMIT))
             sing, runaway = np.array([not fine[0]]), np.array([fine[0] and not fine[1]])
         else:
-            sing = (np.abs(det) < sc.det_min).reshape(B, n).any(axis=1)
+            sing = ((np.abs(det) < sc.det_min) | crossed).reshape(B, n).any(axis=1)
             runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & ~sing
+        runaway |= ~self.controller.finite() & ~sing
         sing &= active
         runaway &= active
         if sing.any() or runaway.any():
@@ -322,10 +341,17 @@ def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, reco
     :class:`PDOperator`), or a sequence of them (their forces add).  A run that goes bad stops
     early; its trajectory ends at the last finite sample and carries the status.
     """
-    if not isinstance(duration, (int, float, np.integer, np.floating)) or not np.isfinite(duration) or duration < 0:
-        raise ValueError(f"duration must be a finite number of seconds >= 0, got {duration!r}")
-    if not isinstance(record_every, (int, np.integer)) or record_every < 1:
+    if (not isinstance(duration, (int, float, np.integer, np.floating)) or isinstance(duration, bool)
+            or not np.isfinite(duration) or not 0 <= duration <= MAX_DURATION):
+        raise ValueError(f"duration must be a number of seconds in [0, {MAX_DURATION:g}], got {duration!r}")
+    if not isinstance(record_every, (int, np.integer)) or isinstance(record_every, bool) or record_every < 1:
         raise ValueError(f"record_every must be a positive integer, got {record_every!r}")
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    samples = int(round(duration / scenario.dt)) // record_every + 1
+    if samples * scenario.n > MAX_RECORDED:
+        raise ValueError(f"duration={duration!r} s with record_every={record_every} would record {samples} samples of "
+                         f"{scenario.n} arms (more than {MAX_RECORDED} values); raise record_every")
     ops = [] if operator is None else (list(operator) if isinstance(operator, (list, tuple)) else [operator])
     for op in ops:
         if not callable(getattr(op, "force", None)):

@@ -1,4 +1,4 @@
-"""A plain env.step loop on consensus_env/Operator-v0: the paper's PD human, then random actions.
+"""A plain env.step loop on consensus_env/Operator-v1: the paper's PD human, then random actions.
 
     python examples/step_loop.py [--steps N]
 """
@@ -8,12 +8,12 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-import consensus_env  # noqa: F401  (registers consensus_env/Operator-v0)
+import consensus_env  # noqa: F401  (registers consensus_env/Operator-v1)
 from baselines.scripted import PDPolicy
 
 
 def run(policy_name: str, steps: int, seed: int = 0) -> dict:
-    env = gym.make("consensus_env/Operator-v0", alpha=0.05)
+    env = gym.make("consensus_env/Operator-v1", alpha=0.05)
     obs, info = env.reset(seed=seed)
     policy = PDPolicy.for_env(env)
     total = 0.0

@@ -161,7 +161,7 @@ def test_project_theta_clips_to_bounds(rng):
 
 # Controller.step may dispatch to a fused fast path; every implementation present is held to the
 # same equations.
-IMPLS = ["step", "step_numpy", "step_reference"]
+IMPLS = ["step", "step_reference"]
 
 
 @pytest.fixture(params=IMPLS)

@@ -91,7 +91,7 @@ PROBE = textwrap.dedent(r'''
         return digest(parts)
 
     def gym_episode(seed=5, action_seed=6):
-        env = gym.make("consensus_env/Operator-v0", alpha=0.05, engage_time=1.0, duration=1.0)
+        env = gym.make("consensus_env/Operator-v1", alpha=0.05, engage_time=1.0, duration=1.0)
         rng = np.random.default_rng(action_seed)
         parts = [env.reset(seed=seed)]
         done = False
@@ -103,7 +103,7 @@ PROBE = textwrap.dedent(r'''
         return digest(parts)
 
     def vector_run(seed=11, action_seed=12):
-        env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point",
+        env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point",
                            target="random", engage_time=0.5, duration=0.5)
         rng = np.random.default_rng(action_seed)
         parts = [env.reset(seed=seed)]

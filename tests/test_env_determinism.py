@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 
 import consensus_env as ce  # noqa: E402
 
-GYM_ID = "consensus_env/Operator-v0"
+GYM_ID = "consensus_env/Operator-v1"
 NOISE = (0.002, 0.005, 0.01)
 SHORT = dict(engage_time=0.5, duration=1.0)   # 20 agent steps
 

@@ -21,7 +21,7 @@ from baselines.scripted import PDPolicy  # noqa: E402
 
 PKG_DIR = os.path.dirname(os.path.abspath(ce.__file__))
 CHECKER_PKGS = ("gymnasium", "pettingzoo", "stable_baselines3")
-GYM_ID = "consensus_env/Operator-v0"
+GYM_ID = "consensus_env/Operator-v1"
 ARMS = ce.PAPER_ARMS
 N_ARMS = len(ARMS)
 REACH = max(a.l1 + a.l2 for a in ARMS)          # documented position scale L = max(l1 + l2)
@@ -545,21 +545,31 @@ def test_absurd_gains_diverge_in_simulate():
     dict(Gamma=1e12, engage_time=0.0, duration=2.0),
     dict(max_force=1e5, engage_time=0.5, duration=2.0),
 ], ids=["K", "Gamma", "huge-force"])
-def test_divergence_truncates_with_status_and_reset_recovers(kwargs):
+def test_divergence_terminates_priced_and_reset_recovers(kwargs):
+    """A run that goes numerically bad terminates (not truncates) every agent, and its return is
+    exactly the lowest return a surviving episode can have (closed form of the price)."""
     env = ce.parallel_env(render_mode="rgb_array", **kwargs)
     space = env.observation_space("operator_0")
     obs, infos = env.reset(seed=0)
     assert infos["operator_0"]["status"] == "ok"
     max_steps = round(kwargs["duration"] / 0.05)
-    steps = 0
+    steps, ret = 0, 0.0
     while env.agents:
         obs, rewards, terms, truncs, infos = env.step({"operator_0": np.ones(2)})
         steps += 1
+        ret += rewards["operator_0"]
         in_space(space, obs["operator_0"])
     assert steps < max_steps, "the run should have been cut short by numerical trouble"
-    assert truncs == {"operator_0": True} and terms == {"operator_0": False}
-    assert infos["operator_0"]["status"] in ("diverged", "singular")
+    assert terms == {"operator_0": True} and truncs == {"operator_0": False}
+    info = infos["operator_0"]
+    assert info["status"] in ("diverged", "singular") and info["failed"] is True
     assert np.isfinite(rewards["operator_0"])
+    cfg = env.config
+    reach = max(a.l1 + a.l2 for a in cfg.scenario.arms) + 2 * cfg.scenario.gap_limit
+    worst = (cfg.w_track * (reach + np.hypot(*info["target"])) ** 2 + cfg.w_effort * 2 * cfg.max_force**2) \
+        * cfg.action_period
+    assert ret == pytest.approx(-max_steps * worst, rel=1e-12)
+    assert info["return"] == pytest.approx(ret, rel=1e-12) and info["failure_price"] > 0
     for key in ("consensus", "force", "shift"):
         assert np.all(np.isfinite(infos["operator_0"][key])), key
     assert np.all(np.isfinite(env.state()))
@@ -577,24 +587,23 @@ def test_divergence_truncates_with_status_and_reset_recovers(kwargs):
 
     genv = ce.OperatorEnv(**kwargs)
     genv.reset(seed=0)
-    truncated = False
-    while not truncated:
+    terminated = truncated = False
+    while not (terminated or truncated):
         obs, _, terminated, truncated, info = genv.step(np.ones(2))
         in_space(genv.observation_space, obs)
-    assert info["status"] in ("diverged", "singular") and terminated is False
+    assert info["status"] in ("diverged", "singular") and terminated is True and truncated is False
     with pytest.raises(RuntimeError):
         genv.step(np.zeros(2))
     assert genv.reset(seed=1)[1]["status"] == "ok"
 
 
-def test_warmup_that_diverges_truncates_at_the_first_step():
+def test_warmup_that_diverges_is_refused_at_reset():
     env = ce.parallel_env(K=1e9, engage_time=1.0, duration=1.0)
-    obs, infos = env.reset(seed=0)
-    in_space(env.observation_space("operator_0"), obs["operator_0"])
-    obs, _, _, truncs, infos = env.step(zero_actions(env))
-    assert truncs["operator_0"] is True and env.agents == []
-    assert infos["operator_0"]["status"] in ("diverged", "singular")
-    in_space(env.observation_space("operator_0"), obs["operator_0"])
+    with pytest.raises(ValueError, match="warm-up"):
+        env.reset(seed=0)
+    genv = ce.OperatorEnv(K=1e9, engage_time=1.0, duration=1.0)
+    with pytest.raises(ValueError, match="warm-up"):
+        genv.reset(seed=0)
 
 
 # --- 7. the PD operator through the env reproduces simulate --------------------------------------------

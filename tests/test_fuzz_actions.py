@@ -124,9 +124,9 @@ def _env(kind: str):
         if kind == "parallel":
             env = ce.parallel_env(operators=AGENTS, **ENV_KW)
         elif kind == "gym":
-            env = gym.make("consensus_env/Operator-v0", **ENV_KW)
+            env = gym.make("consensus_env/Operator-v1", **ENV_KW)
         else:
-            env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point",
                                **ENV_KW)
         _ENVS[kind] = env
     return _ENVS[kind]
@@ -141,11 +141,11 @@ def _reference(kind: str):
             env.reset(seed=0)
             obs = env.step({a: np.zeros(2) for a in AGENTS})[0]
         elif kind == "gym":
-            env = gym.make("consensus_env/Operator-v0", **ENV_KW)
+            env = gym.make("consensus_env/Operator-v1", **ENV_KW)
             env.reset(seed=0)
             obs = env.step(np.zeros(2))[0]
         else:
-            env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point",
                                **ENV_KW)
             env.reset(seed=0)
             obs = env.step(np.zeros((2, 2)))[0]
@@ -320,7 +320,7 @@ def test_vector_env_action_is_clipped_or_rejected(case):
 @pytest.mark.parametrize("bad", [np.array([0.1, math.nan]), np.array([math.inf, 0.0]), np.array([0.1, 0.2, 0.3]),
                                  np.array(["a", "b"])], ids=["nan", "inf", "shape", "str"])
 def test_vector_env_error_names_the_world(bad):
-    env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
+    env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
     env.reset(seed=0)
     rows = [np.zeros(bad.shape, dtype=bad.dtype) if bad.dtype.kind != "U" else np.array(["0", "0"]), bad]
     with pytest.raises(ValueError) as info:
@@ -336,7 +336,7 @@ def test_vector_env_error_names_the_world(bad):
 
 
 def test_vector_env_ragged_batch_gets_the_documented_error():
-    env = gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
+    env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"actions must have shape \(2, 2\)"):
         env.step([[0.1, [0.2]], [0.1, [0.2]]])

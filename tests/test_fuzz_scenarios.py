@@ -781,9 +781,9 @@ def env_inputs(draw):
 
 def _make_env(api, kw):
     if api == "gym":
-        return gym.make("consensus_env/Operator-v0", **kw)
+        return gym.make("consensus_env/Operator-v1", **kw)
     if api == "vector":
-        return gym.make_vec("consensus_env/Operator-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+        return gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw)
     return ce.parallel_env(**kw)
 
 

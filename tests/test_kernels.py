@@ -1,4 +1,4 @@
-"""The optional numba fast path against its numpy reference (and both against step_reference)."""
+"""The optional numba fast path against the readable implementation (Controller.step_reference)."""
 
 import copy
 import os
@@ -16,16 +16,16 @@ needs_numba = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not insta
 STATE = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat", "hist")
 
 
-def _drive(mode, noise, steps=400, seed=3):
-    """Step a loop; before each period run the numpy controller on a deep copy with the same
+def _drive(mode, noise, steps=400, seed=3, **changes):
+    """Step a loop; before each period run the readable controller on a deep copy with the same
     measurements and yield both controllers and torques."""
-    sc = ce.paper_scenario(controller=mode, noise=noise, alpha=0.05)
+    sc = ce.paper_scenario(controller=mode, noise=noise, alpha=0.05, **changes)
     loop = ce.ClosedLoop(sc, seed=seed)
     rng = np.random.default_rng(seed)
     for k in range(steps):
         ref = copy.deepcopy(loop.controller)
         q, dq, x = loop.q + 1e-3 * rng.standard_normal(loop.q.shape), loop.dq.copy(), loop.x.copy()
-        tau_np, det_np = ref.step_numpy(q, dq, x)
+        tau_np, det_np = ref.step_reference(q, dq, x)
         tau_fast, det_fast = loop.controller.step(q, dq, x)
         yield ref, loop.controller, tau_np.copy(), tau_fast.copy(), det_np.copy(), det_fast.copy()
         F = np.zeros((6, 2))
@@ -34,11 +34,20 @@ def _drive(mode, noise, steps=400, seed=3):
         loop._copy_state(np.array([True]))
 
 
+ROBUST = dict(sigma=0.05, e_mod=0.02, vartheta_bounds=(0.0, 0.5), torque_limit=40.0)
+
+
 @needs_numba
+@pytest.mark.parametrize("robust", [False, True], ids=["paper", "robust"])
 @pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
-def test_numba_controller_matches_numpy(mode):
+def test_numba_controller_matches_reference(mode, robust):
+    """Also with every robust option on, at values where they act (the box and the torque limit
+    bind during the run, checked below)."""
     worst = 0.0
-    for ref, fast, t_np, t_fast, d_np, d_fast in _drive(mode, None):
+    bound = saturated = False
+    for ref, fast, t_np, t_fast, d_np, d_fast in _drive(mode, None, **(ROBUST if robust else {})):
+        bound |= bool(np.any(fast.vartheta_hat == 0.5))
+        saturated |= bool(np.any(np.abs(t_fast) == 40.0))
         scale = 1.0 + np.abs(t_np).max()
         worst = max(worst, np.abs(t_np - t_fast).max() / scale)
         np.testing.assert_allclose(d_fast, d_np, rtol=1e-13, atol=1e-15)
@@ -46,22 +55,10 @@ def test_numba_controller_matches_numpy(mode):
             np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12,
                                        err_msg=name)
     assert worst < 1e-11
-
-
-@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
-def test_numpy_step_matches_reference(mode):
-    """The fused numpy step against the one-equation-per-call reference."""
-    sc = ce.paper_scenario(controller=mode, alpha=0.05)
-    loop = ce.ClosedLoop(sc, seed=0)
-    for k in range(300):
-        a = copy.deepcopy(loop.controller)
-        b = copy.deepcopy(loop.controller)
-        t1, _ = a.step_numpy(loop.q, loop.dq, loop.x)
-        t2, _ = b.step_reference(loop.q, loop.dq, loop.x)
-        np.testing.assert_allclose(t1, t2, rtol=1e-11, atol=1e-11)
-        for name in STATE:
-            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-11, atol=1e-12, err_msg=name)
-        loop.step()
+    if robust:
+        assert saturated, "the torque limit never bound: the robust comparison would not test it"
+        if mode == "dynamic":
+            assert bound, "the vartheta box never bound: the robust comparison would not test it"
 
 
 @needs_numba

@@ -36,7 +36,7 @@ def run_parallel_to_end(env):
 
 
 def make_vec(n=2, **kw):
-    return gym.make_vec("consensus_env/Operator-v0", num_envs=n, vectorization_mode="vector_entry_point",
+    return gym.make_vec("consensus_env/Operator-v1", num_envs=n, vectorization_mode="vector_entry_point",
                         **dict(KW, **kw))
 
 
@@ -71,7 +71,7 @@ def test_gym_step_before_reset_raises():
         env.step(np.zeros(2))
     with pytest.raises(RuntimeError, match="reset"):
         env.state()
-    made = gym.make("consensus_env/Operator-v0", **KW)
+    made = gym.make("consensus_env/Operator-v1", **KW)
     with pytest.raises((RuntimeError, ResetNeeded), match="reset"):
         made.step(np.zeros(2))
     env.close()
@@ -118,7 +118,7 @@ def test_parallel_agents_never_come_back_after_truncation():
 
 
 def test_gym_step_after_truncation_raises():
-    for env in (OperatorEnv(**KW), gym.make("consensus_env/Operator-v0", **KW)):
+    for env in (OperatorEnv(**KW), gym.make("consensus_env/Operator-v1", **KW)):
         env.reset(seed=0)
         for k in range(STEPS):
             obs, r, term, trunc, info = env.step(np.zeros(2))
@@ -177,13 +177,13 @@ def test_vector_env_autoresets_only_the_world_that_ended():
     obs, rew, term, trunc, info = env.step(np.array([[1.0, 1.0], [0.0, 0.0]]))
     ref_obs = ref.step(np.zeros((2, 2)))[0]
     assert list(info["status"]) == ["diverged", "ok"]
-    assert trunc.tolist() == [True, False]
+    assert term.tolist() == [True, False] and not trunc.any()
     assert np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
     assert np.array_equal(obs[1], ref_obs[1])
     obs, rew, term, trunc, info = env.step(np.zeros((2, 2)))
     ref_obs = ref.step(np.zeros((2, 2)))[0]
     assert list(info["status"]) == ["ok", "ok"]
-    assert rew[0] == 0.0 and not trunc.any()
+    assert rew[0] == 0.0 and not trunc.any() and not term.any()
     assert np.array_equal(obs[0], obs0[0]), "world 0 restarts from its reset observation"
     assert np.array_equal(obs[1], ref_obs[1]), "world 1 goes on as if nothing happened"
     env.close()
@@ -197,7 +197,7 @@ def test_parallel_reset_after_a_diverged_episode_recovers():
     env.reset(seed=3)
     obs, rew, term, trunc, infos = env.step({"operator_0": np.array([1.0, 1.0])})
     info = infos["operator_0"]
-    assert info["status"] == "diverged" and trunc["operator_0"] and env.agents == []
+    assert info["status"] == "diverged" and term["operator_0"] and not trunc["operator_0"] and env.agents == []
     assert np.all(np.isfinite(obs["operator_0"])) and math.isfinite(rew["operator_0"])
     with pytest.raises(RuntimeError):
         env.step({"operator_0": np.zeros(2)})
@@ -215,10 +215,10 @@ def test_parallel_reset_after_a_diverged_episode_recovers():
 
 
 def test_gym_reset_after_a_diverged_episode_recovers():
-    env = gym.make("consensus_env/Operator-v0", **KW, **DIVERGE)
+    env = gym.make("consensus_env/Operator-v1", **KW, **DIVERGE)
     env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.array([-1.0, 1.0]))
-    assert info["status"] == "diverged" and trunc
+    assert info["status"] == "diverged" and term and not trunc
     assert env.observation_space.contains(obs) and math.isfinite(r)
     obs, info = env.reset(seed=0)
     assert info["status"] == "ok"
@@ -262,7 +262,7 @@ def test_parallel_close_twice_and_render_after_close(mode):
 
 @pytest.mark.parametrize("mode", [None, "rgb_array", "human"])
 def test_gym_close_twice_and_render_after_close(mode):
-    for env in (OperatorEnv(render_mode=mode, **KW), gym.make("consensus_env/Operator-v0", render_mode=mode, **KW)):
+    for env in (OperatorEnv(render_mode=mode, **KW), gym.make("consensus_env/Operator-v1", render_mode=mode, **KW)):
         if mode is not None:
             try:
                 assert_frame_or_none(env.render())
@@ -302,8 +302,8 @@ def test_vector_and_aec_close_twice_and_render_after_close():
 
 # --- creation by id in a fresh interpreter ------------------------------------------------------------
 @pytest.mark.parametrize("call", [
-    "gymnasium.make('consensus_env:consensus_env/Operator-v0', duration=0.1, engage_time=0.0)",
-    "gymnasium.make_vec('consensus_env:consensus_env/Operator-v0', num_envs=2, vectorization_mode='vector_entry_point', "
+    "gymnasium.make('consensus_env:consensus_env/Operator-v1', duration=0.1, engage_time=0.0)",
+    "gymnasium.make_vec('consensus_env:consensus_env/Operator-v1', num_envs=2, vectorization_mode='vector_entry_point', "
     "duration=0.1, engage_time=0.0)",
 ], ids=["make", "make_vec"])
 def test_gymnasium_finds_the_env_by_id_without_importing_the_package(call):
@@ -324,7 +324,7 @@ def test_plain_id_works_once_the_package_is_imported():
     import sys
 
     code = ("import gymnasium, consensus_env\n"
-            "env = gymnasium.make('consensus_env/Operator-v0', duration=0.1, engage_time=0.0)\n"
+            "env = gymnasium.make('consensus_env/Operator-v1', duration=0.1, engage_time=0.0)\n"
             "env.reset(seed=0)\nprint('made')\n")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "made" in res.stdout, res.stderr.strip().splitlines()[-1:]

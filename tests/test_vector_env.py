@@ -1,4 +1,4 @@
-"""The batched vector env of ``consensus_env/Operator-v0`` (issue 3): same numbers as single envs
+"""The batched vector env of ``consensus_env/Operator-v1`` (issue 3): same numbers as single envs
 with seeds seed + i, NEXT_STEP autoreset, declared autoreset mode, action validation."""
 
 import os
@@ -11,9 +11,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
-import consensus_env  # noqa: E402,F401  (registers consensus_env/Operator-v0)
+import consensus_env  # noqa: E402,F401  (registers consensus_env/Operator-v1)
 
-GYM_ID = "consensus_env/Operator-v0"
+GYM_ID = "consensus_env/Operator-v1"
 NOISE = (0.002, 0.005, 0.01)
 N = 3
 
@@ -40,9 +40,10 @@ def compare_info(vinfo, b, sinfo, what):
 
 def run_against_singles(kwargs, seed, steps, action_fn):
     """Step the vector env and N single envs (reset with seed + i) side by side.  When a single
-    env is truncated, the next vector step must be its autoreset: the single env is reset
-    (no seed: its generator continues) and the vector env returns that reset observation with
-    reward 0 and no termination/truncation.  Returns per-world counts of truncations."""
+    env terminates or is truncated, the next vector step must be its autoreset: the single env
+    is reset (no seed: its generator continues) and the vector env returns that reset
+    observation with reward 0 and no termination/truncation.  Returns per-world counts of
+    episode ends."""
     venv = make_vec(**kwargs)
     singles = [gym.make(GYM_ID, **kwargs).unwrapped for _ in range(N)]
     space = venv.single_observation_space
@@ -59,22 +60,20 @@ def run_against_singles(kwargs, seed, steps, action_fn):
         assert venv.action_space.contains(np.clip(actions, -1, 1).astype(np.float32))
         vobs, vrew, vterm, vtrunc, vinfo = venv.step(actions)
         assert vrew.shape == (N,) and vterm.shape == (N,) and vtrunc.shape == (N,)
-        assert not vterm.any()
         for b, env in enumerate(singles):
             assert space.contains(vobs[b]) and np.all(np.isfinite(vobs[b]))
             if pending[b]:  # NEXT_STEP autoreset of world b
                 obs, info = env.reset()
-                rew, trunc = 0.0, False
+                rew, term, trunc = 0.0, False, False
                 pending[b] = False
             else:
                 obs, rew, term, trunc, info = env.step(actions[b])
-                assert term is False
-                if trunc:
+                if term or trunc:
                     pending[b] = True
                     truncs[b] += 1
             same_bits(vobs[b], obs, f"step {k} obs {b}")
             same_bits(vrew[b], np.float64(rew), f"step {k} reward {b}")
-            assert bool(vtrunc[b]) is trunc, (k, b)
+            assert bool(vtrunc[b]) is trunc and bool(vterm[b]) is term, (k, b)
             compare_info(vinfo, b, info, f"step {k} world {b}")
     venv.close()
     return truncs
@@ -101,8 +100,8 @@ def test_vector_env_default_settings_match_single_envs():
 
 
 def test_one_world_diverging_autoresets_alone():
-    """A huge push makes world 1 diverge; it alone is truncated and reset on the next step, while
-    the other worlds carry on -- exactly as their single-env twins do."""
+    """A huge push makes world 1 diverge; it alone terminates and is reset on the next step,
+    while the other worlds carry on -- exactly as their single-env twins do."""
     kwargs = dict(engage_time=0.5, duration=0.5, max_force=1e5)
     calm = np.full((N, 2), 1e-4)
 
@@ -115,11 +114,12 @@ def test_one_world_diverging_autoresets_alone():
     venv = make_vec(**kwargs)
     venv.reset(seed=7)
     for k in range(3):
-        _, _, _, trunc, info = venv.step(action_fn(k))
-    assert trunc.tolist() == [False, True, False]
+        _, _, term, trunc, info = venv.step(action_fn(k))
+    assert term.tolist() == [False, True, False] and not trunc.any()
     assert info["status"][1] in ("diverged", "singular") and info["status"][0] == "ok"
-    obs, rew, _, trunc, info = venv.step(action_fn(3))
-    assert rew[1] == 0.0 and not trunc.any() and info["status"][1] == "ok" and info["time"][1] == 0.0
+    assert info["failed"].tolist() == [False, True, False] and info["failure_price"][1] > 0
+    obs, rew, term, trunc, info = venv.step(action_fn(3))
+    assert rew[1] == 0.0 and not (trunc.any() or term.any()) and info["status"][1] == "ok" and info["time"][1] == 0.0
     assert info["time"][0] == pytest.approx(4 * 0.05)
     truncs = run_against_singles(kwargs, seed=7, steps=14, action_fn=action_fn)
     assert truncs[1] == truncs[0] + 1  # world 1 had one extra (early) episode end

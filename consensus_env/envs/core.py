@@ -19,16 +19,76 @@ import numpy as np
 from ..scenarios import Scenario, paper_scenario
 from ..simulation import ClosedLoop
 
-__all__ = ["TaskConfig", "OperatorTask", "make_config", "SCENARIO_FIELDS"]
+__all__ = ["TaskConfig", "OperatorTask", "make_config", "SCENARIO_FIELDS", "OBS", "ObsLayout", "reward_terms",
+           "worst_step_cost", "FAILURE_MODES", "PAPER_TARGET", "DEFAULT_TARGET", "VEL_SCALE",
+           "MAX_ENGAGE_TIME", "MAX_EPISODE_DURATION"]
 
 SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
 OBSERVE = ("local", "network")
-DEFAULT_TARGET = (2.6, 0.9)
+#: The paper's operator target x_h of Sec. V-B (m), the env's default target.
+PAPER_TARGET = (2.6, 0.9)
+DEFAULT_TARGET = PAPER_TARGET
+#: What a closed-loop failure ("diverged", "singular") does to the episode: "terminate"
+#: (Operator-v1: terminated, priced) or "truncate" (Operator-v0: truncated, no price).
+FAILURE_MODES = ("terminate", "truncate")
 
 # observation scaling (documented in the env docstrings)
 VEL_SCALE = 2.0     # m/s per unit
 POS_BOUND = 3.0     # |position / reach| bound
 VEL_BOUND = 5.0
+
+
+class ObsLayout:
+    """Where each quantity sits in one agent's observation (policies import these, never indices).
+
+    Positions are divided by the largest reach ``L``, velocities by :data:`VEL_SCALE`, forces
+    by ``max_force``."""
+
+    OWN_POSITION = slice(0, 2)   #: own end-effector minus the agent's target, / L
+    OWN_VELOCITY = slice(2, 4)   #: own end-effector velocity, / VEL_SCALE
+    CONSENSUS = slice(4, 6)      #: consensus minus the target, / L
+    FORCE = slice(6, 8)          #: the agent's last force, / max_force
+    ELAPSED = 8                  #: elapsed fraction of the episode
+    LOCAL_SIZE = 9               #: entries of an observe="local" observation
+    NETWORK = slice(9, None)     #: observe="network": every arm's position minus the target, / L
+
+    @staticmethod
+    def size(observe: str, n: int) -> int:
+        return ObsLayout.LOCAL_SIZE + (2 * n if observe == "network" else 0)
+
+
+OBS = ObsLayout
+
+#: Upper bounds on the time inputs (s), checked before any work starts.
+MAX_ENGAGE_TIME = 600.0
+MAX_EPISODE_DURATION = 3600.0
+
+
+def reward_terms(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float, w_effort: float,
+                 dt_agent: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reward of one agent step, as its two terms ``(track, effort)`` (both <= 0):
+
+        track = -w_track ||c - x_h||^2 dt_agent,   effort = -w_effort ||F||^2 dt_agent
+
+    ``consensus`` (..., 2) and ``targets``, ``forces`` (..., 2) broadcast against each other.
+    This is the only definition of the reward; the env and the open-loop optimum both use it."""
+    d2 = np.sum((consensus - targets) ** 2, axis=-1)
+    f2 = np.sum(forces**2, axis=-1)
+    return -w_track * d2 * dt_agent, -w_effort * f2 * dt_agent
+
+
+def worst_step_cost(cfg: "TaskConfig", targets: np.ndarray) -> np.ndarray:
+    """The largest cost one agent step of a *surviving* episode can have, per target (..., 2):
+
+        (w_track (R + ||x_h||)^2 + w_effort 2 max_force^2) dt_agent
+
+    with ``R`` the largest reach plus twice the scenario's ``gap_limit`` (the consensus is a
+    mean of end-effectors, each within its reach of its base; a pymunk joint may stretch by up
+    to ``gap_limit`` before the run ends), and ``2 max_force^2`` the largest ``||F||^2`` of a
+    clipped action."""
+    R = cfg.reach + 2.0 * cfg.scenario.gap_limit
+    d = R + np.hypot(targets[..., 0], targets[..., 1])
+    return (cfg.w_track * d**2 + cfg.w_effort * 2.0 * cfg.max_force**2) * cfg.action_period
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +105,8 @@ class TaskConfig:
     observe: str
     w_track: float
     w_effort: float
+    failure: str = "terminate"
+    failure_price: object = "bound"   # "bound" or a number >= 0 (reward units, per agent)
 
     @property
     def agents(self) -> tuple:
@@ -72,14 +134,16 @@ class TaskConfig:
 
     @property
     def obs_dim(self) -> int:
-        return 9 + (2 * self.scenario.n if self.observe == "network" else 0)
+        return ObsLayout.size(self.observe, self.scenario.n)
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one agent's observation (the values are clipped to them)."""
-        hi = np.array([POS_BOUND] * 2 + [VEL_BOUND] * 2 + [POS_BOUND] * 2 + [1.0, 1.0, 1.0]
-                      + [POS_BOUND] * (self.obs_dim - 9), dtype=np.float32)
+        hi = np.zeros(self.obs_dim, dtype=np.float32)
+        hi[OBS.OWN_POSITION] = hi[OBS.CONSENSUS] = hi[OBS.NETWORK] = POS_BOUND
+        hi[OBS.OWN_VELOCITY] = VEL_BOUND
+        hi[OBS.FORCE] = hi[OBS.ELAPSED] = 1.0
         lo = -hi
-        lo[8] = 0.0
+        lo[OBS.ELAPSED] = 0.0
         return lo, hi
 
     @property
@@ -103,6 +167,19 @@ def _number(name: str, value, *, positive: bool = False, nonneg: bool = False, a
 MAX_FORCE_LIMIT = 1e6   # N
 WEIGHT_LIMIT = 1e6
 TARGET_LIMIT = 100.0    # m, per coordinate
+
+
+def _check_random_target(scenario: Scenario) -> None:
+    """Raise if no point lies in the annulus random targets are drawn from (arms too short)."""
+    lo, hi = _target_annulus(scenario)
+    if not lo < hi:
+        raise ValueError(f"target='random' needs arms long enough for the target annulus: radius from "
+                         f"max|l1 - l2| + 0.9 = {lo:.3g} m to min(l1 + l2) - 0.6 = {hi:.3g} m is empty for these arms; "
+                         f"give a fixed target")
+
+
+def _target_annulus(scenario: Scenario) -> tuple[float, float]:
+    return (max(abs(a.l1 - a.l2) for a in scenario.arms) + 0.9, min(a.l1 + a.l2 for a in scenario.arms) - 0.6)
 
 
 def _whole_periods(name: str, value: float, dt: float, minimum: int) -> None:
@@ -140,14 +217,14 @@ def normalise_target(target, agents) -> object:
 
 
 def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, action_period=0.05, duration=30.0,
-                max_force=40.0, observe="local", w_track=1.0, w_effort=1e-3, scenario=None,
-                **scenario_fields) -> TaskConfig:
+                max_force=40.0, observe="local", w_track=1.0, w_effort=1e-3, failure="terminate",
+                failure_price="bound", scenario=None, **scenario_fields) -> TaskConfig:
     """Validate the keyword arguments of an operator env.  Unknown names raise ValueError."""
     unknown = sorted(set(scenario_fields) - set(SCENARIO_FIELDS))
     if unknown:
         raise ValueError(f"unknown keyword argument(s) {unknown}; env options are operators, target, engage_time, "
-                         f"action_period, duration, max_force, observe, w_track, w_effort, scenario, render_mode, "
-                         f"and the Scenario fields {list(SCENARIO_FIELDS)}")
+                         f"action_period, duration, max_force, observe, w_track, w_effort, failure, failure_price, "
+                         f"scenario, render_mode, and the Scenario fields {list(SCENARIO_FIELDS)}")
     if scenario is None:
         scenario = paper_scenario(**scenario_fields)
     elif not isinstance(scenario, Scenario):
@@ -169,9 +246,9 @@ def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, acti
     if len(set(arms)) != len(arms):
         raise ValueError(f"each arm takes at most one operator, got operators={dict(operators)!r}")
     dt = scenario.dt
-    engage_time = _number("engage_time", engage_time, nonneg=True)
-    action_period = _number("action_period", action_period, positive=True)
-    duration = _number("duration", duration, positive=True)
+    engage_time = _number("engage_time", engage_time, nonneg=True, at_most=MAX_ENGAGE_TIME)
+    duration = _number("duration", duration, positive=True, at_most=MAX_EPISODE_DURATION)
+    action_period = _number("action_period", action_period, positive=True, at_most=duration)
     _whole_periods("engage_time", engage_time, dt, 0)
     _whole_periods("action_period", action_period, dt, 1)
     k = duration / action_period
@@ -179,12 +256,23 @@ def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, acti
         raise ValueError(f"duration={duration!r} must be a whole number (>= 1) of action periods {action_period}")
     if observe not in OBSERVE:
         raise ValueError(f"observe must be one of {OBSERVE}, got {observe!r}")
-    return TaskConfig(scenario=scenario, operators=tuple(ops), target=normalise_target(target, [a for a, _ in ops]),
+    if failure not in FAILURE_MODES:
+        raise ValueError(f"failure must be one of {FAILURE_MODES}, got {failure!r}")
+    if isinstance(failure_price, str):
+        if failure_price != "bound":
+            raise ValueError(f"failure_price must be 'bound' or a number >= 0, got {failure_price!r}")
+    else:
+        failure_price = _number("failure_price", failure_price, nonneg=True, at_most=1e12)
+    target = normalise_target(target, [a for a, _ in ops])
+    if target == "random" or (isinstance(target, dict) and "random" in target.values()):
+        _check_random_target(scenario)
+    return TaskConfig(scenario=scenario, operators=tuple(ops), target=target,
                       engage_time=engage_time, action_period=action_period, duration=duration,
                       max_force=_number("max_force", max_force, positive=True, at_most=MAX_FORCE_LIMIT),
                       observe=observe,
                       w_track=_number("w_track", w_track, nonneg=True, at_most=WEIGHT_LIMIT),
-                      w_effort=_number("w_effort", w_effort, nonneg=True, at_most=WEIGHT_LIMIT))
+                      w_effort=_number("w_effort", w_effort, nonneg=True, at_most=WEIGHT_LIMIT),
+                      failure=failure, failure_price=failure_price)
 
 
 # --- warm-up cache ---------------------------------------------------------------------------------
@@ -218,8 +306,8 @@ def draw_target(rng: np.random.Generator, scenario: Scenario) -> np.ndarray:
     """A target inside every arm's reachable workspace (each arm in its own base frame): radius
     between the largest |l1 - l2| + 0.9 m and the smallest l1 + l2 - 0.6 m, polar angle in
     [-0.3, 0.9] rad around the default consensus direction."""
-    r_lo = max(abs(a.l1 - a.l2) for a in scenario.arms) + 0.9
-    r_hi = min(a.l1 + a.l2 for a in scenario.arms) - 0.6
+    _check_random_target(scenario)
+    r_lo, r_hi = _target_annulus(scenario)
     r = rng.uniform(r_lo, r_hi)
     phi = rng.uniform(-0.3, 0.9)
     return np.array([r * np.cos(phi), r * np.sin(phi)])
@@ -241,6 +329,9 @@ class OperatorTask:
         self.effort_l2 = np.zeros((copies, self.A))
         self.effort_l1 = np.zeros((copies, self.A))
         self.clipped = np.zeros((copies, self.A), dtype=np.int64)
+        self.returns = np.zeros((copies, self.A))        # return so far, failure price included
+        self.price = np.zeros((copies, self.A))          # failure price charged on the last step
+        self.failed = np.zeros(copies, dtype=bool)
         self.c0 = np.zeros((copies, 2))
         self._forces = np.zeros((copies * self.n, 2))
         self._reach = cfg.reach
@@ -258,9 +349,14 @@ class OperatorTask:
             for _ in range(cfg.engage_steps):
                 if warm.step() != "ok":
                     break
-            self.loop.restore(b, warm.snapshot(0), warm.rngs[0])
+            snap, gen = warm.snapshot(0), warm.rngs[0]
         else:
-            self.loop.restore(b, warmup_snapshot(cfg.scenario, cfg.engage_steps), noise_seed)
+            snap, gen = warmup_snapshot(cfg.scenario, cfg.engage_steps), noise_seed
+        if snap["status"] != "ok":
+            raise ValueError(f"the closed loop fails during the {cfg.engage_time:g} s warm-up, before any operator "
+                             f"acts (status {snap['status']!r} at t = {snap['steps'] * cfg.scenario.dt:g} s): this "
+                             f"scenario is unstable on its own; change its gains, network or start")
+        self.loop.restore(b, snap, gen)
         shared = draw_target(rng, cfg.scenario) if isinstance(target, str) else None
         for a, name in enumerate(cfg.agents):
             if shared is not None:  # target="random": one draw shared by every agent
@@ -274,6 +370,8 @@ class OperatorTask:
         self.steps[b] = 0
         self.effort_l2[b] = self.effort_l1[b] = 0.0
         self.clipped[b] = 0
+        self.returns[b] = self.price[b] = 0.0
+        self.failed[b] = False
         self.c0[b] = self.consensus()[b]
 
     # --- quantities -----------------------------------------------------------------------------
@@ -287,22 +385,26 @@ class OperatorTask:
         dx = self.loop.dx.reshape(self.B, self.n, 2)
         arm = cfg.arms
         tgt = self.targets
-        parts = [
-            np.clip((x[:, arm] - tgt) / L, -POS_BOUND, POS_BOUND),
-            np.clip(dx[:, arm] / VEL_SCALE, -VEL_BOUND, VEL_BOUND),
-            np.clip((self.consensus()[:, None, :] - tgt) / L, -POS_BOUND, POS_BOUND),
-            self.F / cfg.max_force,
-            np.broadcast_to((self.steps / cfg.max_agent_steps)[:, None, None], (self.B, self.A, 1)),
-        ]
+        obs = np.empty((self.B, self.A, cfg.obs_dim), dtype=np.float32)
+        obs[..., OBS.OWN_POSITION] = np.clip((x[:, arm] - tgt) / L, -POS_BOUND, POS_BOUND)
+        obs[..., OBS.OWN_VELOCITY] = np.clip(dx[:, arm] / VEL_SCALE, -VEL_BOUND, VEL_BOUND)
+        obs[..., OBS.CONSENSUS] = np.clip((self.consensus()[:, None, :] - tgt) / L, -POS_BOUND, POS_BOUND)
+        obs[..., OBS.FORCE] = self.F / cfg.max_force
+        obs[..., OBS.ELAPSED] = (self.steps / cfg.max_agent_steps)[:, None]
         if cfg.observe == "network":
             rel = (x[:, None, :, :] - tgt[:, :, None, :]) / L  # (B, A, n, 2)
-            parts.append(np.clip(rel, -POS_BOUND, POS_BOUND).reshape(self.B, self.A, -1))
-        return np.concatenate(parts, axis=2).astype(np.float32)
+            obs[..., OBS.NETWORK] = np.clip(rel, -POS_BOUND, POS_BOUND).reshape(self.B, self.A, -1)
+        return obs
 
     # --- step -----------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, active: np.ndarray | None = None):
         """Apply (B, A, 2) finite actions for one agent step.  Returns rewards (B, A), the
-        reward terms (track, effort) each (B, A), and truncated (B,)."""
+        reward terms (track, effort) each (B, A), terminated (B,) and truncated (B,).
+
+        A world whose closed loop fails during the step ("diverged", "singular") is terminated
+        (``failure="terminate"``) and its agents are charged the failure price on this step's
+        reward (:meth:`failure_price`); with ``failure="truncate"`` (Operator-v0) it is truncated
+        without a price."""
         cfg = self.cfg
         clipped = np.clip(actions, -1.0, 1.0)
         self.clipped += np.any(clipped != actions, axis=2) & (True if active is None else np.asarray(active)[:, None])
@@ -316,16 +418,42 @@ class OperatorTask:
             loop.advance(forces, active=active)
         dt_a = cfg.action_period
         c = self.consensus()
-        d2 = np.sum((c[:, None, :] - self.targets) ** 2, axis=2)
+        track, effort = reward_terms(c[:, None, :], self.targets, F, cfg.w_track, cfg.w_effort, dt_a)
         f2 = np.sum(F**2, axis=2)
-        track = -cfg.w_track * d2 * dt_a
-        effort = -cfg.w_effort * f2 * dt_a
         on = np.ones(self.B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         self.effort_l2[on] += f2[on] * dt_a
         self.effort_l1[on] += np.sqrt(f2[on]) * dt_a
         self.steps[on] += 1
-        truncated = (self.steps >= cfg.max_agent_steps) | (loop.status != "ok")
-        return track + effort, track, effort, truncated
+        rewards = track + effort
+        failed = (loop.status != "ok") & on
+        self.failed |= failed
+        self.price[on] = 0.0
+        timeout = self.steps >= cfg.max_agent_steps
+        if cfg.failure == "truncate":
+            terminated = np.zeros(self.B, dtype=bool)
+            truncated = timeout | failed
+        else:
+            terminated = failed
+            truncated = timeout  # a failure on the last step is both (Gymnasium allows it)
+            if failed.any():
+                self.price[failed] = self.failure_price(failed, self.returns[failed] + rewards[failed])
+                rewards = rewards - self.price
+        self.returns[on] += rewards[on]
+        return rewards, track, effort, terminated, truncated
+
+    def failure_price(self, worlds: np.ndarray, paid: np.ndarray) -> np.ndarray:
+        """The lump charged to each agent of the failing ``worlds`` (bool mask), given its return
+        ``paid`` so far (this step's ordinary reward included).
+
+        ``failure_price="bound"`` (the default): ``T * worst_step_cost + paid``, which makes the
+        failed episode's return exactly ``-T * worst_step_cost``, the lowest return a surviving
+        episode of ``T`` agent steps can have (:func:`worst_step_cost`): failing never pays.
+        A number: that lump (reward units), whatever was paid."""
+        cfg = self.cfg
+        if cfg.failure_price == "bound":
+            bound = cfg.max_agent_steps * worst_step_cost(cfg, self.targets[worlds])
+            return np.maximum(bound + paid, 0.0)
+        return np.full(paid.shape, float(cfg.failure_price))
 
     def info(self, b: int, a: int, track: float = 0.0, effort: float = 0.0) -> dict:
         c = self.consensus()[b]
@@ -345,6 +473,9 @@ class OperatorTask:
             "shift_norm": float(np.hypot(*shift)),
             "clipped": int(self.clipped[b, a]),
             "status": str(self.loop.status[b]),
+            "failed": bool(self.failed[b]),
+            "failure_price": float(self.price[b, a]),
+            "return": float(self.returns[b, a]),
             "time": float(self.steps[b] * self.cfg.action_period),
             "max_gap": float(np.atleast_1d(self.loop.max_gap)[b]),
         }

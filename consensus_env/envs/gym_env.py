@@ -1,4 +1,4 @@
-"""Single-operator Gymnasium env ``consensus_env/Operator-v0`` and its batched vector env."""
+"""Single-operator Gymnasium env ``consensus_env/Operator-v1`` and its batched vector env."""
 
 from __future__ import annotations
 
@@ -32,10 +32,10 @@ def _single_operator_config(robot, kwargs) -> TaskConfig:
 
 class OperatorEnv(_common.RenderMixin, gym.Env):
     __doc__ = ("One operator pushing arm ``robot`` (default 0) of the paper's networked arms, as a "
-               "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v0``; everything below holds "
+               "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v1``; everything below holds "
                "with the single agent ``operator_0``; the keyword ``robot`` replaces ``operators``.\n" + ENV_DOC)
 
-    metadata = {"render_modes": list(_common.RENDER_MODES), "render_fps": 20, "name": "consensus_operator_v0",
+    metadata = {"render_modes": list(_common.RENDER_MODES), "render_fps": 20, "name": "consensus_operator_v1",
                 "is_parallelizable": True}
 
     def __init__(self, render_mode=None, robot: int = 0, **kwargs):
@@ -72,14 +72,15 @@ class OperatorEnv(_common.RenderMixin, gym.Env):
         if not self._started:
             raise RuntimeError("step() called before reset(): call reset() first")
         if self._done:
-            raise RuntimeError("step() called after the episode was truncated: call reset()")
+            raise RuntimeError("step() called after the episode ended (terminated or truncated): call reset()")
         task = self.task
         a = _common.check_action(AGENT, action)[None, None]
-        rewards, track, effort, truncated = task.step(a)
-        self._done = bool(truncated[0])
+        rewards, track, effort, terminated, truncated = task.step(a)
+        term, trunc = bool(terminated[0]), bool(truncated[0])
+        self._done = term or trunc
         if self.render_mode == "human":
             self.render()
-        return (task.observe()[0, 0], float(rewards[0, 0]), False, self._done,
+        return (task.observe()[0, 0], float(rewards[0, 0]), term, trunc,
                 task.info(0, 0, track[0, 0], effort[0, 0]))
 
     def state(self) -> np.ndarray:
@@ -106,36 +107,56 @@ class OperatorEnv(_common.RenderMixin, gym.Env):
 
 
 class OperatorVectorEnv(VectorEnv):
-    """``num_envs`` worlds of ``consensus_env/Operator-v0`` stepped together.
+    """``num_envs`` worlds of ``consensus_env/Operator-v1`` stepped together.
 
     All worlds' arms (``num_envs x n``) run through one vectorised controller; each world keeps
-    its own pymunk space and generator, so world ``i`` gives bit-for-bit the numbers of a single
-    ``Operator-v0`` reset with seed ``seed + i`` (a list of seeds gives one per world).
+    its own plant and generator, so world ``i`` gives bit-for-bit the numbers of a single
+    ``Operator-v1`` reset with seed ``seed + i`` (a list of seeds gives one per world).  Every
+    seed is validated before any world is touched.
 
-    Autoreset mode: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default). The step after a world is
-    truncated resets that world and returns its first observation, with reward 0 and
-    ``terminated = truncated = False``; the action given for it is ignored.  Info dicts are
-    batched the Gymnasium way (``info[key]`` an array, ``info["_" + key]`` its mask).
+    Autoreset (``autoreset_mode``, Gymnasium's semantics), world by world:
 
-    Created by ``gymnasium.make_vec("consensus_env/Operator-v0", num_envs=N,
+    * ``AutoresetMode.NEXT_STEP`` (default): the step after a world terminated or was truncated
+      resets that world and returns its first observation, with reward 0 and
+      ``terminated = truncated = False``; the action given for it is ignored.
+    * ``AutoresetMode.SAME_STEP``: a world that ends is reset within the same step; the step
+      returns its new first observation, and ``info["final_obs"]``, ``info["final_info"]``
+      (masked by ``info["_final_obs"]``, ``info["_final_info"]``) carry the ended episode's last
+      observation and info.
+
+    Info dicts are batched the Gymnasium way (``info[key]`` an array, ``info["_" + key]`` its
+    mask).  Pickling and ``copy.deepcopy`` keep the settings and generators, not the running
+    simulation: a copy must be reset.
+
+    Created by ``gymnasium.make_vec("consensus_env/Operator-v1", num_envs=N,
     vectorization_mode="vector_entry_point", **kwargs)`` with the keyword arguments of
-    :class:`OperatorEnv`.
+    :class:`OperatorEnv` (plus ``autoreset_mode``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": 20}
+    AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
-    def __init__(self, num_envs: int = 1, render_mode=None, robot: int = 0, **kwargs):
+    def __init__(self, num_envs: int = 1, render_mode=None, robot: int = 0, autoreset_mode=AutoresetMode.NEXT_STEP,
+                 **kwargs):
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array' for the vector env, got {render_mode!r}")
         if "operators" in kwargs:
             raise ValueError("OperatorVectorEnv takes robot=<arm index>, not operators")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in self.AUTORESET_MODES:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in self.AUTORESET_MODES]}, "
+                             f"got {autoreset_mode!r}")
+        self.autoreset_mode = mode
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.config = _single_operator_config(robot, kwargs)
-        self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
-        self.task = OperatorTask(self.config, copies=self.num_envs)
+        self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config), autoreset_mode=mode)
+        self._task = None
         self.single_action_space = _common.action_space()
         self.single_observation_space = _common.observation_space(self.config)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -145,15 +166,30 @@ class OperatorVectorEnv(VectorEnv):
         self._started = False
         self._renderer = None
 
-    def reset(self, *, seed=None, options=None):
+    @property
+    def task(self) -> OperatorTask:
+        if self._task is None:
+            self._task = OperatorTask(self.config, copies=self.num_envs)
+        return self._task
+
+    def _check_seeds(self, seed) -> list:
         if seed is None:
-            seeds = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, (str, bytes)) or not hasattr(seed, "__len__"):
+            raise ValueError(f"seed must be None, an int or {self.num_envs} seeds, got {seed!r}")
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be None, an int or {self.num_envs} seeds, got {seed!r}")
+                raise ValueError(f"seed must be None, an int or {self.num_envs} seeds, got {len(seeds)} seeds")
+        for b, s in enumerate(seeds):
+            if s is not None and (not isinstance(s, (int, np.integer)) or isinstance(s, bool) or s < 0):
+                raise ValueError(f"seed[{b}] must be None or an integer >= 0, got {s!r}")
+        return seeds
+
+    def reset(self, *, seed=None, options=None):
+        seeds = self._check_seeds(seed)  # every seed checked before any world is touched
         for b, s in enumerate(seeds):
             if s is not None or self._rngs[b] is None:
                 self._rngs[b], _ = seeding.np_random(s)
@@ -174,22 +210,39 @@ class OperatorVectorEnv(VectorEnv):
         if acts.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
         acts = np.stack([_common.check_action(f"{AGENT}[{b}]", acts[b]) for b in range(self.num_envs)])
+        task = self.task
         reset_now = self._autoreset.copy()
         active = ~reset_now
-        rewards = np.zeros(self.num_envs)
-        track = np.zeros((self.num_envs, 1))
-        effort = np.zeros((self.num_envs, 1))
-        truncated = np.zeros(self.num_envs, dtype=bool)
+        B = self.num_envs
+        rewards = np.zeros(B)
+        track = np.zeros((B, 1))
+        effort = np.zeros((B, 1))
+        terminated = np.zeros(B, dtype=bool)
+        truncated = np.zeros(B, dtype=bool)
         if active.any():
-            r, tr, ef, trunc = self.task.step(acts[:, None, :], active=active)
+            r, tr, ef, term, trunc = task.step(acts[:, None, :], active=active)
             rewards = np.where(active, r[:, 0], 0.0)
             track, effort = np.where(active[:, None], tr, 0.0), np.where(active[:, None], ef, 0.0)
-            truncated = trunc & active
+            terminated, truncated = term & active, trunc & active
         for b in np.flatnonzero(reset_now):
-            self.task.reset_copy(b, self._rngs[b])
-        self._autoreset = truncated.copy()
-        infos = self._infos(range(self.num_envs), track[:, 0], effort[:, 0])
-        return (self.task.observe()[:, 0], rewards, np.zeros(self.num_envs, dtype=bool), truncated, infos)
+            task.reset_copy(b, self._rngs[b])
+        ended = terminated | truncated
+        infos: dict = {}
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = task.observe()[:, 0]
+            for b in np.flatnonzero(ended):
+                infos = self._add_info(infos, {"final_obs": final_obs[b],
+                                               "final_info": task.info(b, 0, track[b, 0], effort[b, 0])}, b)
+                task.reset_copy(b, self._rngs[b])
+            self._autoreset[:] = False
+            fresh = ended
+        else:
+            self._autoreset = ended.copy()
+            fresh = np.zeros(B, dtype=bool)
+        for b in range(B):
+            info = task.info(b, 0, 0.0 if fresh[b] else track[b, 0], 0.0 if fresh[b] else effort[b, 0])
+            infos = self._add_info(infos, info, b)
+        return task.observe()[:, 0], rewards, terminated, truncated, infos
 
     def _infos(self, worlds, track=None, effort=None) -> dict:
         infos: dict = {}
@@ -207,3 +260,13 @@ class OperatorVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         self._renderer = None
+
+    def __getstate__(self):
+        """Pickling and copying keep the settings, spaces and generators, not the running
+        simulation (the plant's buffers cannot be pickled): a copy starts unreset."""
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_task"] = None
+        state["_started"] = False
+        state["_autoreset"] = np.zeros(self.num_envs, dtype=bool)
+        return state

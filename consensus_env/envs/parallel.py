@@ -73,7 +73,22 @@ ENV_DOC = r"""
     (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``consensus``,
     ``distance`` (||c - x_h||), ``spread`` (largest distance of an arm from c), ``shift`` and
     ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (agent steps so far whose
-    action had a component outside [-1, 1]), ``status`` ("ok", "diverged", "singular"), ``time`` and ``max_gap``.
+    action had a component outside [-1, 1]), ``status`` ("ok", "diverged", "singular"),
+    ``failed``, ``failure_price`` (the lump charged on this step, 0 otherwise), ``return`` (the
+    return so far, the price included), ``time`` and ``max_gap``.
+
+    **Failure price.** If the closed loop fails during an agent step (status "diverged" or
+    "singular"), that step's reward also carries a lump ``P`` per agent, so that breaking the
+    network never pays: by default (``failure_price="bound"``)
+
+        P = T * c_max + R_paid,   c_max = (w_track (L + 2 gap_limit + ||x_h||)^2 + w_effort 2 max_force^2) dt_agent
+
+    with ``T`` the episode's agent steps and ``R_paid`` the return so far (<= 0, this step's
+    ordinary reward included).  The failed episode's return is then exactly ``-T * c_max``, the
+    lowest return any surviving episode can have (each step's consensus lies within the largest
+    reach ``L`` of the bases, the pymunk joints stretching by at most ``gap_limit``; each force
+    within ``sqrt(2) max_force``).  ``failure_price=<number>`` charges that fixed lump instead
+    (a number below the bound lets some failures pay: use it knowingly).
 
     ## Starting State
 
@@ -85,14 +100,20 @@ ENV_DOC = r"""
     shared by all agents, from the seeded generator inside every arm's reachable workspace; a
     mapping gives each agent its own target, a pair or ``"random"`` (a draw of its own) — same
     target: cooperation; different targets: a tug of war.  ``reset(options={"target": ...})``
-    overrides it for one episode (other option keys are ignored).  If the warm-up itself goes
-    bad, ``reset`` reports the status and the first step truncates.
+    overrides it for one episode (other option keys are ignored).  A scenario whose closed loop
+    fails during the warm-up itself (before any operator acts) is refused: ``reset`` raises
+    ``ValueError``.
 
     ## Episode End
 
-    There is no termination: the task is continuing.  All agents are truncated after
-    ``duration`` seconds, or at once if the run goes numerically bad (status "diverged" or
-    "singular" in ``info``; observations stay finite).  The next ``reset`` recovers.
+    * Termination: the closed loop failed (status "diverged" or "singular" in ``info``,
+      ``info["failed"]``): an absorbing failure, for every agent at once, priced as above.
+      Observations stay finite (the last healthy state).
+    * Truncation: the time limit, ``duration`` seconds after engagement, and nothing else.  A
+      failure on the last step is both terminated and truncated.
+    * ``failure="truncate"`` restores Operator-v0's semantics: a failure truncates, unpriced.
+
+    The next ``reset`` recovers.
 
     ## Arguments
 
@@ -106,6 +127,8 @@ ENV_DOC = r"""
     | ``max_force`` | 40.0 | force of a unit action (N) |
     | ``observe`` | ``"local"`` | ``"local"`` or ``"network"`` |
     | ``w_track``, ``w_effort`` | 1.0, 1e-3 | reward weights |
+    | ``failure`` | ``"terminate"`` | ``"terminate"`` (priced absorbing failure) or ``"truncate"`` (v0) |
+    | ``failure_price`` | ``"bound"`` | ``"bound"`` (the return of a failed episode is the worst survivable one) or a lump >= 0 |
     | ``render_mode`` | None | None, ``"rgb_array"`` or ``"human"`` |
     | ``scenario`` | Sec. V-A | a :class:`~consensus_env.Scenario` |
     | any Scenario field | | e.g. ``alpha=0.05``, ``controller="kinematic"``, ``KI=0``, ``noise=(...)`` |
@@ -115,14 +138,20 @@ ENV_DOC = r"""
 
     ## Version History
 
-    * v0: initial release.
+    * v1: a closed-loop failure ("diverged", "singular") terminates the episode with a failure
+      price in the last reward (before: an unpriced truncation, which made breaking the network
+      the best policy for an operator that could do it); a warm-up that fails is refused at
+      reset; ``info`` gains ``failed``, ``failure_price`` and ``return``.  Observations, actions
+      and the ordinary reward are unchanged, so policies trained on v0 run on v1 unchanged.
+    * v0: initial release.  Still registered, with ``failure="truncate"``, to reproduce results
+      and models made with it (Gymnasium warns that v1 exists).
 """
 
 
 class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
     __doc__ = "Operators of the paper's networked arms, as a PettingZoo ParallelEnv.\n" + ENV_DOC
 
-    metadata = {"render_modes": list(_common.RENDER_MODES), "name": "consensus_operator_v0",
+    metadata = {"render_modes": list(_common.RENDER_MODES), "name": "consensus_operator_v1",
                 "is_parallelizable": True, "render_fps": 20}
 
     def __init__(self, render_mode=None, **kwargs):
@@ -174,7 +203,8 @@ class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
         if self._task is None or self._np_random is None:
             raise RuntimeError("step() called before reset(): call reset() first")
         if not self.agents:
-            raise RuntimeError("step() called after the episode ended (all agents truncated): call reset()")
+            raise RuntimeError("step() called after the episode ended (all agents terminated or truncated): "
+                               "call reset()")
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         unknown = sorted(set(actions) - set(self.agents), key=str)
@@ -183,15 +213,15 @@ class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
             raise ValueError(f"actions must name every live agent exactly once: unknown {unknown}, missing {missing}")
         task = self.task
         acts = np.stack([_common.check_action(a, actions[a]) for a in self.agents])[None]
-        rewards, track, effort, truncated = task.step(acts)
+        rewards, track, effort, terminated, truncated = task.step(acts)
         obs = task.observe()[0]
-        trunc = bool(truncated[0])
+        term, trunc = bool(terminated[0]), bool(truncated[0])
         observations = {a: obs[i] for i, a in enumerate(self.agents)}
         rew = {a: float(rewards[0, i]) for i, a in enumerate(self.agents)}
-        terminations = {a: False for a in self.agents}
+        terminations = {a: term for a in self.agents}
         truncations = {a: trunc for a in self.agents}
         infos = {a: task.info(0, i, track[0, i], effort[0, i]) for i, a in enumerate(self.agents)}
-        if trunc:
+        if term or trunc:
             self.agents = []
         if self.render_mode == "human":
             self.render()

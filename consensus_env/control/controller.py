@@ -1,0 +1,212 @@
+"""All arms' embedded controllers as one vectorised state machine (Sec. III and IV).
+
+Once per control period (zero-order hold; the controller states are integrated with forward
+Euler at the control period ``dt``) :meth:`Controller.step` runs the kinematic loop shared by
+every controller — the delayed consensus error, eq. 6 (``q_r'``), eq. 7 (observer), eq. 8
+(``s*_o``), eq. 14 (kinematic adaptation) — and then the servo of the scenario's controller
+(:data:`~consensus_env.control.servos.SERVOS`).
+
+How ``q_r''`` is obtained (eq. 12-13 need it): analytically, by differentiating eq. 6,
+
+    q_r'' = J_hat^{-1} (v' - J_hat' q_r'),   v = -sum_j w_ij [x_oi - x_oj(t - T_ij)] - alpha int s*_o,
+    v' = -sum_j w_ij [x_oi' - x_oj'(t - T_ij)] - alpha s*_o,
+    J_hat' xi = (dJ_hat/dq q') xi + Z(q, xi) theta_hat',
+
+with the measured ``q'`` and the observer's own ``x_o'`` (eq. 7), exchanged with the same delays
+as ``x_o``.  No task-space velocity is used (Remark 1).  Like ``x_oj(t - T_ij)``, the delayed
+``x_oj'(t - T_ij)`` is 0 while ``t < T_ij``; the jump of the delayed signal at ``t = T_ij`` is not
+differentiated (its impulse is not fed forward).
+
+There is one readable implementation, :meth:`Controller.step_reference`, composed of the cited
+pure functions of :mod:`consensus_env.control.laws`; the compiled kernel of
+:mod:`consensus_env._kernels` (when numba is installed) computes the same equations arm by arm
+and is checked against it in the tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _kernels
+from ..model import det2, jacobian, kinematic_regressor
+from .laws import (consensus_error, jacobian_rate_times, kinematic_adaptation, leakage, observer_rate, project,
+                   reference_acceleration, reference_velocity, sliding_star)
+from .servos import SERVOS
+
+__all__ = ["Controller"]
+
+
+class Controller:
+    """All arms' embedded controllers, as one vectorised state machine.
+
+    Built from a :class:`~consensus_env.scenarios.Scenario` for ``copies`` independent copies
+    of its network (a vector env's worlds): arms are indexed ``b * n + i``.  It reads only
+    measured ``q, q', x`` and never the true theta or vartheta.
+    """
+
+    def __init__(self, scenario, copies: int = 1):
+        sc = scenario
+        net = sc.network
+        n, B = net.n, copies
+        self.n, self.B, self.N = n, B, n * B
+        self.servo = SERVOS[sc.controller]
+        self.alpha, self.beta, self.lam = sc.alpha, sc.beta, sc.lam
+        self.dt = sc.dt
+        self.theta_bounds = sc.theta_bounds
+        self.vartheta_bounds = sc.vartheta_bounds
+        self.det_min = sc.det_min
+        self.sigma, self.e_mod = sc.sigma, sc.e_mod
+        self.robust = sc.sigma > 0 or sc.e_mod > 0
+        self.torque_limit = sc.torque_limit
+        self.K, self.Gamma, self.Lambda, self.KP, self.KI = (np.asarray(getattr(sc, g)) for g in
+                                                               ("K", "Gamma", "Lambda", "KP", "KI"))
+        # padded neighbour tables (n, K) -> stacked for the copies with index offsets
+        W, D = net.weights, net.delay_steps
+        Kmax = max(1, int((W > 0).sum(axis=1).max()))
+        nb = np.tile(np.arange(n)[:, None], (1, Kmax))
+        w = np.zeros((n, Kmax))
+        d = np.zeros((n, Kmax), dtype=np.int64)
+        for i in range(n):
+            js = np.flatnonzero(W[i] > 0)
+            nb[i, : js.size], w[i, : js.size], d[i, : js.size] = js, W[i, js], D[i, js]
+        offs = (np.arange(B) * n)[:, None, None]
+        self.nb = (nb[None] + offs).reshape(self.N, Kmax)
+        self.w = np.tile(w, (B, 1))
+        self.d = np.tile(d, (B, 1))
+        self.L = int(D.max()) + 1  # ring-buffer length
+        # only what the controller may know: its initial estimates and the observer offset
+        self.theta_hat0 = np.array(sc.theta_hat0)
+        self.vartheta_hat0 = np.array(sc.vartheta_hat0)
+        self.theta_nominal = np.tile(self.theta_hat0, (B, 1))
+        self.vartheta_nominal = np.tile(self.vartheta_hat0, (B, 1))
+        self._obs_offset = float(sc.obs_offset)
+        self.reset_all()
+
+    # --- state ---------------------------------------------------------------------------------
+    _STATE = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat", "xo_rate", "qr_dot", "det")
+
+    def reset_all(self) -> None:
+        N = self.N
+        self.k = np.zeros(self.B, dtype=np.int64)
+        self.xo = np.zeros((N, 2))
+        self.int_s = np.zeros((N, 2))      # int s*_o
+        self.int_dxo = np.zeros((N, 2))    # int (x_o - x)
+        self.int_sq = np.zeros((N, 2))     # PI servo's int s
+        self.theta_hat = np.tile(self.theta_hat0, (self.B, 1))
+        self.vartheta_hat = np.tile(self.vartheta_hat0, (self.B, 1))
+        self.hist = np.zeros((self.L, N, 2))       # x_o history
+        self.hist_rate = np.zeros((self.L, N, 2))  # x_o' history
+        self.xo_rate = np.zeros((N, 2))
+        self.qr_dot = np.zeros((N, 2))
+        self.det = np.ones(N)
+
+    def reset_copy(self, b: int, x0: np.ndarray) -> None:
+        """Reset copy ``b`` (its arms' states) with ``x_o(0) = x0 + obs_offset``."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        self.k[b] = 0
+        for a in (self.int_s, self.int_dxo, self.int_sq, self.xo_rate, self.qr_dot):
+            a[sl] = 0.0
+        self.hist[:, sl] = 0.0
+        self.hist_rate[:, sl] = 0.0
+        self.theta_hat[sl] = self.theta_hat0
+        self.vartheta_hat[sl] = self.vartheta_hat0
+        self.xo[sl] = x0 + self._obs_offset
+        self.det[sl] = 1.0
+
+    def snapshot(self, b: int) -> dict:
+        """Copy ``b``'s controller state (integrators, estimates, delay buffers, period count)."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        snap = {name: getattr(self, name)[sl].copy() for name in self._STATE}
+        snap["hist"], snap["hist_rate"] = self.hist[:, sl].copy(), self.hist_rate[:, sl].copy()
+        snap["k"] = int(self.k[b])
+        return snap
+
+    def restore(self, b: int, snap: dict) -> None:
+        """Put a :meth:`snapshot` back into copy ``b``."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        for name in self._STATE:
+            getattr(self, name)[sl] = snap[name]
+        self.hist[:, sl], self.hist_rate[:, sl] = snap["hist"], snap["hist_rate"]
+        self.k[b] = snap["k"]
+
+    def finite(self) -> np.ndarray:
+        """Per copy: whether every controller state (observers, integrators, estimates) is finite."""
+        ok = np.ones(self.N, dtype=bool)
+        for name in ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat"):
+            ok &= np.isfinite(getattr(self, name)).all(axis=1)
+        return ok.reshape(self.B, self.n).all(axis=1)
+
+    def _delayed(self, buf: np.ndarray, k_arm: np.ndarray) -> np.ndarray:
+        """Delayed neighbour values ``buf_j(t - T_ij)``, 0 while ``t < T_ij``: (N, K, 2)."""
+        steps = k_arm[:, None] - self.d
+        out = buf[steps % self.L, self.nb]
+        out[steps < 0] = 0.0
+        return out
+
+    # --- one control period ----------------------------------------------------------------------
+    def step(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Compute the joint torques for measured ``q, q', x`` (N, 2) and advance the controller
+        states by one period.  Returns ``(tau, det_J_hat)``.
+
+        Runs the compiled kernel when numba is available and the servo has one (see
+        :mod:`consensus_env._kernels`), else :meth:`step_reference`."""
+        if _kernels.AVAILABLE and self.servo.kernel_mode is not None:
+            return self.step_compiled(q, dq, x)
+        return self.step_reference(q, dq, x)
+
+    def step_compiled(self, q, dq, x):
+        """The compiled fast path of :meth:`step` (same equations as :meth:`step_reference`)."""
+        if not hasattr(self, "_kpar"):
+            self._kpar = _kernels.controller_parameters(self)
+            self._ktau = np.zeros((self.N, 2))
+            self._kdet = np.zeros(self.N)
+        _kernels.controller_kernel(
+            np.ascontiguousarray(q), np.ascontiguousarray(dq), np.ascontiguousarray(x), self.k, self.n, self.L,
+            self.servo.kernel_mode, self.nb, self.w, self.d, self._kpar, self.theta_nominal, self.vartheta_nominal,
+            self.xo, self.int_s, self.int_dxo, self.int_sq, self.theta_hat, self.vartheta_hat, self.hist, self.hist_rate,
+            self.xo_rate, self.qr_dot, self._ktau, self._kdet)
+        self.det = self._kdet
+        self.k += 1
+        return self._ktau, self._kdet
+
+    def step_reference(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One control period written with the cited pure functions, one equation per call."""
+        k_arm = np.repeat(self.k, self.n)
+        rows = np.repeat(self.k % self.L, self.n)
+        idx = np.arange(self.N)
+        self.hist[rows, idx] = self.xo
+        xo_d = self._delayed(self.hist, k_arm)
+        e = consensus_error(self.xo, xo_d, self.w)
+        J_hat = jacobian(q, self.theta_hat)
+        det = det2(J_hat)
+        self.det = det
+        safe = np.where(np.abs(det) >= self.det_min, det, np.where(det < 0, -self.det_min, self.det_min))
+        qr_dot, v = reference_velocity(J_hat, e, self.int_s, self.alpha, safe)            # eq. 6
+        dxo = self.xo - x
+        xo_rate = observer_rate(v, dxo, self.int_dxo, self.beta, self.lam)              # eq. 7
+        s_star = sliding_star(xo_rate, e)                                                # eq. 8
+        Z = kinematic_regressor(q, qr_dot)
+        theta_rate = kinematic_adaptation(Z, dxo, self.Lambda)                           # eq. 14
+        if self.robust:
+            theta_rate = theta_rate + leakage(self.theta_hat, self.theta_nominal, self.Lambda, self.sigma,
+                                              self.e_mod, np.linalg.norm(dxo, axis=-1))
+        s = dq - qr_dot
+        qr_ddot = None
+        if self.servo.needs_reference_acceleration:
+            self.hist_rate[rows, idx] = xo_rate
+            rate_d = self._delayed(self.hist_rate, k_arm)
+            de = consensus_error(xo_rate, rate_d, self.w)
+            dv = -de - self.alpha * s_star
+            Jdot_qr = jacobian_rate_times(q, dq, self.theta_hat, theta_rate, qr_dot)
+            qr_ddot = reference_acceleration(J_hat, safe, dv, Jdot_qr)
+        tau = self.servo.torque(self, q, dq, s, qr_dot, qr_ddot)                      # eq. 12-13 or PI
+        # forward-Euler integration of the kinematic loop's states (zero-order hold)
+        dt = self.dt
+        self.xo += dt * xo_rate
+        self.int_s += dt * s_star
+        self.int_dxo += dt * dxo
+        self.theta_hat[:] = project(self.theta_hat + dt * theta_rate, self.theta_bounds)
+        self.xo_rate = xo_rate
+        self.qr_dot = qr_dot
+        self.k += 1
+        return tau, det
