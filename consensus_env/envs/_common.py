@@ -66,11 +66,10 @@ def global_state(task: OperatorTask, b: int = 0) -> np.ndarray:
 
 
 def render_frame(renderer: Renderer, task: OperatorTask, b: int = 0) -> np.ndarray:
-    n = task.n
-    arms = task.cfg.arms
-    return renderer.draw(task.loop.q[b * n:(b + 1) * n], task.loop.x[b * n:(b + 1) * n], task.consensus()[b],
-                         {int(arms[a]): task.targets[b, a] for a in range(task.A)},
-                         {int(arms[a]): task.F[b, a] for a in range(task.A)}, task.cfg.max_force)
+    """Draw world ``b`` of ``task`` (see :mod:`.rendering`); returns the (H, W, 3) uint8 frame."""
+    from .rendering import scene_from_task
+
+    return renderer.draw(scene_from_task(task, b))
 
 
 class RenderMixin:
@@ -90,7 +89,7 @@ class RenderMixin:
             self._renderer = Renderer(self.config.scenario.arms, self.metadata["render_fps"])
         frame = render_frame(self._renderer, self.task)
         if self.render_mode == "human":
-            self._renderer.show(frame)
+            self._renderer.show()  # blits the very surface the frame was read from
             return None
         return frame
 
