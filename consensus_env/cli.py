@@ -18,6 +18,8 @@ SUBCOMMANDS = {
     "benchmark": ("baselines.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
     "train": ("baselines.sb3", "train an operator with stable-baselines3"),
     "optimal": ("baselines.optimal", "the open-loop optimal force sequence of one deterministic episode"),
+    "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),
+    "replay": ("consensus_env.recording", "re-simulate a recorded episode; --check compares it bit for bit"),
 }
 
 
