@@ -40,7 +40,7 @@ CONTROLLERS = ("dynamic", "kinematic")
 
 @dataclass
 class FrameLog:
-    """One frame of a session: the action stepped (None when paused, over or before a step),
+    """One frame of a session: the action stepped and its reward (None when paused or over),
     the force the env applied (``info["force"]``), the coupling cursor (m, or None), the HUD
     numbers the renderer drew and the env's info after the step."""
 
@@ -49,6 +49,7 @@ class FrameLog:
     seed: int
     step: int
     action: np.ndarray | None
+    reward: float | None
     force: np.ndarray | None
     cursor: np.ndarray | None
     hud: dict
@@ -59,11 +60,13 @@ class FrameLog:
 
 @dataclass
 class PlaySession:
-    """What :func:`play` did: every frame, each episode's summary and the recording directory."""
+    """What :func:`play` did: every frame, each episode's summary, the recording directory and the
+    last frame drawn."""
 
     frames: list = field(default_factory=list)
     episodes: list = field(default_factory=list)
     record_dir: str | None = None
+    last_frame: np.ndarray | None = None   #: the last frame drawn, (H, W, 3) uint8
 
 
 def parse_target(text):
@@ -229,11 +232,10 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
             summary("env" if done else "user")
             episode += 1
             cur_seed = seed + episode
-            obs, info = env.reset(seed=cur_seed)
-            dev.reset()
+            obs, info = env.reset(seed=cur_seed)  # the device keeps what the hand holds
             ret, steps, done = 0.0, 0, False
             clock_start, slots = time.perf_counter(), 0
-        action = None
+        action = reward = None
         if not paused and not done:
             task = task_env.task
             x = np.array(task.loop.x[robot])
@@ -242,7 +244,8 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
                 before_step(env)
             action = force_to_action(dev.force(x, dx), cfg.max_force)
             obs, reward, terminated, truncated, info = env.step(action)
-            ret += float(reward)
+            reward = float(reward)
+            ret += reward
             steps += 1
             done = bool(terminated or truncated)
         cursor = dev.cursor()
@@ -254,12 +257,12 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
         if done:
             notes.append(f"episode over ({info.get('status')}): R new, Q quit")
         notes.append("space pause, R restart, Esc/Q quit")
-        renderer.draw(scene_from_task(task_env.task, 0, returns={agent: ret}, cursor=cursor, notes=notes,
+        session.last_frame = renderer.draw(scene_from_task(task_env.task, 0, returns={agent: ret}, cursor=cursor, notes=notes,
                                       extra={"lag": lag, "paused": paused, "seed": cur_seed, "episode": episode}))
         if window:
             renderer.present()
         session.frames.append(FrameLog(
-            frame=frame, episode=episode, seed=cur_seed, step=steps, action=action,
+            frame=frame, episode=episode, seed=cur_seed, step=steps, action=action, reward=reward,
             force=None if action is None else np.array(info["force"]),
             cursor=None if cursor is None else np.array(cursor), hud=dict(renderer.last_hud), info=dict(info),
             paused=paused, lag=lag))
