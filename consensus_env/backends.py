@@ -1,6 +1,7 @@
-"""Execution backends of the benchmark: a local process pool or Ray tasks.
+"""Execution backends of every pool of the package: a local process pool or Ray tasks, and the
+output directories the calling process writes results into.
 
-Both run ``fn(task)`` for every task and hand each ``(task, result)`` to ``on_done`` in the
+Both backends run ``fn(task)`` for every task and hand each ``(task, result)`` to ``on_done`` in the
 calling process as soon as it is ready (the caller stores results and shows progress there, so
 workers, local or on a Ray cluster, never touch the output directory).  ``fn`` must be a
 module-level function and tasks plain picklable values; results are then the same whatever the
@@ -14,8 +15,11 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
+from pathlib import Path
 
-__all__ = ["BACKENDS", "MAX_WORKERS", "RAY_LOCAL_CPUS", "check_options", "default_workers", "import_ray", "run_tasks"]
+__all__ = ["BACKENDS", "MAX_WORKERS", "RAY_LOCAL_CPUS", "check_options", "check_workers", "default_workers",
+           "import_ray", "run_tasks", "check_output_dir", "prepare_output_dir", "check_output_file",
+           "prepare_output_file", "remove_stale_temporaries"]
 
 BACKENDS = ("local", "ray")
 #: Default (and suggested maximum) number of local worker processes.
@@ -29,11 +33,18 @@ def default_workers(n_tasks: int) -> int:
     return max(1, min(MAX_WORKERS, os.cpu_count() or 1, n_tasks))
 
 
-def check_options(backend, workers, address) -> None:
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+def check_workers(workers):
+    """``workers`` if it is None or a positive integer, else ValueError naming it."""
     if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
         raise ValueError(f"workers must be None or a positive integer, got {workers!r}")
+    return workers
+
+
+def check_options(backend, workers, address) -> None:
+    """ValueError (naming the parameter) unless ``backend``, ``workers`` and ``address`` fit together."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_workers(workers)
     if address is not None:
         if backend != "ray":
             raise ValueError(f"address applies only to backend='ray', got address={address!r} with backend={backend!r}")
@@ -117,3 +128,71 @@ def _run_ray(fn, tasks, on_done, address) -> None:
     finally:
         if started:
             ray.shutdown()
+
+
+# --- output directories -------------------------------------------------------------------------------
+# Results are written atomically (consensus_env.files: a hidden temporary ``.<name>.<random>.tmp``
+# beside the target, then a rename).  A killed run leaves such temporaries behind; every writer
+# removes them from its output directory when it starts.
+
+def _check_ancestors(p: Path, name: str) -> None:
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{name}={os.fspath(p)!r} lies under {os.fspath(parent)!r}, which is a file")
+            return
+
+
+def check_output_dir(path, name: str = "out_dir") -> Path:
+    """``path`` as a Path if it can be an output directory (it is one, or does not exist yet and
+    no existing ancestor is a file); ValueError naming ``name`` otherwise.  Writes nothing."""
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise ValueError(f"{name} must be a directory path, got {path!r}")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{name}={os.fspath(p)!r} is an existing file, not a directory")
+    _check_ancestors(p, name)
+    return p
+
+
+def remove_stale_temporaries(directory, target: str | None = None) -> list[Path]:
+    """Delete the atomic writers' temporaries in ``directory``: every ``.*.tmp`` file, or only
+    those of the file named ``target`` (``.<target>.*.tmp``).  Returns the paths removed."""
+    d = Path(directory)
+    removed = []
+    for stale in d.glob(f".{target}.*.tmp" if target is not None else ".*.tmp"):
+        if stale.is_file():
+            stale.unlink(missing_ok=True)
+            removed.append(stale)
+    return removed
+
+
+def prepare_output_dir(path, name: str = "out_dir") -> Path:
+    """Check ``path`` (:func:`check_output_dir`), create it and remove the temporaries a killed
+    run left in it."""
+    p = check_output_dir(path, name)
+    p.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(p)
+    return p
+
+
+def check_output_file(path, name: str = "out") -> Path:
+    """``path`` as a Path if a file can be written there (not an existing directory, no existing
+    ancestor a file); ValueError naming ``name`` otherwise.  Writes nothing."""
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise ValueError(f"{name} must be a file path, got {path!r}")
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{name}={os.fspath(p)!r} is an existing directory, not a file")
+    _check_ancestors(p, name)
+    return p
+
+
+def prepare_output_file(path, name: str = "out") -> Path:
+    """Check ``path`` (:func:`check_output_file`), create its directory and remove the
+    temporaries a killed run left for this file (only ``.<file name>.*.tmp``: the directory may
+    be shared)."""
+    p = check_output_file(path, name)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(p.parent, p.name)
+    return p

@@ -1,6 +1,7 @@
 """Reproduce the paper's Sec. V: run every preset, write Figs. 2-9 and a table of final values.
 
-    consensus-env reproduce [--out DIR] [--quick] [--preset NAME ...] [--workers N] [--no-figures]
+    consensus-env reproduce [--out DIR] [--quick] [--preset NAME ...] [--plant pymunk|analytic]
+        [--workers N] [--no-figures]
 
 or from Python::
 
@@ -9,9 +10,10 @@ or from Python::
 
 Every entry of :data:`consensus_env.scenarios.PRESETS` is simulated for its ``duration`` with
 seed 0 (the operator runs under the paper's :class:`~consensus_env.simulation.PDOperator`:
-robot 1, ``x_h = (2.6, 0.9)``, kd 15, kp 30, from t = 10 s).  Runs go to a process pool (each
-run rebuilds its scenario from the preset name in its worker, so results do not depend on the
-number of workers).  Output, every file written atomically (temporary file + ``os.replace``):
+robot 1, ``x_h = (2.6, 0.9)``, kd 15, kp 30, from t = 10 s).  Runs go to a process pool of
+:mod:`consensus_env.backends` (each run rebuilds its scenario from the preset name in its worker,
+so results do not depend on the number of workers); ``plant`` replaces the presets' plant (the
+pymunk reference by default).  Output, every file written atomically (temporary file + ``os.replace``):
 
 ``OUT/figures/<slug>_x.png``, ``<slug>_y.png``
     end-effector X (and Y) of all six arms against time, as the paper's Figs. 2-9.
@@ -30,18 +32,16 @@ import csv
 import io
 import json
 import math
-import os
 import re
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
+from . import backends
 from .files import atomic_write, atomic_write_text
-from .scenarios import PRESETS, preset
+from .scenarios import PLANTS, PRESETS, preset
 from .simulation import PDOperator, simulate
 
 __all__ = ["reproduce", "format_markdown", "add_arguments", "run", "COLUMNS", "NOTE",
@@ -56,7 +56,7 @@ QUICK_SCALE = 0.25
 #: Default output directory of the command.
 DEFAULT_OUT = "reproduce_out"
 #: Default (and suggested maximum) number of worker processes.
-MAX_WORKERS = 2
+MAX_WORKERS = backends.MAX_WORKERS
 
 NOTE = ("The interaction graph (the paper's Fig. 1) and the initial joint angles q0 are not in the "
         "paper's text: these runs use a documented reconstruction (consensus_env.network.PAPER_EDGES, "
@@ -67,6 +67,7 @@ NOTE = ("The interaction graph (the paper's Fig. 1) and the initial joint angles
 COLUMNS: dict[str, str | None] = {
     "name": None,            # preset name (key of PRESETS)
     "controller": None,      # "dynamic" or "kinematic"
+    "plant": None,           # "pymunk" (the reference) or "analytic"
     "alpha": None,           # integral gain of eq. (6)
     "KI": None,              # PI-servo integral gain (kinematic mode only; None for dynamic)
     "operator": None,        # True if the paper's PD operator acts on robot 1
@@ -126,18 +127,28 @@ def _check_scale(duration_scale) -> float:
 
 
 def _check_workers(workers, n_runs: int) -> int:
-    if workers is None:
-        return max(1, min(MAX_WORKERS, os.cpu_count() or 1, n_runs))
-    if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
-        raise ValueError(f"workers must be None or a positive integer, got {workers!r}")
-    return int(min(workers, n_runs))
+    backends.check_workers(workers)
+    return backends.default_workers(n_runs) if workers is None else int(min(workers, n_runs))
+
+
+def _check_plant(plant) -> str | None:
+    if plant is not None and plant not in PLANTS:
+        raise ValueError(f"plant must be None (the presets' own) or one of {PLANTS}, got {plant!r}")
+    return plant
+
+
+def _scenario(name: str, plant: str | None):
+    scenario = preset(name)
+    return scenario if plant is None else scenario.replace(plant=plant)
 
 
 # --- one run (executed in a worker process) ----------------------------------------------------------
-def _run_preset(name: str, duration: float) -> dict:
-    """Simulate preset ``name``; return the arrays the figures and the table need (picklable)."""
+def _run_preset(task: tuple) -> dict:
+    """Simulate the preset of ``task = (name, duration, plant)``; return the arrays the figures
+    and the table need (picklable)."""
+    name, duration, plant = task
     spec = PRESETS[name]
-    scenario = preset(name)
+    scenario = _scenario(name, plant)
     operator = PDOperator() if spec["operator"] else None
     start = time.perf_counter()
     traj = simulate(scenario, duration, operator, seed=SEED, record_every=RECORD_EVERY)
@@ -145,27 +156,20 @@ def _run_preset(name: str, duration: float) -> dict:
                 max_gap=float(traj.max_gap), wall_time=time.perf_counter() - start)
 
 
-def _simulate_all(names: list[str], scale: float, workers: int, progress: bool) -> dict[str, dict]:
+def _simulate_all(names: list[str], scale: float, workers: int, progress: bool, plant: str | None = None
+                  ) -> dict[str, dict]:
     from tqdm.auto import tqdm
 
-    durations = {name: PRESETS[name]["duration"] * scale for name in names}
+    # longest runs first, so that two workers finish together
+    tasks = sorted(((name, PRESETS[name]["duration"] * scale, plant) for name in names), key=lambda t: -t[1])
     results: dict[str, dict] = {}
     with tqdm(total=len(names), desc="reproduce", unit="run", disable=not progress) as bar:
-        if workers == 1:
-            for name in names:
-                results[name] = _run_preset(name, durations[name])
-                bar.set_postfix_str(name)
-                bar.update()
-        else:
-            # "spawn": fresh interpreters, the same on every platform, and safe next to tqdm's thread
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                # longest runs first, so that two workers finish together
-                order = sorted(names, key=lambda n: -durations[n])
-                futures = {pool.submit(_run_preset, name, durations[name]): name for name in order}
-                for fut in as_completed(futures):
-                    results[futures[fut]] = fut.result()
-                    bar.set_postfix_str(futures[fut])
-                    bar.update()
+        def on_done(task, result):
+            results[task[0]] = result
+            bar.set_postfix_str(task[0])
+            bar.update()
+
+        backends.run_tasks(_run_preset, tasks, on_done, backend="local", workers=workers)
     return results
 
 
@@ -184,9 +188,9 @@ def _gain_value(g):
     return vals[0] if all(v == vals[0] for v in vals) else vals
 
 
-def _row(name: str, res: dict, duration: float) -> dict:
+def _row(name: str, res: dict, duration: float, plant: str | None = None) -> dict:
     spec = PRESETS[name]
-    scenario = preset(name)
+    scenario = _scenario(name, plant)
     final = res["x"][-1].mean(axis=0)
     paper = (spec.get("paper_x"), spec.get("paper_y"))
     theorem1 = (None, None)
@@ -195,7 +199,7 @@ def _row(name: str, res: dict, duration: float) -> dict:
     fx, fy = _num(final[0]), _num(final[1])
     diff = [None if (f is None or p is None) else f - p for f, p in zip((fx, fy), paper)]
     return dict(
-        name=name, controller=scenario.controller, alpha=scenario.alpha,
+        name=name, controller=scenario.controller, plant=scenario.plant, alpha=scenario.alpha,
         KI=_gain_value(scenario.KI) if scenario.controller == "kinematic" else None,
         operator=bool(spec["operator"]), duration=float(duration), t_end=_num(res["t"][-1]),
         final_x=fx, final_y=fy, paper_x=_num(paper[0]), paper_y=_num(paper[1]),
@@ -341,30 +345,36 @@ def _operator_settings() -> dict:
 
 # --- the whole reproduction ---------------------------------------------------------------------------
 def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: bool = True,
-              workers: int | None = None, figures: bool = True) -> list[dict]:
+              workers: int | None = None, figures: bool = True, plant: str | None = None) -> list[dict]:
     """Run the Sec. V presets, write figures and the table into ``out_dir``, return the rows.
 
     ``presets``: preset names (default: all of :data:`PRESETS`, in order); ``duration_scale``
     multiplies every preset's duration (``< 1`` for smoke tests); ``progress`` shows a tqdm bar;
     ``workers``: worker processes (default ``min(2, cpu count, runs)``; 1 runs in this process);
-    ``figures``: write the PNGs (needs matplotlib, the ``plot`` extra).
+    ``figures``: write the PNGs (needs matplotlib, the ``plot`` extra); ``plant``: None (each
+    preset's own, the pymunk reference) or one of :data:`consensus_env.scenarios.PLANTS`.
 
     Returns one dict per run with the keys of :data:`COLUMNS` (SI units), in the order of
-    ``presets``.  Raises ValueError for an unknown preset or a non-positive ``duration_scale``.
+    ``presets``.  Raises ValueError for an unknown preset, a non-positive ``duration_scale``, an
+    unknown plant or an ``out_dir`` that is an existing file, before anything runs or is written.
+    The temporaries a killed run left in ``out_dir`` are removed.
     """
     names = _check_presets(presets)
     scale = _check_scale(duration_scale)
     n_workers = _check_workers(workers, len(names))
+    plant = _check_plant(plant)
+    backends.check_output_dir(out_dir, "out_dir")
     if figures:
         _require_matplotlib()
-    out = Path(out_dir)
+    out = backends.prepare_output_dir(out_dir, "out_dir")
     fig_dir = out / "figures"
-    (fig_dir if figures else out).mkdir(parents=True, exist_ok=True)
+    if figures:
+        backends.prepare_output_dir(fig_dir, "out_dir")
 
     start = time.perf_counter()
-    results = _simulate_all(names, scale, n_workers, progress)
+    results = _simulate_all(names, scale, n_workers, progress, plant)
     sim_time = time.perf_counter() - start
-    rows = [_row(name, results[name], PRESETS[name]["duration"] * scale) for name in names]
+    rows = [_row(name, results[name], PRESETS[name]["duration"] * scale, plant) for name in names]
 
     fig_paths: dict[str, list[str]] = {}
     if figures:
@@ -372,7 +382,7 @@ def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: b
             fig_paths[row["name"]] = [p.relative_to(out).as_posix() for p in _figures(fig_dir, row, results[row["name"]])]
 
     payload = dict(
-        note=NOTE, seed=SEED, record_every=RECORD_EVERY, duration_scale=scale, workers=n_workers,
+        note=NOTE, seed=SEED, record_every=RECORD_EVERY, duration_scale=scale, workers=n_workers, plant=plant,
         operator=_operator_settings(),
         units={k: u for k, u in COLUMNS.items() if u},
         rows=rows, figures=fig_paths,
@@ -393,6 +403,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"scale every duration by {QUICK_SCALE:g} (a smoke test, not the paper's values)")
     parser.add_argument("--preset", action="append", metavar="NAME", choices=list(PRESETS),
                         help="run only this preset (repeatable); one of: " + ", ".join(repr(p) for p in PRESETS))
+    parser.add_argument("--plant", choices=PLANTS, default=None,
+                        help="the arms' plant for every run (default: the presets' own, pymunk)")
     parser.add_argument("--workers", type=int, default=None,
                         help=f"worker processes (default: min({MAX_WORKERS}, CPU count))")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNGs (no matplotlib needed)")
@@ -400,13 +412,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the reproduction; print the table. Exit status 1 if a run did not end "ok"."""
+    """Run the reproduction; print the table. Exit status 1 if a run did not end "ok", 2 on a
+    usage problem (one line on stderr) or a missing dependency."""
     scale = QUICK_SCALE if args.quick else 1.0
     start = time.perf_counter()
     try:
         rows = reproduce(args.out, presets=args.preset, duration_scale=scale, progress=not args.no_progress,
-                         workers=args.workers, figures=not args.no_figures)
-    except ImportError as exc:
+                         workers=args.workers, figures=not args.no_figures, plant=args.plant)
+    except (ImportError, ValueError) as exc:
         print(f"consensus-env reproduce: {exc}", file=sys.stderr)
         return 2
     print(format_markdown(rows, scale))
