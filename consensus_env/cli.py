@@ -14,10 +14,10 @@ import sys
 SUBCOMMANDS = {
     "reproduce": ("consensus_env.reproduce", "run the paper's Sec. V simulations, write figures and a table"),
     "speed": ("consensus_env.speed", "benchmark every layer against the bare pymunk world"),
-    "evaluate": ("baselines.evaluate", "evaluate an operator policy on the Gymnasium env"),
-    "benchmark": ("baselines.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
-    "train": ("baselines.sb3", "train an operator with stable-baselines3"),
-    "optimal": ("baselines.optimal", "the open-loop optimal force sequence of one deterministic episode"),
+    "evaluate": ("baselines.experiments.evaluate", "evaluate an operator policy on the Gymnasium env"),
+    "benchmark": ("baselines.experiments.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
+    "train": ("baselines.training.cli", "train an operator with stable-baselines3"),
+    "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
     "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),
     "replay": ("consensus_env.recording", "re-simulate a recorded episode; --check compares it bit for bit"),
 }

@@ -8,7 +8,7 @@ import argparse
 import numpy as np
 
 import consensus_env as ce
-from baselines.scripted import PDPolicy
+from baselines.policies.scripted import PDPolicy
 
 
 def run(targets: dict, steps: int, seed: int = 0) -> dict:

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import consensus_env  # noqa: F401  (registers consensus_env/Operator-v1)
-from baselines.scripted import PDPolicy
+from baselines.policies.scripted import PDPolicy
 
 
 def run(policy_name: str, steps: int, seed: int = 0) -> dict:

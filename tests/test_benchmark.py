@@ -1,4 +1,4 @@
-"""baselines.benchmark: the quick sweep, resume, local vs Ray, the summary, argument checks."""
+"""baselines.experiments.benchmark: the quick sweep, resume, local vs Ray, the summary, argument checks."""
 
 import csv
 import json
@@ -7,9 +7,9 @@ import types
 
 import pytest
 
-from baselines import backends
-from baselines import benchmark as bm
-from baselines.scripted import ZeroPolicy
+from baselines.experiments import benchmark as bm
+from baselines.policies.scripted import ZeroPolicy
+from consensus_env import backends
 from consensus_env.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -130,15 +130,15 @@ def test_trained_cells_only_where_a_model_ships(monkeypatch):
             raise FileNotFoundError(alpha)
         return ZeroPolicy(reach=4.2, max_force=40.0)
 
-    fake = types.ModuleType("baselines.sb3")
+    fake = types.ModuleType("baselines.policies.trained")
     fake.trained_policy = trained_policy
-    monkeypatch.setitem(sys.modules, "baselines.sb3", fake)
+    monkeypatch.setitem(sys.modules, "baselines.policies.trained", fake)
     cells, notes = bm.grid(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0))
     trained = [(c["controller"], c["alpha"]) for c in cells if c["operator"] == "trained"]
     assert trained == [("dynamic", 0.05), ("dynamic", 0.0)]
     assert len(cells) == 5 * 3 + 2 and "0.05" in notes[0]
 
-    monkeypatch.setitem(sys.modules, "baselines.sb3", None)  # not importable
+    monkeypatch.setitem(sys.modules, "baselines.policies.trained", None)  # not importable
     cells, notes = bm.grid(alphas=(10.0, 0.05), KIs=())
     assert {c["operator"] for c in cells} == set(bm.SCRIPTED_OPERATORS)
     assert "skipped" in notes[0]

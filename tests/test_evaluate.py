@@ -1,4 +1,4 @@
-"""baselines.evaluate: the metrics, their agreement with single envs, the theory's ordering, the CLI."""
+"""baselines.experiments.evaluate: the metrics, their agreement with single envs, the theory's ordering, the CLI."""
 
 import argparse
 import json
@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 import consensus_env  # noqa: F401 - registers the env
-from baselines import evaluate as ev
-from baselines.scripted import PDPolicy, ProportionalPolicy, ZeroPolicy
+from baselines.experiments import evaluate as ev
+from baselines.policies.scripted import PDPolicy, ProportionalPolicy, ZeroPolicy
 from consensus_env.cli import main
+from consensus_env.envs import GYM_ID
 
 SUMMARY_KEYS = ["mean_return", "std_return", "mean_effort_l2", "std_effort_l2", "mean_effort_l1", "std_effort_l1",
                 "mean_final_distance", "std_final_distance", "mean_shift", "std_shift", "gain", "std_gain"]
@@ -71,7 +72,7 @@ def _single_env_loop(make_policy, *, episodes, seed, **kwargs):
     """The metrics of ``episodes`` single-env episodes, computed here from the infos."""
     rows = []
     for k in range(episodes):
-        env = gymnasium.make("consensus_env/Operator-v0", **kwargs)
+        env = gymnasium.make(GYM_ID, **kwargs)
         policy = make_policy(env)
         obs, info = env.reset(seed=seed + k)
         ret, truncated = 0.0, False
@@ -92,7 +93,7 @@ def test_evaluate_equals_a_loop_over_single_envs(operator, cls):
     kwargs = dict(alpha=0.05, target="random", duration=1.5)
     ref = _single_env_loop(cls.for_env, episodes=3, seed=11, **kwargs)
     if operator == "callable":
-        env = gymnasium.make_vec("consensus_env/Operator-v0", num_envs=1, vectorization_mode="vector_entry_point",
+        env = gymnasium.make_vec(GYM_ID, num_envs=1, vectorization_mode="vector_entry_point",
                                  **kwargs)
         operator = cls.for_env(env)
     # num_envs=2: a chunk of two worlds, then one of one; the numbers must not depend on it
@@ -182,15 +183,15 @@ def test_cli_ki_with_dynamic_controller_is_a_usage_error(capsys):
     assert rc == 2 and "KI" in capsys.readouterr().err
 
 
-def test_trained_operator_without_baselines_sb3_exits_with_a_clear_message(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "baselines.sb3", None)  # import now raises ImportError
-    with pytest.raises(ImportError, match="baselines.sb3"):
+def test_trained_operator_without_the_trained_policies_exits_with_a_clear_message(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "baselines.policies.trained", None)  # import now raises ImportError
+    with pytest.raises(ImportError, match="baselines.policies.trained"):
         ev.evaluate("trained", episodes=1, seed=0, duration=0.05)
     rc = ev.run(_parser().parse_args(["--operator", "trained", "--alpha", "0.05", "--episodes", "1",
                                       "--duration", "0.05", "--no-progress"]))
     assert rc == 2
     err = capsys.readouterr().err
-    assert "baselines.sb3" in err and "train" in err
+    assert "baselines.policies.trained" in err and "train" in err
 
 
 def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
@@ -202,9 +203,9 @@ def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
             raise FileNotFoundError(f"no shipped model for alpha={alpha}")
         return ZeroPolicy(reach=4.2, max_force=40.0)
 
-    fake = types.ModuleType("baselines.sb3")
+    fake = types.ModuleType("baselines.policies.trained")
     fake.trained_policy = trained_policy
-    monkeypatch.setitem(sys.modules, "baselines.sb3", fake)
+    monkeypatch.setitem(sys.modules, "baselines.policies.trained", fake)
     res = ev.evaluate("trained", episodes=2, seed=4, alpha=0.05, duration=0.5)
     zero = ev.evaluate("zero", episodes=2, seed=4, alpha=0.05, duration=0.5)
     assert res["operator"] == "trained" and calls == [(0.05, "dynamic", None)]

@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import consensus_env as ce  # noqa: E402
-from baselines.scripted import PDPolicy  # noqa: E402
+from baselines.policies.scripted import PDPolicy  # noqa: E402
+from consensus_env.envs import GYM_ID  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 50
@@ -70,7 +71,7 @@ def test_step_loop_pd_numbers_match_an_independent_run(step_loop_output):
     """The example's PD line: alpha = 0.05, seed 0, the PD policy, STEPS steps (its docstring and
     argument); recomputed here with the Gymnasium env directly."""
     rows = parse_step_loop(step_loop_output)
-    env = gym.make("consensus_env/Operator-v0", alpha=0.05)
+    env = gym.make(GYM_ID, alpha=0.05)
     obs, info = env.reset(seed=0)
     policy = PDPolicy.for_env(env)
     total = 0.0

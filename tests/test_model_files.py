@@ -1,5 +1,5 @@
-"""Model files (issue 6): a trained operator is loaded only from a path the user gives or from
-the models the package ships (``baselines/models/``, through ``baselines.sb3.trained_policy``);
+"""Model files: a trained operator is loaded only from a path the user gives or from the models
+the package ships (``baselines/models/``, through ``baselines.policies.trained.trained_policy``);
 no pickle is loaded from anywhere else -- not from the current directory, not from a directory
 named by an environment variable, not by any other function of the package.
 
@@ -16,9 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import consensus_env  # noqa: E402,F401  (registers consensus_env/Operator-v0)
+import consensus_env  # noqa: E402,F401  (registers the envs)
+from consensus_env.envs import GYM_ID
 
 sb3 = pytest.importorskip("baselines.sb3", reason="baselines.sb3 (and stable-baselines3) not available")
+pytestmark = pytest.mark.train
 
 REPO = Path(__file__).resolve().parents[1]
 ALPHAS = (10.0, 0.05, 0.0, 0.123)
@@ -100,7 +102,7 @@ def user_model(tmp_path_factory):
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    env = gym.make("consensus_env/Operator-v0", engage_time=0.0, duration=0.5)
+    env = gym.make(GYM_ID, engage_time=0.0, duration=0.5)
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu",
                 policy_kwargs=dict(net_arch=[8]))
     path = tmp_path_factory.mktemp("user") / "my_operator.zip"
@@ -218,9 +220,9 @@ def _pickle_loads(tree: ast.AST):
 
 
 def test_only_trained_policy_loads_pickles():
-    # trained_policy loads shipped models or the path it is given; _load_init loads the one file
-    # named by TrainConfig.init (``consensus-env train --init PATH``) to train it further
-    allowed = {("baselines/sb3.py", "trained_policy"), ("baselines/sb3.py", "_load_init")}
+    # load_model is the one unpickler: trained_policy calls it for shipped models or the path it is
+    # given, and the training run for the one file named by TrainConfig.init (``--init PATH``)
+    allowed = {("baselines/policies/trained.py", "load_model")}
     found, seen = [], set()
     for pkg in ("consensus_env", "baselines"):
         for path in sorted((REPO / pkg).rglob("*.py")):
@@ -230,25 +232,27 @@ def test_only_trained_policy_loads_pickles():
                 if (rel, func) not in allowed:
                     found.append(f"{rel}:{line} {call} in {func}()")
     assert seen >= allowed, f"the scanner no longer sees the allowed loaders {sorted(allowed - seen)}"
-    assert not found, "pickles loaded outside baselines.sb3.trained_policy and _load_init:\n" + "\n".join(found)
+    assert not found, "pickles loaded outside baselines.policies.trained.load_model:\n" + "\n".join(found)
 
 
 def test_evaluate_passes_the_model_path_through(monkeypatch, user_model):
     """``consensus-env evaluate --model PATH`` goes through trained_policy with that path."""
-    evaluate = pytest.importorskip("baselines.evaluate")
+    from baselines.experiments import evaluate
+    from baselines.policies import trained
+
     seen = []
-    real = sb3.trained_policy
+    real = trained.trained_policy
 
     def spy(*args, **kwargs):
         seen.append((args, kwargs))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(sb3, "trained_policy", spy)
+    monkeypatch.setattr(trained, "trained_policy", spy)
     import gymnasium as gym
-    env = gym.make("consensus_env/Operator-v0", engage_time=0.0, duration=0.5)
+    env = gym.make(GYM_ID, engage_time=0.0, duration=0.5)
     policy = evaluate.make_operator("trained", env, alpha=0.05, controller="dynamic", model=str(user_model))
     env.close()
-    assert seen, "make_operator did not call baselines.sb3.trained_policy"
+    assert seen, "make_operator did not call baselines.policies.trained.trained_policy"
     args, kwargs = seen[-1]
     assert str(user_model) in [str(a) for a in args] + [str(v) for v in kwargs.values()]
     assert Path(policy.path).resolve() == user_model.resolve()

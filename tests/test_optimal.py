@@ -1,4 +1,4 @@
-"""The open-loop optimal operator (baselines.optimal): solver against closed forms, the episode
+"""The open-loop optimal operator (baselines.experiments.optimal): solver against closed forms, the episode
 it reports against the env's own numbers, and bad input."""
 
 import json
@@ -7,8 +7,9 @@ import re
 import numpy as np
 import pytest
 
-from baselines import optimal
-from baselines.scripted import PDPolicy
+from baselines.experiments import optimal
+from baselines.experiments.evaluate import evaluate
+from baselines.policies.scripted import PDPolicy
 from consensus_env.cli import main
 
 SHORT = dict(duration=2.0)  # 40 agent steps
@@ -68,8 +69,6 @@ def test_optimum_improves_on_pd_and_is_what_the_env_measures(short_result):
     and distance are the env's own, reproduced by replaying the forces as a policy."""
     import gymnasium
 
-    from baselines.sb3 import evaluate
-
     r = short_result
     env = gymnasium.make(optimal.ENV_ID, alpha=0.05, w_effort=4e-3, **SHORT)
     pd = evaluate(PDPolicy.for_env(env), seeds=[10_000], alpha=0.05, w_effort=4e-3, **SHORT)
@@ -87,8 +86,6 @@ def test_optimum_improves_on_pd_and_is_what_the_env_measures(short_result):
 def test_residuals_are_the_return_where_forces_clip():
     """With max_force = 5 N the PD operator's first forces (~17 N) clip: the start and the optimum
     still score exactly what the env measures."""
-    from baselines.sb3 import evaluate
-
     r = optimal.optimise(alpha=0.05, iterations=1, max_force=5.0, **SHORT)
     assert np.max(np.abs(r.forces)) <= 5.0
     replay = evaluate(r.policy(), seeds=[10_000], alpha=0.05, max_force=5.0, **SHORT)
@@ -99,8 +96,6 @@ def test_residuals_are_the_return_where_forces_clip():
 def test_robot_and_kinematic_controller():
     """robot and the controller settings reach the episode: the start is PD pushing arm 2."""
     import gymnasium
-
-    from baselines.sb3 import evaluate
 
     kw = dict(alpha=0.0, controller="kinematic", KI=1.0, **SHORT)
     r = optimal.optimise(robot=2, iterations=1, **kw)
@@ -160,8 +155,6 @@ def test_bad_input(kwargs, match):
 
 def test_phase_returns_add_up_to_the_return():
     import gymnasium
-
-    from baselines.sb3 import evaluate
 
     pd = PDPolicy.for_env(gymnasium.make(optimal.ENV_ID, alpha=0.05, **SHORT))
     total = evaluate(pd, seeds=[10_000], alpha=0.05, **SHORT)["mean_return"]

@@ -1,5 +1,6 @@
-"""baselines.sb3: training end to end (PPO, SAC, shared-parameter multi-operator), the SB3 VecEnv
-adapters against the envs they wrap, determinism, loading, and the shipped operators."""
+"""baselines.training (through the documented baselines.sb3 entry points): training end to end
+(PPO, SAC, shared-parameter multi-operator), the SB3 VecEnv adapters against the envs they wrap,
+determinism, loading, and the shipped operators."""
 
 import csv
 import hashlib
@@ -13,9 +14,14 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import consensus_env
-from baselines import sb3
-from baselines.scripted import PDPolicy
+import consensus_env  # noqa: E402
+from baselines import sb3  # noqa: E402
+from baselines.policies.scripted import PDPolicy  # noqa: E402
+from baselines.training import run as training_run  # noqa: E402
+from consensus_env.envs import GYM_ID  # noqa: E402
+
+pytestmark = pytest.mark.train
+VERSION = GYM_ID.rsplit("-", 1)[-1]  # the env version the runs train on, as in their names
 
 SHORT = dict(duration=1.0)  # 20 agent steps per episode: several episodes end in a short run
 TINY_PPO = dict(n_envs=2, n_steps=64, batch_size=64, eval_episodes=2, n_evals=2, progress=False, **SHORT)
@@ -65,7 +71,7 @@ def _check_policy(policy, obs_dim=9):
 def test_ppo_end_to_end(tmp_path, normalize_obs):
     result = sb3.train("ppo", alpha=0.05, timesteps=256, seed=3, out=tmp_path, normalize_obs=normalize_obs,
                        **TINY_PPO)
-    assert result["run_name"] == "Operator-v0__ppo__dynamic__alpha0.05__seed3"
+    assert result["run_name"] == f"Operator-{VERSION}__ppo__dynamic__alpha0.05__seed3"
     _check_run(result, tmp_path, 256)
     policy = sb3.trained_policy(path=tmp_path / "model.zip")
     assert ("obs_normalization" in policy.metadata) == normalize_obs
@@ -120,7 +126,7 @@ def test_init_applies_this_runs_settings(tmp_path):
     cfg = sb3.TrainConfig(alpha=0.05, timesteps=600, seed=9, n_envs=2, n_steps=32, batch_size=16, gamma=0.9,
                           gae_lambda=0.8, learning_rate=2e-3, lr_schedule="constant", init=str(tmp_path / "ppo" / "model.zip"))
     env = sb3.make_vec_env(2, alpha=0.05, **SHORT)
-    model = sb3._load_init(cfg, env, sb3._init_bytes(cfg))
+    model = training_run._load_init(cfg, env, training_run._init_bytes(cfg))
     assert (model.n_steps, model.batch_size, model.gamma, model.gae_lambda, model.seed) == (32, 16, 0.9, 0.8, 9)
     assert model.lr_schedule(1.0) == model.lr_schedule(0.0) == 2e-3
     assert model.rollout_buffer.buffer_size == 32
@@ -128,7 +134,7 @@ def test_init_applies_this_runs_settings(tmp_path):
               n_evals=1, progress=False, **SHORT)
     cfg = sb3.TrainConfig(algo="sac", alpha=0.05, timesteps=700, seed=2, n_envs=1, batch_size=40,
                           init=str(tmp_path / "sac" / "model.zip"))
-    model = sb3._load_init(cfg, sb3.make_vec_env(1, alpha=0.05, **SHORT), sb3._init_bytes(cfg))
+    model = training_run._load_init(cfg, sb3.make_vec_env(1, alpha=0.05, **SHORT), training_run._init_bytes(cfg))
     assert (model.buffer_size, model.learning_starts, model.batch_size) == (700, 70, 40)
     assert model.replay_buffer.buffer_size == 700
 
@@ -254,7 +260,7 @@ def test_train_shared_smoke(tmp_path):
     ops = {"operator_0": 0, "operator_3": 3}
     result = sb3.train_shared("ppo", operators=ops, alpha=0.05, timesteps=300, seed=0, out=tmp_path, n_envs=2,
                               n_steps=32, batch_size=64, eval_episodes=1, n_evals=1, progress=False, **SHORT)
-    assert result["run_name"].startswith("OperatorParallel-v0-2ops__ppo")
+    assert result["run_name"].startswith(f"OperatorParallel-{VERSION}-2ops__ppo")
     _check_run(result, tmp_path, 300)
     _check_policy(sb3.trained_policy(path=tmp_path / "model.zip"))
 

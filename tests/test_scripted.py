@@ -1,4 +1,4 @@
-"""Scripted operators of ``baselines.scripted``: their actions against the formulas, evaluated on
+"""Scripted operators of ``baselines.policies.scripted``: their actions against the formulas, evaluated on
 the env's true state, and their effect over a whole episode."""
 
 import os
@@ -11,9 +11,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import consensus_env as ce  # noqa: E402
-from baselines.scripted import SCRIPTED, PDPolicy, ProportionalPolicy, ZeroPolicy, make_policy  # noqa: E402
+from baselines.policies.scripted import SCRIPTED, PDPolicy, ProportionalPolicy, ZeroPolicy, make_policy  # noqa: E402
 
-GYM_ID = "consensus_env/Operator-v0"
+from consensus_env.envs import GYM_ID  # noqa: E402
 FAST = dict(engage_time=0.5, duration=3.0)
 REACH = max(a.l1 + a.l2 for a in ce.PAPER_ARMS)
 EPS32 = 2.0 ** -24  # float32 unit roundoff

@@ -1,12 +1,12 @@
 """The manipulability benchmark: operator effort, equilibrium shift and gain against alpha and KI.
 
     consensus-env benchmark [--quick] [--out DIR] [--backend local|ray] [--address ADDR]
-        [--episodes N] [--seed S] [--duration T] [--target paper|random|X,Y]
+        [--episodes N] [--seed S] [--duration T] [--target paper|random|X,Y] [--plant pymunk|analytic]
         [--operators zero,pd,...] [--workers N] [--no-figures] [--no-progress]
 
 or from Python::
 
-    from baselines.benchmark import benchmark
+    from baselines.experiments.benchmark import benchmark
     payload = benchmark("benchmark_out")          # the default sweep
     payload["rows"], payload["summary"]
 
@@ -16,12 +16,13 @@ The sweep (the *grid*) is every setting of
 * the kinematic controller over the PI velocity servo (Sec. IV) with alpha = 0 and the servo's
   integral gain KI in :data:`KIS` = {10, 1, 0},
 
-crossed with the operators zero, pd, proportional (:mod:`baselines.scripted`) and, where
-:func:`baselines.sb3.trained_policy` is importable and ships a model for that setting, trained
-(dynamic alphas only).  Each (setting, operator) pair is a *cell*: :func:`run_cell` evaluates it
-with :func:`baselines.evaluate.evaluate` over ``episodes`` episodes with seeds ``seed``,
-``seed + 1``, ... on ``consensus_env/Operator-v0`` (default: the paper's target x_h = (2.6, 0.9)
-and 30 s episodes after the env's 10 s warm-up).  A cell is a pure function of its settings, so
+crossed with the operators zero, pd, proportional (:mod:`baselines.policies.scripted`) and,
+where :func:`baselines.policies.trained.trained_policy` can load a shipped model for that setting
+(stable-baselines3 installed), trained (dynamic alphas only).  Each (setting, operator) pair is a
+*cell*: :func:`run_cell` evaluates it with :func:`baselines.experiments.evaluate.evaluate` over
+``episodes`` episodes with seeds ``seed``, ``seed + 1``, ... on the single-operator Gymnasium env
+(default: the paper's target x_h = (2.6, 0.9), the pymunk plant and 30 s episodes after the env's
+10 s warm-up).  A cell is a pure function of its settings, so
 results do not depend on the backend, the number of workers or the order in which cells finish.
 Without measurement noise and with a fixed target every seed gives the same episode (the
 standard deviations are then 0); ``target="random"`` draws one target per seed.
@@ -33,14 +34,15 @@ Output in ``OUT`` (every file written atomically: a temporary file beside it, th
 ``os.replace``):
 
 ``OUT/cells/<cell>.json``
-    one file per finished cell: its settings, the :func:`~baselines.evaluate.evaluate` result and
+    one file per finished cell: its settings, the :func:`~baselines.experiments.evaluate.evaluate` result and
     the consensus trajectory of its first episode.  A rerun with the same ``OUT`` reuses every
     cell file whose settings match and computes only the others, so an interrupted sweep resumes
     where it stopped; cells with other settings (e.g. from a ``--quick`` run) are recomputed and
     overwritten.
 ``OUT/results.csv``, ``OUT/results.json``, ``OUT/results.md``
     one row per cell of the grid (see :data:`ROW_COLUMNS`), assembled from the cell files; the JSON
-    adds the settings, units, the summary and wall times, the Markdown the table and the summary.
+    adds the settings, units, the summary and wall times, the Markdown the table and the summary
+    (with the 95 % confidence interval of each mean when the episodes of a cell differ).
 ``OUT/figures/*.png``
     effort, shift and gain against alpha (log axis; alpha = 0 drawn at a marked position left of
     the axis break), the kinematic KI sweep, and the PD operator's consensus X and Y against time.
@@ -65,10 +67,12 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text
+from consensus_env.scenarios import PLANTS, paper_scenario
 
-from . import backends
-from .evaluate import METRICS, _arg_int, _arg_positive, _arg_target, _check_target, evaluate
+from ..arguments import arg_float, arg_int, arg_target, check_int, check_number, check_target
+from .evaluate import METRICS, evaluate
 
 __all__ = ["benchmark", "grid", "run_cell", "cell_name", "summarise", "format_markdown", "add_arguments", "run",
            "ALPHAS", "KIS", "SCRIPTED_OPERATORS", "OPERATORS", "QUICK", "DEFAULT_EPISODES", "DEFAULT_OUT",
@@ -86,16 +90,17 @@ DEFAULT_OUT = "benchmark_out"
 #: The reduced grid of ``--quick``.
 QUICK = dict(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0), operators=("zero", "pd"), episodes=1, duration=10.0)
 #: Version of the cell-file layout; cells of another version are recomputed.
-FORMAT = 1
+FORMAT = 2
 
 #: Row fields, in CSV order, with units (None: no unit).
+#: ``ci95_*`` is the 95 % t confidence interval of the mean ([low, high]; None with one episode).
 ROW_COLUMNS: dict[str, str | None] = {
-    "controller": None, "alpha": None, "KI": None, "operator": None,
+    "controller": None, "alpha": None, "KI": None, "plant": None, "operator": None,
     "episodes": None, "seed": None, "duration": "s", "engage_time": "s", "target": "m",
     **{f"{s}_{m}": u for m, u in (("return", None), ("effort_l2", "N^2 s"), ("effort_l1", "N s"),
-                                   ("final_distance", "m"), ("shift", "m")) for s in ("mean", "std")},
-    "gain": "m/(N s^1/2)", "std_gain": "m/(N s^1/2)", "gain_episodes": None,
-    "statuses": None, "all_ok": None,
+                                   ("final_distance", "m"), ("shift", "m")) for s in ("mean", "std", "ci95")},
+    "gain": "m/(N s^1/2)", "std_gain": "m/(N s^1/2)", "ci95_gain": "m/(N s^1/2)", "gain_episodes": None,
+    "failures": None, "statuses": None, "all_ok": None,
 }
 
 
@@ -126,62 +131,83 @@ def _check_operators(operators) -> tuple[str, ...]:
     return ops
 
 
-def _settings(controller: str, alpha: float, KI, operator: str, episodes: int, seed: int, duration, target) -> dict:
+def _settings(controller: str, alpha: float, KI, operator: str, episodes: int, seed: int, duration, target,
+              plant=None) -> dict:
     return {"format": FORMAT, "controller": controller, "alpha": float(alpha),
             "KI": None if KI is None else float(KI), "operator": operator, "episodes": int(episodes),
             "seed": int(seed), "duration": None if duration is None else float(duration),
-            "target": target if isinstance(target, str) else [float(v) for v in target]}
+            "target": target if isinstance(target, str) else [float(v) for v in target], "plant": plant}
 
 
 def trained_alphas(alphas) -> tuple[tuple[float, ...], str]:
-    """The dynamic alphas with a shipped trained operator, and a note on what was found."""
+    """The dynamic alphas with a shipped trained operator that loads, and a note on what was
+    found (nothing, with the reason, when stable-baselines3 or the policies module is missing)."""
+    found, note, _ = _trained_alphas(alphas)
+    return found, note
+
+
+def _trained_alphas(alphas) -> tuple[tuple[float, ...], str, bool]:
+    """As :func:`trained_alphas`, and whether trained operators cannot load at all."""
     try:
-        from baselines.sb3 import trained_policy
+        from ..policies.trained import trained_policy
     except ImportError as exc:
-        return (), f"trained operator skipped: baselines.sb3 is not importable ({exc})"
+        return (), f"trained operator skipped: baselines.policies.trained is not importable ({exc})", True
     found = []
     for a in alphas:
         try:
             trained_policy(a, "dynamic")
         except FileNotFoundError:
             continue
+        except ImportError as exc:
+            return (), f"trained operator skipped: the 'train' extra (stable-baselines3) is missing ({exc})", True
         found.append(a)
     missing = ", ".join(f"{a:g}" for a in alphas if a not in found)
     if not found:
-        return (), f"trained operator skipped: no shipped model for the dynamic alphas {missing}"
+        return (), f"trained operator skipped: no shipped model for the dynamic alphas {missing}", False
     note = (f"trained operator: shipped models for alpha = {', '.join(f'{a:g}' for a in found)}"
             + (f"; none for alpha = {missing}" if missing else ""))
-    return tuple(found), note
+    return tuple(found), note, False
+
+
+def check_episodes(episodes) -> int:
+    """``episodes`` per cell: an integer >= 1."""
+    return check_int("episodes", episodes, 1)
+
+
+def check_seed(seed) -> int:
+    """The first seed of every cell: an integer >= 0."""
+    return check_int("seed", seed, 0)
+
+
+def check_duration(duration) -> float | None:
+    """The episode length after the warm-up: None (the env's) or a finite number of seconds > 0."""
+    return None if duration is None else check_number("duration", duration, positive=True)
 
 
 def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPISODES, seed: int = 0,
-         duration=None, target="paper") -> tuple[list[dict], list[str]]:
+         duration=None, target="paper", plant: str | None = None) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs; operators in the
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
-    ships.  ``trained`` cells exist only for dynamic alphas with a shipped model."""
+    ships.  ``trained`` cells exist only for dynamic alphas with a shipped model.  ``plant``:
+    None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`."""
     alphas = _check_values("alphas", alphas)
     KIs = _check_values("KIs", KIs)
     explicit = operators is not None
     ops = _check_operators(operators if explicit else OPERATORS)
-    if not isinstance(episodes, (int, np.integer)) or isinstance(episodes, bool) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating))
-                                 or not math.isfinite(duration) or duration <= 0):
-        raise ValueError(f"duration must be None or a finite number of seconds > 0, got {duration!r}")
-    tgt = _check_target(target)
+    episodes = check_episodes(episodes)
+    seed = check_seed(seed)
+    duration = check_duration(duration)
+    tgt = check_target(target)
+    if plant is not None:
+        paper_scenario(plant=plant)  # the Scenario owns the plant names: it rejects others
     if not alphas and not KIs:
         raise ValueError("the grid is empty: give at least one alpha or one KI")
     notes = []
     with_model: tuple[float, ...] = ()
     if "trained" in ops:
-        if explicit:
-            try:
-                import baselines.sb3  # noqa: F401
-            except ImportError as exc:
-                raise ImportError(f"operator 'trained' needs baselines.sb3 and the 'train' extra: {exc}") from exc
-        with_model, note = trained_alphas(alphas)
+        with_model, note, unavailable = _trained_alphas(alphas)
+        if explicit and unavailable:
+            raise ImportError(f"operator 'trained' needs baselines.policies.trained and the 'train' extra: {note}")
         notes.append(note)
     cells = []
     settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
@@ -189,7 +215,7 @@ def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPIS
         for op in ops:
             if op == "trained" and (controller != "dynamic" or alpha not in with_model):
                 continue
-            cells.append(_settings(controller, alpha, KI, op, episodes, seed, duration, tgt))
+            cells.append(_settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant))
     return cells, notes
 
 
@@ -206,6 +232,8 @@ def run_cell(settings: dict) -> dict:
     """Evaluate one cell; a pure function of ``settings`` (as made by :func:`grid`)."""
     start = time.perf_counter()
     env_kwargs = {} if settings["duration"] is None else {"duration": settings["duration"]}
+    if settings.get("plant") is not None:
+        env_kwargs["plant"] = settings["plant"]
     result = evaluate(settings["operator"], episodes=settings["episodes"], seed=settings["seed"],
                       alpha=settings["alpha"], controller=settings["controller"], KI=settings["KI"],
                       target=settings["target"], trajectories=True, **env_kwargs)
@@ -243,13 +271,13 @@ def _status_text(statuses: list[str]) -> str:
 
 def _row(cell: dict) -> dict:
     s, r = cell["settings"], cell["result"]
-    row = {"controller": s["controller"], "alpha": s["alpha"], "KI": s["KI"], "operator": s["operator"],
-           "episodes": s["episodes"], "seed": s["seed"], "duration": r["duration"], "engage_time": r["engage_time"],
-           "target": s["target"]}
+    row = {"controller": s["controller"], "alpha": s["alpha"], "KI": s["KI"], "plant": r["plant"],
+           "operator": s["operator"], "episodes": s["episodes"], "seed": s["seed"], "duration": r["duration"],
+           "engage_time": r["engage_time"], "target": s["target"]}
     for m in METRICS:
-        row[f"mean_{m}"], row[f"std_{m}"] = r[f"mean_{m}"], r[f"std_{m}"]
-    row.update(gain=r["gain"], std_gain=r["std_gain"], gain_episodes=r["gain_episodes"],
-               statuses=_status_text(r["statuses"]), all_ok=r["all_ok"])
+        row[f"mean_{m}"], row[f"std_{m}"], row[f"ci95_{m}"] = r[f"mean_{m}"], r[f"std_{m}"], r[f"ci95_{m}"]
+    row.update(gain=r["gain"], std_gain=r["std_gain"], ci95_gain=r["ci95_gain"], gain_episodes=r["gain_episodes"],
+               failures=r["failures"], statuses=_status_text(r["statuses"]), all_ok=r["all_ok"])
     return row
 
 
@@ -274,7 +302,11 @@ def _pm(row: dict, mean_key: str, std_key: str, spec: str, show_std: bool) -> st
     m, s = row[mean_key], row[std_key]
     if m is None:
         return "-"
-    return f"{format(m, spec)} ± {format(s, spec)}" if show_std and s is not None else format(m, spec)
+    if not (show_std and s is not None):
+        return format(m, spec)
+    ci = row.get("ci95_" + (mean_key[5:] if mean_key.startswith("mean_") else mean_key))
+    text = f"{format(m, spec)} ± {format(s, spec)}"
+    return text + (f" [{format(ci[0], spec)}, {format(ci[1], spec)}]" if ci is not None else "")
 
 
 _STD_KEYS = [f"std_{m}" for m in METRICS] + ["std_gain"]
@@ -282,8 +314,9 @@ _STD_KEYS = [f"std_{m}" for m in METRICS] + ["std_gain"]
 
 def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
     """The rows as a Markdown table, then the summary sentence and notes.  Cells show mean ± std
-    over the episodes, or the mean alone when every standard deviation of the table is 0 (every
-    seed gave the same episode) or there is one episode per cell."""
+    [95 % confidence interval of the mean] over the episodes, or the mean alone when every
+    standard deviation of the table is 0 (every seed gave the same episode) or there is one
+    episode per cell."""
     multi = any(r["episodes"] > 1 for r in rows)
     identical = multi and all(r[k] in (0.0, None) for r in rows for k in _STD_KEYS)
     show_std = multi and not identical
@@ -303,7 +336,7 @@ def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
     if rows:
         r0 = rows[0]
         tgt = r0["target"] if isinstance(r0["target"], str) else f"({r0['target'][0]:g}, {r0['target'][1]:g}) m"
-        stat = ("Mean ± std (ddof 0)" if show_std else
+        stat = ("Mean ± std (ddof 0) [95% t confidence interval of the mean]" if show_std else
                 "Means (every seed gave the same episode: without measurement noise and with a fixed target the "
                 "episodes are deterministic, all standard deviations are 0)" if identical else "Values")
         lines += ["", f"{stat} over {r0['episodes']} episode(s) per cell, seeds {r0['seed']}.."
@@ -569,7 +602,8 @@ def _require_matplotlib() -> None:
 # --- the sweep --------------------------------------------------------------------------------------
 def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local", address: str | None = None,
               episodes: int | None = None, seed: int = 0, alphas=None, KIs=None, operators=None, duration=None,
-              target="paper", workers: int | None = None, progress: bool = True, figures: bool = True) -> dict:
+              target="paper", plant: str | None = None, workers: int | None = None, progress: bool = True,
+              figures: bool = True) -> dict:
     """Run the sweep into ``out_dir`` (resuming from its finished cells); return the results payload.
 
     ``quick``: the reduced grid :data:`QUICK` (its values are the defaults of ``alphas``, ``KIs``,
@@ -578,13 +612,16 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
     empty: none); ``operators`` (default: scripted plus trained where a model ships);
     ``episodes`` per cell (default :data:`DEFAULT_EPISODES`), seeds ``seed``, ``seed + 1``, ...;
     ``duration``: episode length after the warm-up (None: the env's 30 s); ``target``: "paper",
-    "random" or (x, y).  ``backend``: "local" (``workers`` processes, default ``min(2, CPUs)``;
+    "random" or (x, y); ``plant``: None (the env's, pymunk) or one of
+    :data:`consensus_env.scenarios.PLANTS`.  ``backend``: "local" (``workers`` processes, default ``min(2, CPUs)``;
     1 runs in this process) or "ray" (``address`` of a cluster, else a local instance).
     ``progress`` shows a tqdm bar; ``figures`` writes the PNGs (needs matplotlib).
 
     Returns the dict written to ``results.json``: ``rows`` (see :data:`ROW_COLUMNS`),
     ``summary``, ``settings``, ``units``, ``notes``, ``figures``, ``cells`` (computed/reused
-    names) and ``wall_time``.  Invalid arguments raise ValueError naming the parameter.
+    names) and ``wall_time``.  Invalid arguments (an ``out_dir`` that is an existing file among
+    them) raise ValueError naming the parameter before anything runs or is written; the
+    temporaries a killed sweep left in ``out_dir`` are removed.
     """
     from tqdm.auto import tqdm
 
@@ -594,15 +631,14 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
                         KIs=q.get("KIs", KIS) if KIs is None else KIs,
                         operators=q.get("operators") if operators is None else operators,
                         episodes=q.get("episodes", DEFAULT_EPISODES) if episodes is None else episodes,
-                        seed=seed, duration=q.get("duration") if duration is None else duration, target=target)
+                        seed=seed, duration=q.get("duration") if duration is None else duration, target=target,
+                        plant=plant)
     backends.check_options(backend, workers, address)
+    backends.check_output_dir(out_dir, "out_dir")
     if figures:
         _require_matplotlib()
-    out = Path(out_dir)
-    cell_dir = out / "cells"
-    cell_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (*cell_dir.glob(".*.tmp"), *out.glob(".*.tmp")):  # left by a killed sweep
-        stale.unlink(missing_ok=True)
+    out = backends.prepare_output_dir(out_dir, "out_dir")
+    cell_dir = backends.prepare_output_dir(out / "cells", "out_dir")
 
     names = [cell_name(s) for s in cells]
     if len(set(names)) != len(names):  # cannot happen with validated grids; guard the file layout
@@ -641,6 +677,7 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
                      "KIs": sorted({s["KI"] for s in cells if s["controller"] == "kinematic"}, reverse=True),
                      "operators": list(dict.fromkeys(s["operator"] for s in cells)), "episodes": s0["episodes"],
                      "seed": s0["seed"], "duration": ordered[0]["result"]["duration"], "target": s0["target"],
+                     "plant": ordered[0]["result"]["plant"],
                      "engage_time": ordered[0]["result"]["engage_time"], "backend": backend, "address": address},
         "units": {k: u for k, u in ROW_COLUMNS.items() if u},
         "notes": notes,
@@ -659,13 +696,11 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
 
 # --- command line -------------------------------------------------------------------------------------
 def _arg_operators(text: str) -> tuple[str, ...]:
-    ops = tuple(o.strip() for o in text.split(",") if o.strip())
-    bad = [o for o in ops if o not in OPERATORS]
-    if not ops or bad:
-        raise argparse.ArgumentTypeError(f"operators must be a comma-separated list from {OPERATORS}, got {text!r}")
-    if len(set(ops)) != len(ops):
-        raise argparse.ArgumentTypeError(f"operators names an operator twice: {text!r}")
-    return ops
+    """argparse type of ``--operators``: comma-separated names, checked by :func:`_check_operators`."""
+    try:
+        return _check_operators(tuple(o.strip() for o in text.split(",") if o.strip()))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--operators: {exc}") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -679,18 +714,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local: a process pool on this machine (default); ray: Ray tasks")
     parser.add_argument("--address", metavar="ADDR", default=None,
                         help="Ray cluster address (with --backend ray; default: start a local Ray instance)")
-    parser.add_argument("--episodes", type=_arg_int("--episodes", 1), default=None,
+    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=None,
                         help=f"episodes (seeds) per cell (default {DEFAULT_EPISODES}; --quick: 1)")
-    parser.add_argument("--seed", type=_arg_int("--seed", 0), default=0,
+    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=0,
                         help="seed of the first episode of every cell (default 0)")
-    parser.add_argument("--duration", type=_arg_positive("--duration"), default=None,
+    parser.add_argument("--duration", type=arg_float("--duration", check_duration), default=None,
                         help="episode length after the warm-up, s (default: the env's 30; --quick: 10)")
-    parser.add_argument("--target", type=_arg_target, default="paper",
+    parser.add_argument("--target", type=arg_target("--target"), default="paper",
                         help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per seed) or X,Y in metres")
+    parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
     parser.add_argument("--operators", type=_arg_operators, default=None,
                         help="comma-separated operators (default: zero,pd,proportional and trained where a "
                              "model ships; --quick: zero,pd)")
-    parser.add_argument("--workers", type=_arg_int("--workers", 1), default=None,
+    parser.add_argument("--workers", type=arg_int("--workers", backends.check_workers), default=None,
                         help=f"local worker processes (default: min({backends.MAX_WORKERS}, CPU count))")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNGs (no matplotlib needed)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -704,6 +740,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         payload = benchmark(args.out, quick=args.quick, backend=args.backend, address=args.address,
                             episodes=args.episodes, seed=args.seed, duration=args.duration, target=args.target,
+                            plant=args.plant,
                             operators=args.operators, workers=args.workers, progress=not args.no_progress,
                             figures=not args.no_figures)
     except (ImportError, ValueError) as exc:

@@ -1,28 +1,37 @@
-"""Evaluate an operator policy on ``consensus_env/Operator-v0``: return, effort, shift and gain.
+"""Evaluate an operator policy on the operator envs: return, effort, shift, gain and failures.
 
     consensus-env evaluate --operator {zero,pd,proportional,trained} --alpha A
-        [--controller dynamic|kinematic] [--KI K] [--episodes N] [--seed S]
-        [--target paper|random|X,Y] [--duration T] [--model PATH] [--json]
+        [--controller dynamic|kinematic] [--KI K] [--plant pymunk|analytic] [--episodes N] [--seed S]
+        [--target paper|random|X,Y] [--duration T] [--model PATH] [--out FILE.json] [--json]
 
 or from Python::
 
-    from baselines.evaluate import evaluate
+    from baselines.experiments.evaluate import evaluate
     result = evaluate("pd", episodes=4, seed=0, alpha=0.05)
-    result["mean_shift"], result["gain"]
+    result["mean_shift"], result["ci95_shift"], result["gain"]
 
-Episode ``k`` (0-based) is reset with seed ``seed + k``; episodes run several at a time in the
-batched vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``), whose
-world ``i`` is bit-for-bit a single ``Operator-v0`` env reset with the same seed, so the numbers
-do not depend on how many run together.  Without measurement noise and with a fixed target the
-episodes are deterministic: every seed gives the same numbers (the standard deviations are 0);
-``target="random"`` (or a noisy scenario) makes the seeds matter.
+:func:`evaluate` is the one evaluation of the package: the command line, the benchmark's cells
+and the training runs' learning curves (held-out seeds, the PD reference) all call it and get
+the result described below.
+
+Episodes.  ``episodes`` and ``seed`` run seeds ``seed, seed + 1, ...``; ``seeds`` names them
+instead.  One operator (``operators`` None): episodes run several at a time in the batched
+vector env (``gymnasium.make_vec(GYM_ID, ..., vectorization_mode="vector_entry_point")``), whose
+world ``i`` is bit-for-bit a single env reset with the same seed, so the numbers do not depend
+on how many run together.  Several operators (``operators`` a mapping agent -> arm): episode by
+episode in ``consensus_env.parallel_env(operators=...)``, every agent acting through the same
+policy; an episode's return, efforts and final distance are then means over its agents.  An
+episode ends when it is terminated (the closed loop failed) or truncated (the time limit).
+Without measurement noise and with a fixed target the episodes are deterministic: every seed
+gives the same numbers (the standard deviations are 0); ``target="random"`` (or a noisy
+scenario) makes the seeds matter.
 
 Metrics, per episode, read from the env's ``info`` at the episode's last step:
 
 ==================  ===========  ===================================================================
 key                 unit         meaning
 ==================  ===========  ===================================================================
-return              -            sum of the rewards
+return              -            sum of the rewards (with the failure price of a failed episode)
 effort_l2           N^2 s        integral of ||F||^2 dt (``info["effort_l2"]``)
 effort_l1           N s          integral of ||F|| dt (``info["effort_l1"]``)
 final_distance      m            ||c - x_h||, consensus to target (``info["distance"]``)
@@ -31,13 +40,20 @@ gain                m/(N s^1/2)  shift / sqrt(effort_l2): an empirical manipulab
                                  operator spent no effort (the zero operator)
 ==================  ===========  ===================================================================
 
-The result has ``mean_<metric>`` and ``std_<metric>`` (population standard deviation, ddof = 0,
-over the episodes) for each metric except the gain, which is ``gain`` (the mean of the defined
-per-episode gains, None if there is none) and ``std_gain``; ``gain_episodes`` counts the episodes
-with a defined gain.  It also has the settings (``operator``, ``alpha``, ``controller``, ``KI``,
-``episodes``, ``seed``, ``target`` and the env's effective ``duration`` etc.), ``statuses`` (one
-per episode, "ok", "diverged" or "singular"), ``all_ok`` and ``per_episode`` (the metrics of each
-episode with its seed and target).
+and ``failed`` (the closed loop failed: ``info["failed"]``, or a status other than "ok" from an
+env that does not report it), ``failure_price`` (``info["failure_price"]``, None where the env
+does not report it), ``status``, ``seed``, ``target``, ``time``, ``clipped`` and ``max_gap``.
+
+The result (JSON-serialisable, no NaN: undefined values are None) has, for each metric except
+the gain, ``mean_<metric>``, ``std_<metric>`` (population standard deviation, ddof = 0) and
+``ci95_<metric>`` (the 95 % Student-t confidence interval of the mean over the episodes,
+``[low, high]``, None with one episode); the gain has ``gain`` (the mean of the defined
+per-episode gains, None if there is none), ``std_gain``, ``ci95_gain`` and ``gain_episodes``.
+It also has the settings (``operator``, ``alpha``, ``controller``, ``KI``, ``plant``,
+``episodes``, ``seed`` (the first), ``seeds``, ``target``, ``operators`` and the env's effective
+``duration`` etc.), ``returns`` (one per episode), ``failures`` (how many episodes failed),
+``statuses`` (one per episode, "ok", "diverged" or "singular"), ``all_ok``, ``units`` and
+``per_episode``.
 """
 
 from __future__ import annotations
@@ -45,13 +61,23 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["evaluate", "run_episodes", "make_operator", "OPERATORS", "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA",
-           "PAPER_TARGET", "format_summary", "add_arguments", "run"]
+from consensus_env import backends
+from consensus_env.envs import GYM_ID
+from consensus_env.files import atomic_write_text
+from consensus_env.scenarios import CONTROLLERS, PLANTS
+
+from ..arguments import (PAPER_TARGET, arg_float, arg_int, arg_target, check_int, check_number, check_target,
+                         jsonable)
+
+__all__ = ["evaluate", "run_episodes", "run_parallel_episodes", "make_operator", "summarise", "episode_gain",
+           "t_quantile", "confidence_interval", "compact", "format_summary", "add_arguments", "run", "OPERATORS",
+           "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA", "PAPER_TARGET", "CONTROLLERS"]
 
 #: Operator names understood by :func:`evaluate` (and ``--operator``).
 OPERATORS = ("zero", "pd", "proportional", "trained")
@@ -61,56 +87,17 @@ METRICS = ("return", "effort_l2", "effort_l1", "final_distance", "shift")
 MAX_NUM_ENVS = 8
 #: The paper's integral gain of Sec. V-A (the env's default).
 DEFAULT_ALPHA = 10.0
-#: The paper's operator target x_h (Sec. V-B), m.
-PAPER_TARGET = (2.6, 0.9)
-CONTROLLERS = ("dynamic", "kinematic")
+#: Confidence level of the ``ci95_*`` intervals.
+CONFIDENCE = 0.95
 
 _UNITS = {"return": "", "effort_l2": "N^2 s", "effort_l1": "N s", "final_distance": "m", "shift": "m",
           "gain": "m/(N s^1/2)"}
-
-
-# --- argument checks -----------------------------------------------------------------------------
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-def _is_real(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
-def _check_int(name: str, value, minimum: int) -> int:
-    if not _is_int(value) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_nonneg(name: str, value) -> float:
-    if not _is_real(value) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _check_target(target):
-    """``"random"``, ``"paper"`` (the paper's x_h) or an (x, y) pair; the env validates pairs."""
-    if isinstance(target, str):
-        if target == "paper":
-            return PAPER_TARGET
-        if target == "random":
-            return "random"
-        raise ValueError(f"target must be 'random', 'paper' or an (x, y) pair in metres, got {target!r}")
-    if isinstance(target, Mapping):
-        raise ValueError("target must be 'random', 'paper' or one (x, y) pair (one operator), got a mapping")
-    try:
-        pair = tuple(float(v) for v in target)
-    except (TypeError, ValueError):
-        raise ValueError(f"target must be 'random', 'paper' or an (x, y) pair in metres, got {target!r}") from None
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-        raise ValueError(f"target must be a finite (x, y) pair in metres, got {target!r}")
-    return pair
+#: info keys read at an episode's last step (``failed`` and ``failure_price`` where the env has them).
+_FINAL_KEYS = ("effort_l2", "effort_l1", "distance", "shift_norm", "status", "clipped", "time", "max_gap", "target")
 
 
 def _scenario_kwargs(alpha, controller, KI) -> dict:
-    alpha = _check_nonneg("alpha", alpha)
+    alpha = check_number("alpha", alpha, minimum=0.0)
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     kwargs = dict(alpha=alpha, controller=controller)
@@ -118,31 +105,35 @@ def _scenario_kwargs(alpha, controller, KI) -> dict:
         if controller != "kinematic":
             raise ValueError(f"KI (the PI servo's integral gain) applies only to controller='kinematic', "
                              f"got KI={KI!r} with controller={controller!r}")
-        kwargs["KI"] = _check_nonneg("KI", KI)
+        kwargs["KI"] = check_number("KI", KI, minimum=0.0)
     return kwargs
 
 
-def _jsonable(v):
-    if v is None or isinstance(v, (bool, str)):
-        return v
-    if _is_int(v):
-        return int(v)
-    if _is_real(v):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_jsonable(x) for x in v]
-    return repr(v)
+def _check_seeds(episodes, seed, seeds) -> list[int]:
+    if seeds is not None:
+        if episodes is not None or seed is not None:
+            raise ValueError("give seeds, or episodes and seed, not both")
+        if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+            raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
+        out = [check_int("seeds", s, 0) for s in seeds]
+        if not out:
+            raise ValueError("seeds must name at least one seed, got an empty sequence")
+        return out
+    if episodes is None or seed is None:
+        raise ValueError("evaluate needs episodes and seed (or seeds)")
+    episodes = check_int("episodes", episodes, 1)
+    seed = check_int("seed", seed, 0)
+    return list(range(seed, seed + episodes))
 
 
 # --- operators ----------------------------------------------------------------------------------------
 def make_operator(operator, env, *, alpha: float, controller: str, model: str | None = None):
     """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
     itself if it is callable.  ``"trained"`` loads the shipped PPO operator of ``(alpha,
-    controller)`` (or the model file ``model``) through :func:`baselines.sb3.trained_policy`;
-    raises ImportError if that module or its extra is missing and FileNotFoundError if no model
-    matches."""
+    controller)`` (or the model file ``model``) through
+    :func:`baselines.policies.trained.trained_policy`; raises ImportError if stable-baselines3
+    is missing, FileNotFoundError if no model matches and ValueError if ``model`` is not an SB3
+    model zip."""
     if callable(operator):
         if model is not None:
             raise ValueError("model applies only to operator='trained'")
@@ -153,12 +144,13 @@ def make_operator(operator, env, *, alpha: float, controller: str, model: str | 
         raise ValueError(f"model applies only to operator='trained', got operator={operator!r}")
     if operator == "trained":
         try:
-            from baselines.sb3 import trained_policy
+            from ..policies.trained import trained_policy
+
+            return trained_policy(alpha, controller, model)
         except ImportError as exc:
-            raise ImportError(f"operator 'trained' needs baselines.sb3 and the 'train' extra "
-                              f"(pip install 'consensus_env[train]'): {exc}") from exc
-        return trained_policy(alpha, controller, model)
-    from baselines.scripted import make_policy
+            raise ImportError(f"operator 'trained' needs baselines.policies.trained and stable-baselines3, the "
+                              f"'train' extra (pip install 'consensus_env[train]'): {exc}") from exc
+    from ..policies.scripted import make_policy
 
     return make_policy(operator, env)
 
@@ -170,13 +162,71 @@ def _operator_name(operator) -> str:
 
 
 # --- statistics ---------------------------------------------------------------------------------------
-def _mean_std(values) -> tuple[float | None, float | None]:
+def t_quantile(p: float, df: int) -> float:
+    """The ``p`` quantile (0.5 < p < 1) of Student's t distribution with ``df`` >= 1 degrees of
+    freedom: the root of the exact finite-series CDF for integer df (Abramowitz & Stegun 26.7.3
+    and 26.7.4), by bisection; the normal quantile beyond df = 10 000."""
+    p = check_number("p", p)
+    if not 0.5 < p < 1.0:
+        raise ValueError(f"p must lie in (0.5, 1), got {p!r}")
+    df = check_int("df", df, 1)
+    if df > 10_000:
+        return statistics.NormalDist().inv_cdf(p)
+    target = 2.0 * p - 1.0  # P(|T| <= t)
+
+    def central(t: float) -> float:
+        theta = math.atan(t / math.sqrt(df))
+        c2, s = math.cos(theta) ** 2, math.sin(theta)
+        if df % 2 == 1:
+            term, total = 1.0, 0.0
+            if df > 1:
+                total = term = math.cos(theta)
+                for k in range(1, (df - 1) // 2):
+                    term *= c2 * (2 * k) / (2 * k + 1)
+                    total += term
+            return 2.0 / math.pi * (theta + s * total)
+        term = total = 1.0
+        for k in range(1, df // 2):
+            term *= c2 * (2 * k - 1) / (2 * k)
+            total += term
+        return s * total
+
+    lo, hi = 0.0, 1.0
+    while central(hi) < target:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if central(mid) < target:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-13 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
+def confidence_interval(values, level: float = CONFIDENCE) -> list[float] | None:
+    """The Student-t confidence interval ``[low, high]`` of the mean of ``values`` at ``level``
+    (mean -/+ t_{(1 + level) / 2, n - 1} s / sqrt(n), s the sample standard deviation, ddof 1);
+    None for fewer than two values or a non-finite result."""
+    arr = np.asarray(list(values), dtype=np.float64)
+    n = len(arr)
+    if n < 2:
+        return None
+    mean = float(np.mean(arr))
+    half = t_quantile(0.5 + level / 2.0, n - 1) * float(np.std(arr, ddof=1)) / math.sqrt(n)
+    if not (math.isfinite(mean) and math.isfinite(half)):
+        return None
+    return [mean - half, mean + half]
+
+
+def _stats(values) -> tuple[float | None, float | None, list | None]:
     vals = [v for v in values if v is not None]
     if not vals:
-        return None, None
+        return None, None, None
     arr = np.asarray(vals, dtype=np.float64)
     mean, std = float(np.mean(arr)), float(np.std(arr))
-    return (mean if math.isfinite(mean) else None), (std if math.isfinite(std) else None)
+    return (mean if math.isfinite(mean) else None), (std if math.isfinite(std) else None), confidence_interval(arr)
 
 
 def episode_gain(shift: float, effort_l2: float) -> float | None:
@@ -188,22 +238,65 @@ def episode_gain(shift: float, effort_l2: float) -> float | None:
 
 
 def summarise(per_episode: list[dict]) -> dict:
-    """``mean_<m>``/``std_<m>`` of :data:`METRICS`, ``gain``/``std_gain``/``gain_episodes``."""
+    """``mean_<m>``/``std_<m>``/``ci95_<m>`` of :data:`METRICS`, ``gain``/``std_gain``/
+    ``ci95_gain``/``gain_episodes``, ``returns``, ``failures``."""
     out: dict = {}
     for m in METRICS:
-        out[f"mean_{m}"], out[f"std_{m}"] = _mean_std([e[m] for e in per_episode])
+        out[f"mean_{m}"], out[f"std_{m}"], out[f"ci95_{m}"] = _stats([e[m] for e in per_episode])
     gains = [e["gain"] for e in per_episode if e["gain"] is not None]
-    out["gain"], out["std_gain"] = _mean_std(gains)
+    out["gain"], out["std_gain"], out["ci95_gain"] = _stats(gains)
     out["gain_episodes"] = len(gains)
+    out["returns"] = [e["return"] for e in per_episode]
+    out["failures"] = sum(bool(e["failed"]) for e in per_episode)
     return out
 
 
-# --- the evaluation -----------------------------------------------------------------------------------
+def compact(result: dict) -> dict:
+    """The summary numbers of an :func:`evaluate` result (no per-episode lists or settings)."""
+    keep = ("episodes", "gain", "std_gain", "ci95_gain", "gain_episodes", "failures")
+    return {k: v for k, v in result.items() if k in keep or k.startswith(("mean_", "std_", "ci95_"))}
+
+
+# --- the rollouts ---------------------------------------------------------------------------------------
+def _ended_info(info: dict, b: int) -> dict:
+    """The batched info that holds world ``b``'s last step: the ended episode's own
+    (``final_info``) when the vector env reset the world within the same step, else ``info``."""
+    if "final_info" in info and bool(np.asarray(info.get("_final_info", ()))[b:b + 1].any()):
+        return info["final_info"]
+    return info
+
+
+def _world_info(info: dict, b: int) -> dict:
+    """World ``b``'s metrics at the step its episode ended."""
+    src = _ended_info(info, b)
+    out = {k: src[k][b] for k in _FINAL_KEYS}
+    for k in ("failed", "failure_price"):
+        if k in src and bool(src.get("_" + k, np.ones(b + 1, dtype=bool))[b]):
+            out[k] = src[k][b]
+    return out
+
+
+def _episode_record(seed: int, ret: float, f: dict) -> dict:
+    shift, effort_l2 = float(f["shift_norm"]), float(f["effort_l2"])
+    status = str(f["status"])
+    failed = bool(f["failed"]) if "failed" in f else status != "ok"
+    price = f.get("failure_price")
+    target = f["target"]
+    return {"seed": int(seed), "return": float(ret), "effort_l2": effort_l2, "effort_l1": float(f["effort_l1"]),
+            "final_distance": float(f["distance"]), "shift": shift, "gain": episode_gain(shift, effort_l2),
+            "failed": failed, "failure_price": None if price is None else float(price), "status": status,
+            "clipped": int(f["clipped"]), "time": float(f["time"]), "max_gap": float(f["max_gap"]),
+            "target": ({a: [float(v) for v in t] for a, t in target.items()} if isinstance(target, Mapping)
+                       else [float(v) for v in target])}
+
+
 def run_episodes(env, policy, seeds: list[int], trajectories: bool = False, bar=None) -> list[dict]:
-    """Run one episode in each world of the batched ``Operator-v0`` env ``env`` (world ``i``
-    reset with ``seeds[i]``) with ``policy`` (obs (B, D) -> actions (B, 2)); return each
+    """Run one episode in each world of the batched single-operator vector env ``env`` (world
+    ``i`` reset with ``seeds[i]``) with ``policy`` (obs (B, D) -> actions (B, 2)); return each
     episode's metrics (see the module doc), and its consensus trajectory if ``trajectories``.
-    ``bar``, a tqdm bar, advances by one per live world and agent step."""
+    A world's episode ends at its first step that is terminated or truncated; its later steps
+    (the vector env's autoreset) are not counted.  ``bar``, a tqdm bar, advances by one per live
+    world and agent step."""
     B = env.num_envs
     obs, info = env.reset(seed=seeds)
     done = np.zeros(B, dtype=bool)
@@ -217,63 +310,112 @@ def run_episodes(env, policy, seeds: list[int], trajectories: bool = False, bar=
         if acts.shape != (B, 2):
             raise ValueError(f"the operator returned actions of shape {acts.shape} for observations of shape "
                              f"{np.shape(obs)}; expected ({B}, 2)")
-        obs, rewards, _, truncated, info = env.step(acts)
+        obs, rewards, terminated, truncated, info = env.step(acts)
+        ended = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
         live = np.flatnonzero(~done)
         for b in live:
             returns[b] += float(rewards[b])
+            if ended[b]:
+                finals[b] = _world_info(info, b)
             if trajectories:
-                tracks[b]["t"].append(t0 + float(info["time"][b]))
-                tracks[b]["consensus"].append(info["consensus"][b].tolist())
-            if truncated[b]:
-                finals[b] = {k: info[k][b] for k in ("effort_l2", "effort_l1", "distance", "shift_norm", "status",
-                                                     "clipped", "time", "max_gap", "target")}
+                src = _ended_info(info, b) if ended[b] else info
+                tracks[b]["t"].append(t0 + float(src["time"][b]))
+                tracks[b]["consensus"].append(np.asarray(src["consensus"][b]).tolist())
         if bar is not None:
             bar.update(len(live))
-        done |= truncated
+        done |= ended
     episodes = []
     for b, s in enumerate(seeds):
-        f = finals[b]
-        shift, effort_l2 = float(f["shift_norm"]), float(f["effort_l2"])
-        ep = {"seed": int(s), "return": returns[b], "effort_l2": effort_l2, "effort_l1": float(f["effort_l1"]),
-              "final_distance": float(f["distance"]), "shift": shift, "gain": episode_gain(shift, effort_l2),
-              "status": str(f["status"]), "clipped": int(f["clipped"]), "time": float(f["time"]),
-              "max_gap": float(f["max_gap"]), "target": [float(v) for v in f["target"]]}
+        ep = _episode_record(s, returns[b], finals[b])
         if trajectories:
             ep["trajectory"] = tracks[b]
         episodes.append(ep)
     return episodes
 
 
-def evaluate(operator, *, episodes: int, seed: int, alpha: float = DEFAULT_ALPHA, controller: str = "dynamic",
-             KI: float | None = None, target=PAPER_TARGET, num_envs: int | None = None, model: str | None = None,
-             trajectories: bool = False, progress: bool = False, **env_kwargs) -> dict:
-    """Run ``episodes`` episodes of ``operator`` (seeds ``seed``, ``seed + 1``, ...); return metrics.
+def run_parallel_episodes(env, policy, seeds: list[int], bar=None) -> list[dict]:
+    """Run one episode per seed of the PettingZoo ParallelEnv ``env``, every agent acting through
+    ``policy`` (obs (A, D) -> actions (A, 2)); an episode's return, efforts and final distance
+    are the means over its agents (``clipped`` and ``max_gap`` the largest), its target the
+    agents' targets.  An agent's episode ends when
+    it is terminated or truncated (all agents end together in ``consensus_env.parallel_env``)."""
+    episodes = []
+    for s in seeds:
+        obs, _ = env.reset(seed=int(s))
+        agents = list(env.agents)
+        ret = np.zeros(len(agents))
+        ended = dict.fromkeys(agents, False)
+        last: dict = {}
+        while not all(ended.values()):
+            live = [a for a in agents if not ended[a]]
+            acts = np.asarray(policy(np.stack([obs[a] for a in live])), dtype=np.float32)
+            if acts.shape != (len(live), 2):
+                raise ValueError(f"the operator returned actions of shape {acts.shape} for {len(live)} agents; "
+                                 f"expected ({len(live)}, 2)")
+            obs, rew, term, trunc, info = env.step({a: acts[i] for i, a in enumerate(live)})
+            for a in live:
+                ret[agents.index(a)] += float(rew[a])
+                if term[a] or trunc[a]:
+                    ended[a] = True
+                    last[a] = info[a]
+            if bar is not None:
+                bar.update(1)
+        f = {k: float(np.mean([last[a][k] for a in agents])) for k in ("effort_l2", "effort_l1", "distance")}
+        f.update(clipped=max(int(last[a]["clipped"]) for a in agents),
+                 max_gap=max(float(last[a]["max_gap"]) for a in agents))
+        first = last[agents[0]]
+        f.update(shift_norm=first["shift_norm"], status=next((last[a]["status"] for a in agents
+                                                              if last[a]["status"] != "ok"), first["status"]),
+                 time=first["time"], target={a: last[a]["target"] for a in agents})
+        if any("failed" in last[a] for a in agents):
+            f["failed"] = any(bool(last[a].get("failed", False)) for a in agents)
+        if any("failure_price" in last[a] for a in agents):
+            f["failure_price"] = float(np.mean([last[a].get("failure_price", 0.0) for a in agents]))
+        episodes.append(_episode_record(s, float(ret.mean()), f))
+    return episodes
+
+
+# --- the evaluation -----------------------------------------------------------------------------------
+def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, seeds=None,
+             alpha: float = DEFAULT_ALPHA, controller: str = "dynamic", KI: float | None = None,
+             target=PAPER_TARGET, operators: Mapping | None = None, num_envs: int | None = None,
+             model: str | None = None, trajectories: bool = False, progress: bool = False, **env_kwargs) -> dict:
+    """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
 
     ``operator``: ``"zero"``, ``"pd"``, ``"proportional"``, ``"trained"`` (see
     :func:`make_operator`; ``model`` is its optional model file) or a callable mapping batched
-    observations ``(B, D)`` to actions ``(B, 2)``.  ``alpha``, ``controller`` and ``KI`` (the PI
+    observations ``(B, D)`` to actions ``(B, 2)``.  Seeds: ``episodes`` and ``seed`` (seeds
+    ``seed, ..., seed + episodes - 1``) or ``seeds``.  ``alpha``, ``controller`` and ``KI`` (the PI
     servo's integral gain, kinematic mode only; None keeps the scenario's 10) set the controller;
-    ``target`` is ``(x, y)`` (default: the paper's x_h), ``"paper"`` or ``"random"``;
-    ``env_kwargs`` go to the env (e.g. ``duration=20.0``; unknown names raise ValueError).
+    ``target`` is ``(x, y)`` (default: the paper's x_h), ``"paper"`` or ``"random"`` (with
+    ``operators``, also a mapping agent -> target); ``operators`` (a mapping agent -> arm) runs
+    the PettingZoo env with every agent acting through ``operator``; ``env_kwargs`` go to the env
+    (e.g. ``duration=20.0``, ``plant="analytic"``; unknown names raise ValueError).
     ``num_envs``: worlds per vector env (default ``min(episodes, 8)``; it does not change the
-    numbers).  ``trajectories=True`` adds each episode's consensus ``{"t": [...], "consensus":
-    [[x, y], ...]}`` (absolute time, from engagement) to ``per_episode``.  ``progress`` shows a
-    tqdm bar over agent steps.
+    numbers; one operator only).  ``trajectories=True`` adds each episode's consensus ``{"t":
+    [...], "consensus": [[x, y], ...]}`` (absolute time, from engagement) to ``per_episode``
+    (one operator only).  ``progress`` shows a tqdm bar over agent steps.
 
     Returns a JSON-serialisable dict (no NaN: undefined values are None); see the module doc.
     """
     import gymnasium
 
-    import consensus_env  # noqa: F401 - registers consensus_env/Operator-v0
+    import consensus_env  # noqa: F401 - registers the env
 
-    episodes = _check_int("episodes", episodes, 1)
-    seed = _check_int("seed", seed, 0)
+    seed_list = _check_seeds(episodes, seed, seeds)
+    n = len(seed_list)
     scen = _scenario_kwargs(alpha, controller, KI)
-    tgt = _check_target(target)
+    tgt = check_target(target, allow_mapping=operators is not None)
+    if operators is not None:
+        if not isinstance(operators, Mapping) or not operators:
+            raise ValueError(f"operators must be None or a non-empty mapping agent name -> arm index, got {operators!r}")
+        if num_envs is not None or trajectories:
+            raise ValueError("num_envs and trajectories apply only to one operator (operators=None)")
+        operators = dict(operators)
     if num_envs is None:
-        num_envs = min(episodes, MAX_NUM_ENVS)
-    num_envs = _check_int("num_envs", num_envs, 1)
-    for reserved in ("num_envs", "vectorization_mode", "render_mode"):
+        num_envs = min(n, MAX_NUM_ENVS)
+    num_envs = check_int("num_envs", num_envs, 1)
+    for reserved in ("num_envs", "vectorization_mode", "render_mode", "seeds"):
         if reserved in env_kwargs:
             raise ValueError(f"{reserved} is not an env keyword argument of evaluate()")
 
@@ -281,25 +423,39 @@ def evaluate(operator, *, episodes: int, seed: int, alpha: float = DEFAULT_ALPHA
     per_episode: list[dict] = []
     cfg = None
     bar = None
-    try:
-        start = 0
-        while start < episodes:
-            size = min(num_envs, episodes - start)
-            env = gymnasium.make_vec("consensus_env/Operator-v0", num_envs=size,
-                                     vectorization_mode="vector_entry_point", target=tgt, **scen, **env_kwargs)
-            try:
-                if policy is None:
-                    cfg = env.config
-                    policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
-                    if progress:
-                        from tqdm.auto import tqdm
 
-                        bar = tqdm(total=episodes * cfg.max_agent_steps, desc=f"evaluate {_operator_name(operator)}",
-                                   unit="step", file=sys.stderr)
-                per_episode += run_episodes(env, policy, [seed + start + i for i in range(size)], trajectories, bar)
+    def start_bar(total_steps):
+        if progress:
+            from tqdm.auto import tqdm
+
+            return tqdm(total=total_steps, desc=f"evaluate {_operator_name(operator)}", unit="step", file=sys.stderr)
+        return None
+
+    try:
+        if operators is not None:
+            env = consensus_env.parallel_env(operators=operators, target=tgt, **scen, **env_kwargs)
+            try:
+                cfg = env.config
+                policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
+                bar = start_bar(n * cfg.max_agent_steps)
+                per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
                 env.close()
-            start += size
+        else:
+            start = 0
+            while start < n:
+                size = min(num_envs, n - start)
+                env = gymnasium.make_vec(GYM_ID, num_envs=size, vectorization_mode="vector_entry_point", target=tgt,
+                                         **scen, **env_kwargs)
+                try:
+                    if policy is None:
+                        cfg = env.config
+                        policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
+                        bar = start_bar(n * cfg.max_agent_steps)
+                    per_episode += run_episodes(env, policy, seed_list[start:start + size], trajectories, bar)
+                finally:
+                    env.close()
+                start += size
     finally:
         if bar is not None:
             bar.close()
@@ -308,11 +464,12 @@ def evaluate(operator, *, episodes: int, seed: int, alpha: float = DEFAULT_ALPHA
     statuses = [e["status"] for e in per_episode]
     settings = {
         "operator": _operator_name(operator), "alpha": sc.alpha, "controller": sc.controller,
-        "KI": _jsonable(sc.KI) if sc.controller == "kinematic" else None,
-        "episodes": episodes, "seed": seed, "target": "random" if tgt == "random" else list(tgt),
-        "duration": cfg.duration, "engage_time": cfg.engage_time, "action_period": cfg.action_period,
-        "max_force": cfg.max_force, "w_track": cfg.w_track, "w_effort": cfg.w_effort,
-        "model": model, "env_kwargs": _jsonable(env_kwargs),
+        "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None, "plant": getattr(sc, "plant", "pymunk"),
+        "episodes": n, "seed": seed_list[0], "seeds": seed_list,
+        "target": tgt if isinstance(tgt, str) else jsonable(tgt),
+        "operators": operators, "duration": cfg.duration, "engage_time": cfg.engage_time,
+        "action_period": cfg.action_period, "max_force": cfg.max_force, "w_track": cfg.w_track,
+        "w_effort": cfg.w_effort, "model": model, "env_kwargs": jsonable(env_kwargs),
     }
     return {**settings, **summarise(per_episode), "units": dict(_UNITS), "statuses": statuses,
             "all_ok": all(s == "ok" for s in statuses), "per_episode": per_episode}
@@ -323,106 +480,96 @@ def _f(v, fmt: str = ".4g") -> str:
     return "n/a" if v is None else format(v, fmt)
 
 
+def _ci(v, fmt: str = ".4g") -> str:
+    return "" if v is None else f"[{format(v[0], fmt)}, {format(v[1], fmt)}]"
+
+
 def format_summary(result: dict) -> str:
-    """A readable multi-line summary of an :func:`evaluate` result."""
+    """A readable multi-line summary of an :func:`evaluate` result: mean +- std and the 95 %
+    confidence interval of the mean of each metric."""
     r = result
     ki = f", KI = {r['KI']}" if r["controller"] == "kinematic" else ""
-    tgt = r["target"] if r["target"] == "random" else f"({r['target'][0]:g}, {r['target'][1]:g}) m"
+    plant = "" if r.get("plant", "pymunk") == "pymunk" else f", {r['plant']} plant"
+    tgt = r["target"] if r["target"] == "random" else (
+        f"({r['target'][0]:g}, {r['target'][1]:g}) m" if isinstance(r["target"], list) else str(r["target"]))
+    seeds = r["seeds"]
+    span = (f"seeds {seeds[0]}..{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+            else f"seeds {seeds}")
     lines = [
-        f"operator {r['operator']} on the {r['controller']} controller, alpha = {r['alpha']:g}{ki}",
-        f"{r['episodes']} episode(s), seeds {r['seed']}..{r['seed'] + r['episodes'] - 1}, target {tgt}, "
+        f"operator {r['operator']} on the {r['controller']} controller, alpha = {r['alpha']:g}{ki}{plant}",
+        f"{r['episodes']} episode(s), {span}, target {tgt}, "
         f"{r['duration']:g} s after a {r['engage_time']:g} s warm-up",
     ]
     rows = [("return", "return", ""), ("effort_l2", "effort  int |F|^2 dt", "N^2 s"),
             ("effort_l1", "effort  int |F| dt", "N s"), ("final_distance", "final distance to target", "m"),
             ("shift", "equilibrium shift", "m")]
     for key, label, unit in rows:
-        lines.append(f"  {label:<26} {_f(r['mean_' + key]):>10} +- {_f(r['std_' + key]):<10} {unit}")
-    lines.append(f"  {'gain  shift/sqrt(effort)':<26} {_f(r['gain']):>10} +- {_f(r['std_gain']):<10} m/(N s^1/2)"
+        lines.append(f"  {label:<26} {_f(r['mean_' + key]):>10} +- {_f(r['std_' + key]):<10} {unit:<6} "
+                     f"{_ci(r['ci95_' + key])}".rstrip())
+    lines.append(f"  {'gain  shift/sqrt(effort)':<26} {_f(r['gain']):>10} +- {_f(r['std_gain']):<10} m/(N s^1/2) "
+                 f"{_ci(r['ci95_gain'])}".rstrip()
                  + ("" if r["gain_episodes"] == r["episodes"] else f"  ({r['gain_episodes']} episode(s) with effort)"))
+    if r["episodes"] > 1:
+        lines.append("  (brackets: 95% t confidence interval of the mean over the episodes)")
     counts = {s: r["statuses"].count(s) for s in dict.fromkeys(r["statuses"])}
-    lines.append("  status: " + ", ".join(f"{s} x{n}" for s, n in counts.items()))
+    lines.append("  status: " + ", ".join(f"{s} x{n}" for s, n in counts.items())
+                 + f"; failures: {r['failures']} of {r['episodes']}")
     return "\n".join(lines)
 
 
 # --- command line -------------------------------------------------------------------------------------
-def _arg_number(name: str, *, positive: bool):
-    """argparse type: a finite number, > 0 if ``positive`` else >= 0."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(v) or v < 0 or (positive and v == 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, "
-                                             f"got {text!r}")
-        return v
-    return parse
+def _check_alpha(v):
+    return check_number("alpha", v, minimum=0.0)
 
 
-def _arg_nonneg(name: str):
-    return _arg_number(name, positive=False)
+def _check_KI(v):
+    return check_number("KI", v, minimum=0.0)
 
 
-def _arg_positive(name: str):
-    return _arg_number(name, positive=True)
-
-
-def _arg_int(name: str, minimum: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {text!r}")
-        return v
-    return parse
-
-
-def _arg_target(text: str):
-    if text in ("random", "paper"):
-        return text
-    parts = text.split(",")
-    try:
-        pair = tuple(float(p) for p in parts)
-    except ValueError:
-        pair = ()
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-        raise argparse.ArgumentTypeError(f"target must be 'random', 'paper' or X,Y in metres, got {text!r}")
-    return pair
+def _check_duration(v):
+    return check_number("duration", v, positive=True)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env evaluate``."""
     parser.add_argument("--operator", required=True, choices=OPERATORS, help="the operator policy")
-    parser.add_argument("--alpha", required=True, type=_arg_nonneg("--alpha"),
+    parser.add_argument("--alpha", required=True, type=arg_float("--alpha", _check_alpha),
                         help="integral gain of eq. (6); 1/alpha is the manipulability index")
     parser.add_argument("--controller", choices=CONTROLLERS, default="dynamic", help="embedded controller")
-    parser.add_argument("--KI", type=_arg_nonneg("--KI"), default=None,
+    parser.add_argument("--KI", type=arg_float("--KI", _check_KI), default=None,
                         help="PI servo integral gain (kinematic controller only; default 10)")
-    parser.add_argument("--episodes", type=_arg_int("--episodes", 1), default=10, help="episodes (default 10)")
-    parser.add_argument("--seed", type=_arg_int("--seed", 0), default=0,
+    parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
+    parser.add_argument("--episodes", type=arg_int("--episodes", lambda v: check_int("episodes", v, 1)), default=10,
+                        help="episodes (default 10)")
+    parser.add_argument("--seed", type=arg_int("--seed", lambda v: check_int("seed", v, 0)), default=0,
                         help="seed of the first episode; episode k uses seed + k (default 0)")
-    parser.add_argument("--target", type=_arg_target, default="paper",
+    parser.add_argument("--target", type=arg_target("--target"), default="paper",
                         help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres")
-    parser.add_argument("--duration", type=_arg_positive("--duration"), default=None,
+    parser.add_argument("--duration", type=arg_float("--duration", _check_duration), default=None,
                         help="episode length after the warm-up, s (default: the env's 30)")
     parser.add_argument("--model", metavar="PATH", default=None,
                         help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
                              "load only files you trust)")
+    parser.add_argument("--out", metavar="FILE.json", default=None, help="also write the JSON result to this file")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate; print the JSON object (``--json``) or a summary.  Exit 2 on a usage problem."""
+    """Evaluate; print the JSON object (``--json``) or a summary.  Exit 1 if an episode did not
+    end "ok", 2 on a usage problem (one line on stderr)."""
     prog = "consensus-env evaluate"
     env_kwargs = {} if args.duration is None else {"duration": args.duration}
+    if args.plant is not None:
+        env_kwargs["plant"] = args.plant
     try:
+        out = None if args.out is None else backends.check_output_file(args.out, "--out")
         result = evaluate(args.operator, episodes=args.episodes, seed=args.seed, alpha=args.alpha,
                           controller=args.controller, KI=args.KI, target=args.target, model=args.model,
                           progress=not args.no_progress, **env_kwargs)
+        if out is not None:
+            atomic_write_text(backends.prepare_output_file(out, "--out"),
+                              json.dumps(result, indent=1, allow_nan=False) + "\n")
     except ImportError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

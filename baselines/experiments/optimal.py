@@ -1,6 +1,6 @@
 """The open-loop optimal operator: the best force sequence for one deterministic episode.
 
-With a fixed target and no measurement noise every episode of ``Operator-v0`` is the same
+With a fixed target and no measurement noise every episode of the operator env is the same
 deterministic system, so the best operator for it is a force sequence F(t) in time: feedback
 cannot do better.  :func:`optimise` searches for it.  F is the paper's PD operator's force
 sequence plus piecewise-constant corrections on blocks of agent steps (short blocks early, when
@@ -17,8 +17,9 @@ buy on this episode, against which the scripted and trained operators can be pla
 local optimum within the block parametrisation, so it bounds what is achievable from below
 (some operator achieves it), not from above.
 
-:class:`OpenLoopPolicy` replays a sequence as a policy (it reads the elapsed-time entry of the
-observation), so ``baselines.sb3.evaluate`` and ``consensus-env evaluate`` can score it.
+:class:`~baselines.policies.open_loop.OpenLoopPolicy` replays a sequence as a policy (it reads
+the elapsed-time entry of the observation), so :func:`baselines.experiments.evaluate.evaluate`
+can score it.
 
 ``consensus-env optimal --alpha 0.05 --w-effort 0.004 --json`` runs it from the command line.
 """
@@ -34,15 +35,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from consensus_env.envs.core import _number
+from consensus_env import backends
+from consensus_env.envs import GYM_ID
+from consensus_env.scenarios import CONTROLLERS
 
-from .evaluate import _check_int
+from ..arguments import check_int, check_number
+from ..policies.open_loop import ELAPSED, OpenLoopPolicy
 
 __all__ = ["default_blocks", "block_basis", "levenberg_marquardt", "OpenLoopPolicy", "OptimalResult", "optimise",
-           "phase_returns", "add_arguments", "run"]
+           "phase_returns", "check_split", "add_arguments", "run", "ENV_ID", "ELAPSED"]
 
-ENV_ID = "consensus_env/Operator-v0"
-ELAPSED = 8  # index of the elapsed-fraction entry of an operator observation
+#: The single-operator Gymnasium env the optimum is computed on.
+ENV_ID = GYM_ID
 
 
 def default_blocks(n_steps: int) -> list[tuple[int, int]]:
@@ -113,36 +117,6 @@ def levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray], p0: np.nd
     return p, history
 
 
-@dataclass(frozen=True)
-class OpenLoopPolicy:
-    """Replays ``forces`` (T, 2) in newtons, one row per agent step, as a policy: the step is
-    read from the observation's elapsed-fraction entry, the action is F / max_force (clipped)."""
-
-    forces: np.ndarray
-    max_force: float
-
-    def __post_init__(self):
-        F = np.asarray(self.forces, dtype=np.float64)
-        if F.ndim != 2 or F.shape[1] != 2 or len(F) < 1 or not np.all(np.isfinite(F)):
-            raise ValueError(f"forces must be a finite (T, 2) array, got shape {F.shape}")
-        object.__setattr__(self, "max_force", _number("max_force", self.max_force, positive=True))
-        object.__setattr__(self, "forces", F)
-
-    def __call__(self, obs):
-        obs = np.asarray(obs, dtype=np.float64)
-        if obs.shape[-1] <= ELAPSED:
-            raise ValueError(f"obs must have at least {ELAPSED + 1} entries, got shape {obs.shape}")
-        T = len(self.forces)
-        steps = obs[..., ELAPSED] * T
-        k = np.rint(steps)
-        tol = min(0.25, max(1e-3, 8 * T * 2.0**-24))  # the env's fraction is float32
-        if np.any(np.abs(steps - k) > tol) or np.any(k > T - 1) or np.any(k < 0):
-            raise ValueError(f"the observation's elapsed fraction does not fall on one of the {T} steps of this "
-                             f"sequence: the env's episode length differs from the optimised one")
-        k = k.astype(np.int64)
-        return np.clip(self.forces[k] / self.max_force, -1.0, 1.0).astype(np.float32)
-
-
 @dataclass
 class OptimalResult:
     forces: np.ndarray            # (T, 2) N, the optimised sequence
@@ -152,14 +126,24 @@ class OptimalResult:
     start: dict                   # the same for the starting sequence (the PD operator's)
     history: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)
+    phase_returns: dict | None = None  # {"split", "optimum": {before, after}, "pd": {...}} with optimise(split=)
 
     def policy(self) -> OpenLoopPolicy:
         return OpenLoopPolicy(self.forces, self.settings["max_force"])
 
     def summary(self) -> dict:
-        return {"mean_return": self.mean_return, "effort_l2": self.effort_l2, "final_distance": self.final_distance,
-                "start": self.start, "iterations": len(self.history) - 1, "settings": self.settings,
-                "history": self.history}
+        out = {"mean_return": self.mean_return, "effort_l2": self.effort_l2, "final_distance": self.final_distance,
+               "start": self.start, "iterations": len(self.history) - 1, "settings": self.settings,
+               "history": self.history}
+        if self.phase_returns is not None:
+            out["phase_returns"] = self.phase_returns
+        return out
+
+
+def check_split(split, duration: float) -> float:
+    """``split``, the time (s after engagement) :func:`phase_returns` divides an episode at: a
+    finite number in [0, ``duration``]."""
+    return check_number("split", split, minimum=0.0, maximum=duration)
 
 
 def _episode(forces: np.ndarray, seed: int, env_kwargs: dict, max_force: float):
@@ -194,29 +178,46 @@ def _episode(forces: np.ndarray, seed: int, env_kwargs: dict, max_force: float):
     return C, ret, effort, distance, ok
 
 
+def _env_config(env_kwargs: dict):
+    """The validated config of the single-operator env with ``env_kwargs`` (every option checked
+    by the env itself)."""
+    import gymnasium
+
+    import consensus_env  # noqa: F401  (registers the env)
+
+    env = gymnasium.make(ENV_ID, **env_kwargs)
+    try:
+        return env.unwrapped.config
+    finally:
+        env.close()
+
+
 def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: float = 0.5,
-             blocks: Sequence[tuple[int, int]] | None = None, progress: bool = False, **env_kwargs) -> OptimalResult:
+             blocks: Sequence[tuple[int, int]] | None = None, split: float | None = None, progress: bool = False,
+             **env_kwargs) -> OptimalResult:
     """The open-loop optimal force sequence for the episode of ``seed`` (see the module docstring).
 
     ``env_kwargs`` are the env's options (w_effort, w_track, target, duration, controller, ...);
     the target must be fixed (not "random") and there may be no measurement noise, since the
-    optimum is for one deterministic episode.  ``step`` is the finite-difference probe (N)."""
-    from consensus_env.envs.gym_env import AGENT, _single_operator_config
+    optimum is for one deterministic episode.  ``step`` is the finite-difference probe (N).
+    ``split`` (s after engagement, within the episode; checked before any work): the result's
+    ``phase_returns`` then hold the returns of the optimum and of the PD start before and after
+    it (:func:`phase_returns`)."""
+    from ..policies.scripted import PDPolicy
 
-    from .scripted import PDPolicy
-
-    iterations = _check_int("iterations", iterations, 1)
-    seed = _check_int("seed", seed, 0)
+    iterations = check_int("iterations", iterations, 1)
+    seed = check_int("seed", seed, 0)
     if "operators" in env_kwargs:
         raise ValueError("optimise is for the single-operator env; operators is not an option (use robot=)")
     env_kwargs = {"alpha": alpha, **env_kwargs}
-    cfg = _single_operator_config(env_kwargs.get("robot", 0),
-                                  {k: v for k, v in env_kwargs.items() if k != "robot"})  # validates every option
-    step = _number("step", step, positive=True)
+    cfg = _env_config(env_kwargs)
+    if split is not None:
+        split = check_split(split, cfg.duration)
+    step = check_number("step", step, positive=True)
     if step < 1e-5 * cfg.max_force:
         raise ValueError(f"step must be >= 1e-5 * max_force = {1e-5 * cfg.max_force:g} N (the env sees float32 "
                          f"actions), got {step!r}")
-    target = cfg.target[AGENT] if isinstance(cfg.target, Mapping) else cfg.target
+    target = next(iter(cfg.target.values())) if isinstance(cfg.target, Mapping) else cfg.target
     if isinstance(target, str):
         raise ValueError(f"target must be fixed for an open-loop optimum, got target={target!r}")
     if cfg.scenario.noise is not None and any(cfg.scenario.noise):
@@ -248,7 +249,9 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
     for t in range(T):
         a = pd(obs)
         F0[t] = np.clip(a, -1.0, 1.0).astype(np.float64) * cfg.max_force
-        obs, *_ = env.step(a)
+        obs, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:  # the time limit, or a failed loop: no further forces
+            break
     env.close()
 
     def forces_of(ps):
@@ -289,16 +292,22 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
                 "blocks": [list(b) for b in blocks], "max_force": float(cfg.max_force), "w_track": cfg.w_track,
                 "w_effort": cfg.w_effort, "target": [float(v) for v in target], "env_kwargs":
                 {k: (list(v) if isinstance(v, tuple) else v) for k, v in env_kwargs.items()}}
-    return OptimalResult(forces=F_best[0], mean_return=float(ret[1]), effort_l2=float(effort[1]),
-                         final_distance=float(dist[1]),
-                         start={"operator": "pd", "mean_return": float(ret[0]), "effort_l2": float(effort[0]),
-                                "final_distance": float(dist[0])},
-                         history=history, settings=settings)
+    result = OptimalResult(forces=F_best[0], mean_return=float(ret[1]), effort_l2=float(effort[1]),
+                           final_distance=float(dist[1]),
+                           start={"operator": "pd", "mean_return": float(ret[0]), "effort_l2": float(effort[0]),
+                                  "final_distance": float(dist[0])},
+                           history=history, settings=settings)
+    if split is not None:
+        result.phase_returns = {"split": split, **{
+            name: dict(zip(("before", "after"), phase_returns(pol, split, seed=seed, **env_kwargs)))
+            for name, pol in (("optimum", result.policy()), ("pd", pd))}}
+    return result
 
 
 def phase_returns(policy: Callable, split: float, *, seed: int = 10_000, **env_kwargs) -> tuple[float, float]:
     """The return of one episode of ``policy`` before and after ``split`` seconds of engagement
-    (agent steps ending at or before ``split`` count as before)."""
+    (agent steps ending at or before ``split`` count as before; :func:`check_split` bounds it by
+    the episode's duration).  The episode ends when it is terminated or truncated."""
     import gymnasium
 
     import consensus_env  # noqa: F401
@@ -306,7 +315,7 @@ def phase_returns(policy: Callable, split: float, *, seed: int = 10_000, **env_k
     env = gymnasium.make(ENV_ID, **env_kwargs)
     try:
         cfg = env.unwrapped.config
-        split = _number("split", split, nonneg=True, at_most=cfg.duration)
+        split = check_split(split, cfg.duration)
         obs, _ = env.reset(seed=int(seed))
         before = after = 0.0
         k, done = 0, False
@@ -326,7 +335,7 @@ def phase_returns(policy: Callable, split: float, *, seed: int = 10_000, **env_k
 # --- command line ---------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--alpha", type=float, required=True, help="the controller's integral gain alpha")
-    parser.add_argument("--controller", choices=("dynamic", "kinematic"), default="dynamic")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="dynamic")
     parser.add_argument("--KI", type=float, default=None, help="PI servo integral gain (kinematic mode)")
     parser.add_argument("--w-effort", type=float, default=None, help="reward weight of effort (default: the env's)")
     parser.add_argument("--w-track", type=float, default=None, help="reward weight of tracking (default: the env's)")
@@ -334,48 +343,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--iterations", type=int, default=6, help="Levenberg-Marquardt iterations (default 6)")
     parser.add_argument("--out", default=None, metavar="FILE.json", help="also write the result, with the forces")
     parser.add_argument("--split", type=float, default=None, metavar="SECONDS",
-                        help="also report the returns before and after this time of the optimum, of PD and of the "
-                             "shipped trained operator for alpha (if there is one and the train extra is installed)")
+                        help="also report the returns before and after this time (within the episode) of the "
+                             "optimum, of PD and of the shipped trained operator for alpha (if there is one and "
+                             "the train extra is installed)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def run(args) -> int:
+    """Optimise; print a summary or the JSON object.  Exit 2 on a usage problem (one line on
+    stderr), checked before the optimisation runs."""
     from consensus_env.files import atomic_write_bytes
 
+    prog = "consensus-env optimal"
     kwargs = {"controller": args.controller}
     for name in ("KI", "w_effort", "w_track"):
         if getattr(args, name) is not None:
             kwargs[name] = getattr(args, name)
     try:
-        result = optimise(alpha=args.alpha, seed=args.seed, iterations=args.iterations,
+        if args.out:
+            backends.check_output_file(args.out, "--out")
+        result = optimise(alpha=args.alpha, seed=args.seed, iterations=args.iterations, split=args.split,
                           progress=not (args.no_progress or args.json), **kwargs)
     except ValueError as exc:
-        print(f"consensus-env optimal: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     summary = result.summary()
     if args.split is not None:
-        import gymnasium
-
-        from .scripted import PDPolicy
-
-        env_kwargs = result.settings["env_kwargs"]
-        policies = {"optimum": result.policy(), "pd": PDPolicy.for_env(gymnasium.make(ENV_ID, **env_kwargs))}
         try:
-            from .sb3 import trained_policy
+            from ..policies.trained import trained_policy
 
-            policies["trained"] = trained_policy(alpha=args.alpha, controller=args.controller, KI=args.KI)
+            trained = trained_policy(alpha=args.alpha, controller=args.controller, KI=args.KI)
         except (ImportError, FileNotFoundError):
-            pass
-        try:
-            summary["phase_returns"] = {"split": args.split, **{
-                name: dict(zip(("before", "after"), phase_returns(pol, args.split, seed=args.seed, **env_kwargs)))
-                for name, pol in policies.items()}}
-        except ValueError as exc:
-            print(f"consensus-env optimal: {exc}", file=sys.stderr)
-            return 2
+            trained = None
+        if trained is not None:
+            before, after = phase_returns(trained, args.split, seed=args.seed, **result.settings["env_kwargs"])
+            summary["phase_returns"]["trained"] = {"before": before, "after": after}
     if args.out:
-        atomic_write_bytes(args.out, (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode())
+        atomic_write_bytes(backends.prepare_output_file(args.out, "--out"),
+                           (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode())
     if args.json:
         print(json.dumps(summary))
     else:

@@ -1,6 +1,7 @@
-"""Operators trained with stable-baselines3 (PPO, SAC) on the consensus_env operator envs.
+"""Training runs: operators trained with stable-baselines3 (PPO, SAC) on the consensus_env
+operator envs, and the files each run writes.
 
-* :func:`train` trains one operator on the Gymnasium env ``consensus_env/Operator-v0``;
+* :func:`train` trains one operator on the Gymnasium env (``consensus_env.envs.GYM_ID``);
   :func:`train_shared` trains several operators of the PettingZoo ``parallel_env`` with one
   shared policy (parameter sharing).  Both are seeded, evaluate the deterministic policy on
   held-out seeds during training (seeds from ``eval_seed`` = 10 000 up, never used for training),
@@ -17,10 +18,17 @@
                                 versions, wall time, the final evaluation and the PD reference
   ============================  ==================================================================
 
-  Every file is written atomically (:mod:`consensus_env.files`: a temporary file, then a rename).
-* :func:`trained_policy` loads a shipped operator (``baselines/models/``) or a file you name;
-  :func:`shipped_models` lists the shipped ones.
-* ``consensus-env train`` is the command line (:func:`add_arguments`, :func:`run`).
+  Every file is written atomically (:mod:`consensus_env.files`: a temporary file, then a rename);
+  the temporaries a killed run left in ``out`` are removed when a run starts there.
+* Rewards are normalised (``normalize_reward``, training only) by SB3's ``VecNormalize`` with
+  ``clip_reward=inf``: a failed episode's lump failure price reaches the learner scaled like
+  every other reward, never capped (SB3's default clip of 10 would hide most of it).
+* The evaluations are :func:`baselines.experiments.evaluate.evaluate` (the same function and
+  result as ``consensus-env evaluate``); the adapters that make the envs SB3 VecEnvs are in
+  :mod:`baselines.training.adapters` (a world whose episode ends restarts alone).
+* :func:`baselines.policies.trained.trained_policy` loads a shipped operator
+  (``baselines/models/``) or a file you name.
+* ``consensus-env train`` is the command line (:mod:`baselines.training.cli`).
 
 **Security.** SB3 model files are pickles: loading one can run arbitrary code.  Load only files
 you trust (the shipped ones, or ones you trained yourself).
@@ -65,509 +73,70 @@ Only the ``train`` extra (stable-baselines3) is needed; torch and SB3 are import
 so that ``consensus-env --help`` stays fast.
 """
 
+
 from __future__ import annotations
 
-import argparse
 import csv
-import functools
 import hashlib
-import importlib.util
 import io
 import json
-import math
-import os
 import platform
-import re
-import shlex
-import sys
 import time
 import zipfile
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
+from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
 
-if importlib.util.find_spec("stable_baselines3") is None:  # the CLI turns this into "install the extra"
-    raise ImportError("baselines.sb3 needs stable-baselines3: pip install 'consensus_env[train]'")
+from ..experiments.evaluate import compact
+from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
+from .config import EVAL_SEED, TrainConfig, split_kwargs
 
-__all__ = ["ALGOS", "TrainConfig", "train", "train_shared", "evaluate", "trained_policy", "shipped_models",
-           "shipped_name", "TrainedPolicy", "make_vec_env", "make_shared_vec_env", "add_arguments", "run",
-           "config_from_args", "HYPERPARAMETERS"]
+__all__ = ["train", "train_shared", "REWARD_CLIP", "make_training_env"]
 
-ALGOS = ("ppo", "sac")
-CLI_ENV_OPTIONS = {"target": "--target", "w_track": "--w-track", "w_effort": "--w-effort"}
-LR_SCHEDULES = ("constant", "linear")  # linear: from learning_rate down to 0 at the end of training
-ENV_ID = "consensus_env/Operator-v0"
-MODELS_DIR = Path(__file__).resolve().parent / "models"
-MAX_MODEL_BYTES = 2_000_000
-EVAL_SEED = 10_000
-METADATA_MEMBER = "consensus_env.json"
-CSV_COLUMNS = ("timesteps", "mean_return", "std_return", "mean_effort_l2", "std_effort_l2",
-               "mean_final_distance", "std_final_distance", "train_return")
-_SHIPPED_RE = re.compile(r"^(?P<algo>[a-z]+)_(?P<controller>[a-z]+)_alpha(?P<alpha>[^_]+?)(?:_KI(?P<KI>[^_]+))?\.zip$")
-
-
-# --- configuration ---------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class TrainConfig:
-    """Settings of one training run (CleanRL style: every knob in one typed record).
-
-    ``operators`` None trains one operator on the Gymnasium env; a mapping agent -> arm trains
-    a shared policy on the PettingZoo env (one SB3 env slot per agent and env copy).
-    ``n_envs`` is the number of env copies.  ``env_kwargs`` are further env options (target,
-    duration, w_effort, ...); unknown names raise ValueError when the env is built.
-    ``n_steps`` and ``batch_size`` are PPO's rollout length per copy and minibatch size; SAC
-    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``init`` (a model
-    zip of the same algo) warm-starts the run from that model (fine-tuning).  From the file: the
-    network weights and learnt action std (``net_arch`` and ``log_std_init`` must match the
-    model's), the optimizer state, and the algorithm settings this record does not set (PPO's
-    n_epochs, ent_coef, vf_coef, max_grad_norm; SAC's tau, train_freq, gradient_steps and
-    entropy coefficient).  From this record: learning rate and schedule, gamma, batch_size,
-    seed, gSDE, PPO's n_steps and gae_lambda (clip_range is SB3's 0.2), SAC's buffer_size and
-    learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
-    ``settings.json``."""
-
-    algo: str = "ppo"
-    alpha: float = 0.05
-    controller: str = "dynamic"
-    KI: float | None = None
-    timesteps: int = 100_000
-    seed: int = 0
-    n_envs: int = 8
-    eval_episodes: int = 5
-    eval_seed: int = EVAL_SEED
-    n_evals: int = 10
-    learning_rate: float = 3e-4
-    lr_schedule: str = "linear"
-    gamma: float = 0.995
-    net_arch: tuple[int, ...] = (64, 64)
-    log_std_init: float = -2.5
-    n_steps: int = 512
-    batch_size: int = 256
-    gae_lambda: float = 1.0
-    normalize_obs: bool = False
-    normalize_reward: bool = True
-    sde_sample_freq: int = 0
-    operators: Mapping | None = None
-    env_kwargs: Mapping = field(default_factory=dict)
-    init: str | None = None
-
-    def __post_init__(self):
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose from {list(ALGOS)}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
-        for name in ("timesteps", "n_envs", "eval_episodes", "n_evals", "n_steps", "batch_size"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in ("seed", "eval_seed", "sde_sample_freq"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
-        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init") + (("KI",) if self.KI is not None else ()):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-        for name in ("gamma", "gae_lambda"):
-            if not 0.0 < getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
-        for name in ("normalize_obs", "normalize_reward"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        arch = tuple(self.net_arch)
-        if not arch or not all(isinstance(w, (int, np.integer)) and w >= 1 for w in arch):
-            raise ValueError(f"net_arch must be a non-empty sequence of positive layer widths, got {self.net_arch!r}")
-        object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
-        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init"):
-            object.__setattr__(self, name, float(getattr(self, name)))
-        if self.KI is not None:
-            object.__setattr__(self, "KI", float(self.KI))
-        overlap = set(self.train_seeds) & set(self.eval_seeds)
-        if overlap:
-            raise ValueError(f"training seeds {self.train_seeds[0]}..{self.train_seeds[-1]} overlap the held-out "
-                             f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed")
-        if self.operators is not None:
-            object.__setattr__(self, "operators", dict(self.operators))
-        if self.init is not None:
-            if not isinstance(self.init, (str, os.PathLike)) or not str(self.init):
-                raise ValueError(f"init must be the path of a model zip, got {self.init!r}")
-            object.__setattr__(self, "init", os.fspath(self.init))
-        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
-        clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
-        if clash:
-            raise ValueError(f"give {clash} as arguments of their own, not in env_kwargs")
-
-    @property
-    def n_agents(self) -> int:
-        return 1 if self.operators is None else len(self.operators)
-
-    @property
-    def train_seeds(self) -> range:
-        """Seeds of the first episode of each SB3 env slot (later episodes continue their generator)."""
-        return range(self.seed, self.seed + self.n_envs * self.n_agents)
-
-    @property
-    def eval_seeds(self) -> range:
-        return range(self.eval_seed, self.eval_seed + self.eval_episodes)
-
-    @property
-    def eval_every(self) -> int:
-        return max(1, self.timesteps // self.n_evals)
-
-    def env_options(self) -> dict:
-        """Keyword arguments of the env: alpha, controller, KI (when set) and ``env_kwargs``."""
-        opts = {"alpha": self.alpha, "controller": self.controller}
-        if self.KI is not None:
-            opts["KI"] = self.KI
-        return {**opts, **self.env_kwargs}
-
-    @property
-    def run_name(self) -> str:
-        """CleanRL-style name: env, algorithm, controller settings, seed."""
-        env = "Operator-v0" if self.operators is None else f"OperatorParallel-v0-{self.n_agents}ops"
-        ctrl = f"{self.controller}__alpha{self.alpha:g}" + ("" if self.KI is None else f"__KI{self.KI:g}")
-        return f"{env}__{self.algo}__{ctrl}__seed{self.seed}"
-
-    def command(self, out) -> str | None:
-        """The ``consensus-env train`` command that reproduces this run (None if it has env
-        options the command line does not take: only target, w_track and w_effort)."""
-        if set(self.env_kwargs) - set(CLI_ENV_OPTIONS):
-            return None
-        default = TrainConfig()
-        parts = ["consensus-env train", f"--algo {self.algo}", f"--alpha {self.alpha:g}",
-                 f"--timesteps {self.timesteps}", f"--seed {self.seed}"]
-        if self.controller != default.controller:
-            parts.append(f"--controller {self.controller}")
-        if self.KI is not None:
-            parts.append(f"--KI {self.KI:g}")
-        if self.operators is not None:
-            parts.append("--operators " + ",".join(str(a) for a in self.operators.values()))
-        flags = {"n_envs": "--n-envs", "eval_episodes": "--eval-episodes", "eval_seed": "--eval-seed",
-                 "n_evals": "--n-evals", "learning_rate": "--learning-rate", "lr_schedule": "--lr-schedule",
-                 "gamma": "--gamma",
-                 "log_std_init": "--log-std-init", "n_steps": "--n-steps", "batch_size": "--batch-size",
-                 "gae_lambda": "--gae-lambda", "sde_sample_freq": "--sde-sample-freq"}
-        for name, flag in flags.items():
-            if getattr(self, name) != getattr(default, name):
-                parts.append(f"{flag} {getattr(self, name):.12g}" if isinstance(getattr(self, name), float)
-                             else f"{flag} {getattr(self, name)}")
-        if self.net_arch != default.net_arch:
-            parts.append("--net-arch " + ",".join(str(w) for w in self.net_arch))
-        for name in ("normalize_obs", "normalize_reward"):
-            if getattr(self, name) != getattr(default, name):
-                flag = name.replace("_", "-")
-                parts.append(f"--{flag}" if getattr(self, name) else f"--no-{flag}")
-        for name, value in self.env_kwargs.items():
-            if name == "target":
-                value = value if isinstance(value, str) else ",".join(f"{float(v):g}" for v in value)
-            parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")
-        if self.init is not None:
-            parts.append(f"--init {shlex.quote(self.init)}")
-        parts.append(f"--out {shlex.quote(os.fspath(out))}")
-        return " ".join(parts)
-
-    def to_json(self) -> dict:
-        d = asdict(self)
-        d["net_arch"] = list(self.net_arch)
-        d["env_kwargs"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.env_kwargs.items()}
-        return d
-
-
-# --- SB3-dependent classes, built on first use (importing torch takes seconds) ------------------
-@functools.cache
-def _sb3():
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import VecEnv
-
-    class _SlotVecEnv(VecEnv):
-        """SB3 VecEnv whose env slots all share one observation and action space.  Subclasses
-        implement ``reset`` and ``step_wait``; this base keeps episode statistics (the
-        ``info["episode"]`` SB3's logger reads) and answers attribute queries."""
-
-        render_mode = None
-
-        def __init__(self, num_envs, observation_space, action_space):
-            super().__init__(num_envs, observation_space, action_space)
-            self._returns = np.zeros(num_envs)
-            self._lengths = np.zeros(num_envs, dtype=np.int64)
-            self._t0 = time.perf_counter()
-            self._actions = None
-
-        def step_async(self, actions):
-            self._actions = np.asarray(actions)
-
-        def _account(self, rewards, slots=slice(None)):
-            self._returns[slots] += rewards
-            self._lengths[slots] += 1
-
-        def _episode_end(self, slot, info, terminal_obs, terminated):
-            info["terminal_observation"] = terminal_obs
-            info["TimeLimit.truncated"] = not terminated
-            info["episode"] = {"r": float(self._returns[slot]), "l": int(self._lengths[slot]),
-                               "t": round(time.perf_counter() - self._t0, 6)}
-            self._returns[slot] = 0.0
-            self._lengths[slot] = 0
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-        def set_attr(self, attr_name, value, indices=None):
-            raise AttributeError(f"{type(self).__name__} does not set attributes of its env slots ({attr_name!r})")
-
-        def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
-            raise AttributeError(f"{type(self).__name__} does not call methods of its env slots ({method_name!r})")
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False for _ in self._get_indices(indices)]
-
-    class GymVectorVecEnv(_SlotVecEnv):
-        """The batched Gymnasium vector env of ``Operator-v0`` as an SB3 VecEnv (all worlds step
-        through one vectorised controller).  SB3 expects a finished slot to restart within the
-        same step, Gymnasium's ``NEXT_STEP`` autoreset restarts it one step later; so when any
-        world's episode ends, all worlds restart together and those still running end as
-        truncated (bootstrapped by SB3).  Every episode of the env has the same length, so this
-        only cuts an episode short after another world went numerically bad."""
-
-        def __init__(self, venv):
-            self.venv = venv
-            super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
-
-        def reset(self):
-            seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-            obs, _ = self.venv.reset(seed=seeds)
-            self._reset_seeds()
-            self._reset_options()
-            self._returns[:] = 0.0
-            self._lengths[:] = 0
-            return obs
-
-        def step_wait(self):
-            obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
-            self._account(rewards)
-            infos = [{} for _ in range(self.num_envs)]
-            dones = np.zeros(self.num_envs, dtype=bool)
-            if np.any(terminated | truncated):
-                for b in range(self.num_envs):
-                    infos[b] = {k: v[b] for k, v in info.items() if not k.startswith("_") and info["_" + k][b]}
-                    self._episode_end(b, infos[b], obs[b], bool(terminated[b]))
-                obs, _ = self.venv.reset()
-                dones[:] = True
-            return obs, rewards.astype(np.float32), dones, infos
-
-        def close(self):
-            self.venv.close()
-
-    class ParallelVecEnv(_SlotVecEnv):
-        """Copies of a PettingZoo ParallelEnv as one SB3 VecEnv with parameter sharing: slot
-        ``m * A + i`` is agent ``i`` of copy ``m``.  All agents need the same spaces and must end
-        their episodes together (true of ``consensus_env.parallel_env``); a finished copy is reset
-        at once, copy ``m`` with the seed SB3 gives its first slot."""
-
-        def __init__(self, envs):
-            self.envs = list(envs)
-            if not self.envs:
-                raise ValueError("ParallelVecEnv needs at least one env copy")
-            self.agents = list(self.envs[0].possible_agents)
-            obs_space = self.envs[0].observation_space(self.agents[0])
-            act_space = self.envs[0].action_space(self.agents[0])
-            for env in self.envs:
-                if list(env.possible_agents) != self.agents:
-                    raise ValueError("every env copy must have the same possible_agents")
-                for a in self.agents:
-                    if env.observation_space(a) != obs_space or env.action_space(a) != act_space:
-                        raise ValueError(f"parameter sharing needs equal spaces for every agent; {a!r} differs")
-            super().__init__(len(self.envs) * len(self.agents), obs_space, act_space)
-            self._obs = np.zeros((self.num_envs,) + obs_space.shape, dtype=obs_space.dtype)
-
-        def reset(self):
-            A = len(self.agents)
-            for m, env in enumerate(self.envs):
-                opts = self._options[m * A] or None
-                obs, _ = env.reset(seed=self._seeds[m * A], options=opts)
-                self._obs[m * A:(m + 1) * A] = [obs[a] for a in self.agents]
-            self._reset_seeds()
-            self._reset_options()
-            self._returns[:] = 0.0
-            self._lengths[:] = 0
-            return self._obs.copy()
-
-        def step_wait(self):
-            A = len(self.agents)
-            rewards = np.zeros(self.num_envs, dtype=np.float32)
-            dones = np.zeros(self.num_envs, dtype=bool)
-            infos = [{} for _ in range(self.num_envs)]
-            for m, env in enumerate(self.envs):
-                acts = {a: self._actions[m * A + i] for i, a in enumerate(self.agents)}
-                obs, rew, term, trunc, info = env.step(acts)
-                sl = slice(m * A, (m + 1) * A)
-                rewards[sl] = [rew[a] for a in self.agents]
-                self._obs[sl] = [obs[a] for a in self.agents]
-                self._account(rewards[sl], sl)
-                ended = [term[a] or trunc[a] for a in self.agents]
-                if any(ended) != (not env.agents) or (any(ended) and not all(ended)):
-                    raise RuntimeError("ParallelVecEnv needs all agents of a copy to end their episodes together")
-                if any(ended):
-                    dones[sl] = True
-                    for i, a in enumerate(self.agents):
-                        infos[m * A + i] = dict(info[a])
-                        self._episode_end(m * A + i, infos[m * A + i], obs[a].copy(), bool(term[a]))
-                    obs, _ = env.reset()
-                    self._obs[sl] = [obs[a] for a in self.agents]
-            return self._obs.copy(), rewards, dones, infos
-
-        def close(self):
-            for env in self.envs:
-                env.close()
-
-    class TrainingCallback(BaseCallback):
-        """Evaluates on the held-out seeds before training, whenever another ``every`` timesteps
-        have been trained on (at the start of a rollout, i.e. after the update on the previous
-        one) and at the end; advances a tqdm progress bar."""
-
-        def __init__(self, evaluate_fn, every, total, on_eval, progress):
-            super().__init__(verbose=0)
-            self.evaluate_fn, self.every, self.total, self.on_eval = evaluate_fn, every, total, on_eval
-            self.progress = progress
-            self.rows: list[dict] = []
-            self._next = every
-            self._bar = None
-            self._shown = 0
-
-        def _evaluate(self):
-            t = int(self.num_timesteps)
-            if self.rows and self.rows[-1]["timesteps"] == t:
-                return
-            summary = self.evaluate_fn(lambda obs: self.model.predict(obs, deterministic=True)[0])
-            recent = [ep["r"] for ep in self.model.ep_info_buffer or ()]
-            train_return = float(np.mean(recent)) if recent else float("nan")
-            self.rows.append({"timesteps": t, **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
-                              "train_return": train_return})
-            self.on_eval(self.rows)
-            if self._bar is not None:
-                self._bar.set_postfix(eval_return=f"{summary['mean_return']:.3f}",
-                                      effort=f"{summary['mean_effort_l2']:.0f}", refresh=False)
-
-        def _on_training_start(self):
-            if self.progress:
-                from tqdm import tqdm
-                self._bar = tqdm(total=self.total, unit="step", desc="train", dynamic_ncols=True, file=sys.stderr)
-            self._evaluate()
-
-        def _on_rollout_start(self):
-            if self.num_timesteps >= self._next:
-                self._evaluate()
-                while self._next <= self.num_timesteps:
-                    self._next += self.every
-
-        def _on_step(self):
-            if self._bar is not None:
-                self._bar.update(int(self.num_timesteps) - self._shown)
-                self._shown = int(self.num_timesteps)
-            return True
-
-        def _on_training_end(self):
-            self._evaluate()
-            if self._bar is not None:
-                self._bar.close()
-
-    return {"GymVectorVecEnv": GymVectorVecEnv, "ParallelVecEnv": ParallelVecEnv,
-            "TrainingCallback": TrainingCallback}
-
-
-def make_vec_env(n_envs: int, **env_kwargs):
-    """``n_envs`` worlds of ``Operator-v0`` (one batched Gymnasium vector env) as an SB3 VecEnv."""
-    import gymnasium
-
-    import consensus_env  # noqa: F401  (registers the env)
-
-    venv = gymnasium.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="vector_entry_point", **env_kwargs)
-    return _sb3()["GymVectorVecEnv"](venv)
-
-
-def make_shared_vec_env(operators: Mapping, n_envs: int, **env_kwargs):
-    """``n_envs`` copies of ``consensus_env.parallel_env(operators=...)`` as one SB3 VecEnv with
-    ``n_envs * len(operators)`` slots: one shared policy acts for every agent (parameter sharing)."""
-    import consensus_env
-
-    return _sb3()["ParallelVecEnv"]([consensus_env.parallel_env(operators=dict(operators), **env_kwargs)
-                                     for _ in range(n_envs)])
-
-
-# --- evaluation -----------------------------------------------------------------------------------
-def _summary(returns, effort, distance) -> dict:
-    out = {"episodes": len(returns)}
-    for name, vals in (("return", returns), ("effort_l2", effort), ("final_distance", distance)):
-        arr = np.asarray(vals, dtype=np.float64)
-        out[f"mean_{name}"] = float(arr.mean())
-        out[f"std_{name}"] = float(arr.std())
-    out["returns"] = [float(r) for r in returns]
-    return out
-
-
-def evaluate(policy: Callable, *, seeds, operators: Mapping | None = None, **env_kwargs) -> dict:
-    """Run ``policy`` (batched obs (B, D) -> actions (B, 2)) for one episode per seed.
-
-    Without ``operators``: ``Operator-v0`` (all seeds as one batched vector env, world ``i``
-    seeded ``seeds[i]``, identical to a single env reset with that seed).  With ``operators``:
-    ``parallel_env(operators=...)``, episode by episode, every agent acting through ``policy``;
-    an episode's return, effort and distance are then means over its agents.  Returns mean and
-    std over episodes of the return, of ``effort_l2`` and of the final ``distance``."""
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("evaluate needs at least one seed")
-    if operators is None:
-        import gymnasium
-
-        import consensus_env  # noqa: F401  (registers the env)
-
-        from .evaluate import run_episodes
-
-        n = len(seeds)
-        venv = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs)
-        try:
-            episodes = run_episodes(venv, lambda obs: np.asarray(policy(obs), dtype=np.float32).reshape(n, 2), seeds)
-        finally:
-            venv.close()
-        return _summary([e["return"] for e in episodes], [e["effort_l2"] for e in episodes],
-                        [e["final_distance"] for e in episodes])
-    import consensus_env
-
-    returns, effort, distance = [], [], []
-    env = consensus_env.parallel_env(operators=dict(operators), **env_kwargs)
-    try:
-        for s in seeds:
-            obs, _ = env.reset(seed=s)
-            agents = list(env.agents)
-            ret = np.zeros(len(agents))
-            while env.agents:
-                acts = np.asarray(policy(np.stack([obs[a] for a in agents])), dtype=np.float32)
-                obs, rew, _, _, info = env.step({a: acts[i] for i, a in enumerate(agents)})
-                ret += [rew[a] for a in agents]
-            returns.append(float(ret.mean()))
-            effort.append(float(np.mean([info[a]["effort_l2"] for a in agents])))
-            distance.append(float(np.mean([info[a]["distance"] for a in agents])))
-    finally:
-        env.close()
-    return _summary(returns, effort, distance)
+#: VecNormalize's reward clip during training: none, so that the failure price stays whole.
+REWARD_CLIP = np.inf
 
 
 def _pd_reference(cfg: TrainConfig) -> dict:
     """The paper's PD operator on the same held-out seeds (the learning curve's yardstick)."""
     import consensus_env
 
-    from .scripted import PDPolicy
+    from ..policies.scripted import PDPolicy
+    from .callbacks import evaluate_policy
 
     pd = PDPolicy.for_env(consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0},
                                                       **cfg.env_options()))
-    return evaluate(pd, seeds=cfg.eval_seeds, operators=cfg.operators, **cfg.env_options())
+    return evaluate_policy(pd, cfg)
+
+
+def make_training_env(cfg: TrainConfig):
+    """The SB3 VecEnv a run of ``cfg`` trains on: the adapter of its env
+    (:func:`~baselines.training.adapters.make_vec_env` or ``make_shared_vec_env``), wrapped in
+    ``VecNormalize`` when ``cfg`` normalises observations or rewards (rewards scaled by a running
+    estimate of the return's std, clipped at :data:`REWARD_CLIP` = inf: not at all)."""
+    from .adapters import make_shared_vec_env, make_vec_env
+
+    env_opts = cfg.env_options()
+    if cfg.operators is None:
+        env = make_vec_env(cfg.n_envs, **env_opts)
+    else:
+        env = make_shared_vec_env(cfg.operators, cfg.n_envs, **env_opts)
+    if cfg.normalize_obs or cfg.normalize_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        env = VecNormalize(env, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma,
+                           clip_reward=REWARD_CLIP)
+    return env
 
 
 # --- output files ---------------------------------------------------------------------------------
 def _csv_bytes(rows) -> bytes:
+    from .callbacks import CSV_COLUMNS
+
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
@@ -639,17 +208,8 @@ def _init_bytes(cfg: TrainConfig) -> bytes:
     if not path.is_file():
         raise FileNotFoundError(f"init: no model file {path}")
     data = path.read_bytes()
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as zf:
-            names = set(zf.namelist())
-            meta = json.loads(zf.read(METADATA_MEMBER)) if METADATA_MEMBER in names else {}
-            saved = json.loads(zf.read("data")) if "data" in names else None
-    except (zipfile.BadZipFile, ValueError):
-        raise ValueError(f"init: {path} is not an SB3 model zip") from None
-    if saved is None or "policy.pth" not in names:
-        raise ValueError(f"init: {path} is not an SB3 model zip (no 'data' and 'policy.pth' members)")
-    module = str(saved.get("policy_class", {}).get("__module__", ""))
-    algo = meta.get("config", {}).get("algo") or ("sac" if ".sac." in module else "ppo" if module else None)
+    info = read_model_zip(data, label=f"init: {path}")
+    meta, saved, algo = info["metadata"], info["data"], info["algo"]
     if algo is not None and algo != cfg.algo:
         raise ValueError(f"init: {path} is a {algo} model, but algo={cfg.algo!r}")
     if cfg.normalize_obs or "obs_normalization" in meta:
@@ -680,18 +240,11 @@ def _load_init(cfg: TrainConfig, env, data: bytes):
     # pickled schedules are replaced (the saved closures need not unpickle across versions)
     custom = {"learning_rate": cfg.learning_rate, "lr_schedule": lambda _: 0.0}
     if cfg.algo == "ppo":
-        from stable_baselines3 import PPO as cls
-
         settings.update(n_steps=cfg.n_steps, gae_lambda=cfg.gae_lambda)
         custom["clip_range"] = 0.2  # SB3's default, as in a fresh run
     else:
-        from stable_baselines3 import SAC as cls
-
         settings.update(buffer_size=cfg.timesteps, learning_starts=_sac_learning_starts(cfg))
-    try:
-        model = cls.load(io.BytesIO(data), env=env, device="cpu", custom_objects=custom, **settings)
-    except (AssertionError, KeyError, TypeError, RuntimeError, ValueError) as e:
-        raise ValueError(f"init: {cfg.init} is not a compatible {cfg.algo} model: {type(e).__name__}: {e}") from None
+    model = load_model(data, cfg.algo, label=f"init: {cfg.init}", env=env, custom_objects=custom, **settings)
     model.verbose = 0
     return model
 
@@ -721,19 +274,13 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    out = Path(out) if out is not None else Path("runs") / cfg.run_name
-    env_opts = cfg.env_options()
+    from .callbacks import CSV_COLUMNS, TrainingCallback
+
+    out = backends.check_output_dir(Path("runs") / cfg.run_name if out is None else out, "out")
     # check init and build the envs first: bad input fails before anything is written or trained
     init_data = None if cfg.init is None else _init_bytes(cfg)
-    if cfg.operators is None:
-        env = make_vec_env(cfg.n_envs, **env_opts)
-    else:
-        env = make_shared_vec_env(cfg.operators, cfg.n_envs, **env_opts)
-    out.mkdir(parents=True, exist_ok=True)
-    if cfg.normalize_obs or cfg.normalize_reward:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        env = VecNormalize(env, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma)
+    env = make_training_env(cfg)
+    backends.prepare_output_dir(out, "out")
     files = {"model": out / "model.zip", "csv": out / "learning_curve.csv", "png": out / "learning_curve.png",
              "settings": out / "settings.json"}
     threads = torch.get_num_threads()
@@ -743,14 +290,10 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
         reference = _pd_reference(cfg)
         model = _build_model(cfg, env, init_data)
 
-        def evaluate_fn(predict):
-            policy = predict if not cfg.normalize_obs else (lambda obs: predict(env.normalize_obs(obs)))
-            return evaluate(policy, seeds=cfg.eval_seeds, operators=cfg.operators, **env_opts)
-
         def on_eval(rows):
             atomic_write_bytes(files["csv"], _csv_bytes(rows))
 
-        callback = _sb3()["TrainingCallback"](evaluate_fn, cfg.eval_every, cfg.timesteps, on_eval, progress)
+        callback = TrainingCallback(cfg, on_eval, progress, env.normalize_obs if cfg.normalize_obs else None)
         t0 = time.perf_counter()
         model.learn(total_timesteps=cfg.timesteps, callback=callback, progress_bar=False)
         seconds = time.perf_counter() - t0
@@ -758,7 +301,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
         torch.set_num_threads(threads)
         env.close()
     rows = callback.rows
-    final = {k: rows[-1][k] for k in CSV_COLUMNS}
+    final = {k: rows[-1][k] for k in (*CSV_COLUMNS, "failures")}
     settings = {
         "run_name": cfg.run_name,
         "config": cfg.to_json(),
@@ -769,7 +312,7 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
         "eval_seeds": list(cfg.eval_seeds),
         "init_sha256": None if init_data is None else hashlib.sha256(init_data).hexdigest(),
         "final_eval": final,
-        "pd_reference": {k: v for k, v in reference.items() if k != "returns"},
+        "pd_reference": compact(reference),
         "versions": _versions(),
     }
     if cfg.normalize_obs:  # the policy's input transform, shipped inside the model zip
@@ -782,21 +325,10 @@ def _run(cfg: TrainConfig, out, progress: bool) -> dict:
     return {**settings, "out": str(out), "files": {k: str(v) for k, v in files.items()}, "curve": rows}
 
 
-HYPERPARAMETERS = ("n_evals", "learning_rate", "lr_schedule", "gamma", "gae_lambda", "net_arch", "log_std_init", "n_steps",
-                   "batch_size", "normalize_obs", "normalize_reward", "sde_sample_freq", "init")
-
-
-def _split(kwargs: dict) -> tuple[dict, dict]:
-    hyper = {k: kwargs[k] for k in HYPERPARAMETERS if k in kwargs}
-    if "net_arch" in hyper:
-        hyper["net_arch"] = tuple(hyper["net_arch"])
-    return hyper, {k: v for k, v in kwargs.items() if k not in hyper}
-
-
 def train(algo: str = "ppo", *, alpha: float, controller: str = "dynamic", KI: float | None = None,
           timesteps: int, seed: int, out=None, eval_episodes: int = TrainConfig.eval_episodes,
           eval_seed: int = EVAL_SEED, n_envs: int = TrainConfig.n_envs, progress: bool = True, **kwargs) -> dict:
-    """Train one operator (``algo`` "ppo" or "sac") on ``consensus_env/Operator-v0``.
+    """Train one operator (``algo`` "ppo" or "sac") on the Gymnasium env ``consensus_env.envs.GYM_ID``.
 
     Seeded: ``set_random_seed(seed)``, the model's seed, and env slot ``i`` starts from seed
     ``seed + i``; evaluations use the held-out seeds ``eval_seed, eval_seed + 1, ...`` (the
@@ -805,9 +337,10 @@ def train(algo: str = "ppo", *, alpha: float, controller: str = "dynamic", KI: f
     ``target="random"``, ``w_effort=...``; unknown names raise ValueError).  Torch runs
     single-threaded during training, so a seed gives the same learning curve on the same
     machine and library versions.  Writes ``out`` (default ``runs/<run name>``; see the module
-    docstring) and returns the settings, the final evaluation, the PD reference, the learning
+    docstring; an ``out`` that is an existing file raises ValueError before anything runs) and
+    returns the settings, the final evaluation, the PD reference, the learning
     curve rows and the file paths."""
-    hyper, env_kwargs = _split(kwargs)
+    hyper, env_kwargs = split_kwargs(kwargs)
     cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
                       n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, env_kwargs=env_kwargs, **hyper)
     return _run(cfg, out, progress)
@@ -823,214 +356,8 @@ def train_shared(algo: str = "ppo", *, operators: Mapping, alpha: float, control
     :func:`train`."""
     if not isinstance(operators, Mapping) or not operators:
         raise ValueError(f"operators must be a non-empty mapping agent name -> arm index, got {operators!r}")
-    hyper, env_kwargs = _split(kwargs)
+    hyper, env_kwargs = split_kwargs(kwargs)
     cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
                       n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, operators=operators,
                       env_kwargs=env_kwargs, **hyper)
     return _run(cfg, out, progress)
-
-
-# --- loading --------------------------------------------------------------------------------------
-def shipped_name(algo: str = "ppo", controller: str = "dynamic", alpha: float = 0.05, KI: float | None = None) -> str:
-    """File name of a shipped model, e.g. ``ppo_dynamic_alpha0.05.zip``."""
-    return f"{algo}_{controller}_alpha{float(alpha):g}" + ("" if KI is None else f"_KI{float(KI):g}") + ".zip"
-
-
-def _read_metadata(path: Path) -> dict:
-    """The ``consensus_env.json`` member of a model zip (plain JSON, read without unpickling)."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            if METADATA_MEMBER in zf.namelist():
-                return json.loads(zf.read(METADATA_MEMBER))
-    except zipfile.BadZipFile:
-        raise ValueError(f"{path} is not an SB3 model zip") from None
-    return {}
-
-
-def shipped_models() -> dict:
-    """The models shipped in ``baselines/models/``: file stem -> path, algo, controller, alpha,
-    KI, size in bytes, and (from the model's JSON member) the command that regenerates it and
-    its final evaluation."""
-    found = {}
-    for path in sorted(MODELS_DIR.glob("*.zip")):
-        m = _SHIPPED_RE.match(path.name)
-        if m is None:
-            continue
-        meta = _read_metadata(path)
-        found[path.stem] = {"path": str(path), "algo": m["algo"], "controller": m["controller"],
-                            "alpha": float(m["alpha"]), "KI": None if m["KI"] is None else float(m["KI"]),
-                            "bytes": path.stat().st_size, "command": meta.get("command"),
-                            "final_eval": meta.get("final_eval"), "pd_reference": meta.get("pd_reference")}
-    return found
-
-
-class TrainedPolicy:
-    """A loaded SB3 operator as a policy: ``policy(obs)`` maps an observation (D,) or a batch
-    (B, D) to deterministic normalised forces (2,) or (B, 2), float32 in [-1, 1]."""
-
-    def __init__(self, model, path: Path, metadata: dict):
-        self.model, self.path, self.metadata = model, path, metadata
-        norm = metadata.get("obs_normalization")
-        self._norm = None if norm is None else (np.asarray(norm["mean"]), np.sqrt(np.asarray(norm["var"]) + norm["epsilon"]),
-                                                float(norm["clip_obs"]))
-
-    def __call__(self, obs):
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim not in (1, 2):
-            raise ValueError(f"obs must have shape (D,) or (B, D), got {obs.shape}")
-        if self._norm is not None:  # as SB3's VecNormalize.normalize_obs with the training statistics
-            mean, std, clip = self._norm
-            obs = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
-        action, _ = self.model.predict(obs, deterministic=True)
-        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
-
-    def __repr__(self):
-        return f"TrainedPolicy({str(self.path)!r})"
-
-
-def trained_policy(alpha: float | None = None, controller: str = "dynamic", path: str | os.PathLike | None = None,
-                   *, KI: float | None = None, algo: str = "ppo") -> TrainedPolicy:
-    """A trained operator as a policy (see :class:`TrainedPolicy`).
-
-    With ``path``: that file, and nothing else.  Without: the shipped model for ``algo``,
-    ``controller``, ``alpha`` (and ``KI``) in ``baselines/models/`` (see :func:`shipped_models`),
-    and nothing else; FileNotFoundError (naming alpha) when none is shipped.
-
-    SB3 model files are pickles and loading one can run arbitrary code: load only files you
-    trust (the shipped ones, or your own).  Needs only stable-baselines3 (the ``train`` extra)."""
-    if path is None:
-        if alpha is None:
-            raise ValueError("trained_policy needs alpha (for a shipped model) or path (for your own file)")
-        if algo not in ALGOS:
-            raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
-        path = MODELS_DIR / shipped_name(algo, controller, alpha, KI)
-        if not path.is_file():
-            have = sorted(shipped_models())
-            raise FileNotFoundError(f"no shipped {algo} operator for alpha={float(alpha):g} (controller={controller!r}"
-                                    + ("" if KI is None else f", KI={float(KI):g}") + f"): {path.name} is not in "
-                                    f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --algo {algo} "
-                                    f"--alpha {float(alpha):g} ... --ship` or pass path=")
-    else:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"no model file {path}")
-    meta = _read_metadata(path)
-    algo = meta.get("config", {}).get("algo", algo)
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r} in {path}; choose from {list(ALGOS)}")
-    if algo == "ppo":
-        from stable_baselines3 import PPO as cls
-    else:
-        from stable_baselines3 import SAC as cls
-    # schedules are pickled closures: replace them (inference does not use them)
-    custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
-    model = cls.load(path, device="cpu", custom_objects=custom)
-    return TrainedPolicy(model, path, meta)
-
-
-# --- command line ---------------------------------------------------------------------------------
-def _arch(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(w) for w in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--net-arch takes comma-separated layer widths, got {text!r}") from None
-
-
-def _arms(text: str) -> dict:
-    try:
-        arms = [int(a) for a in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--operators takes comma-separated arm indices, got {text!r}") from None
-    return {f"operator_{a}": a for a in arms}
-
-
-def _target(text: str):
-    if text == "random":
-        return text
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--target takes X,Y in metres or 'random', got {text!r}") from None
-    return (x, y)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    d = TrainConfig()
-    parser.add_argument("--algo", choices=ALGOS, default=d.algo, help="algorithm (default %(default)s)")
-    parser.add_argument("--alpha", type=float, required=True, help="the controller's integral gain alpha")
-    parser.add_argument("--controller", choices=("dynamic", "kinematic"), default=d.controller)
-    parser.add_argument("--KI", type=float, default=None, help="PI servo integral gain (kinematic mode)")
-    parser.add_argument("--timesteps", type=int, required=True, help="agent steps to train for (all env slots)")
-    parser.add_argument("--seed", type=int, required=True, help="seed of the model and of the training envs")
-    parser.add_argument("--out", default=None, help="run directory (default runs/<run name>)")
-    parser.add_argument("--target", type=_target, default=None, metavar="X,Y|random",
-                        help="the operators' target (default: the env's, (2.6, 0.9))")
-    parser.add_argument("--w-track", type=float, default=None, help="reward weight of tracking (default: the env's)")
-    parser.add_argument("--w-effort", type=float, default=None, help="reward weight of effort (default: the env's)")
-    parser.add_argument("--operators", type=_arms, default=None, metavar="ARMS",
-                        help="comma-separated arm indices: train one shared policy for several operators "
-                             "on the PettingZoo env (default: one operator on arm 0, the Gymnasium env)")
-    parser.add_argument("--n-envs", type=int, default=None,
-                        help=f"env copies (default {d.n_envs}; 2 with --operators)")
-    parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
-    parser.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first held-out evaluation seed")
-    parser.add_argument("--n-evals", type=int, default=d.n_evals, help="evaluations during training")
-    parser.add_argument("--learning-rate", type=float, default=d.learning_rate)
-    parser.add_argument("--lr-schedule", choices=LR_SCHEDULES, default=d.lr_schedule,
-                        help="constant, or linear decay to 0 over the training")
-    parser.add_argument("--gamma", type=float, default=d.gamma)
-    parser.add_argument("--net-arch", type=_arch, default=d.net_arch, metavar="W,W", help="hidden layer widths")
-    parser.add_argument("--log-std-init", type=float, default=d.log_std_init, help="initial log std of the actions")
-    parser.add_argument("--n-steps", type=int, default=d.n_steps, help="PPO rollout length per env copy")
-    parser.add_argument("--batch-size", type=int, default=d.batch_size)
-    parser.add_argument("--gae-lambda", type=float, default=d.gae_lambda, help="PPO's GAE lambda")
-    parser.add_argument("--sde-sample-freq", type=int, default=d.sde_sample_freq,
-                        help="> 0: generalised state-dependent exploration (gSDE), noise redrawn every N steps")
-    parser.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=d.normalize_reward,
-                        help="scale rewards by a running estimate of the return's std (training only)")
-    parser.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=d.normalize_obs,
-                        help="normalise observations with running statistics (shipped inside the model zip)")
-    parser.add_argument("--init", default=None, metavar="MODEL.zip",
-                        help="warm-start from this model (same algo; fine-tuning): its network and action std, "
-                             "this command's other settings. A pickle: only files you trust")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--ship", action="store_true",
-                        help="copy the model to baselines/models/<algo>_<controller>_alpha<A>.zip (must be < 2 MB)")
-
-
-def config_from_args(args) -> TrainConfig:
-    """The :class:`TrainConfig` of parsed ``consensus-env train`` arguments."""
-    env_kwargs = {k: getattr(args, k) for k in CLI_ENV_OPTIONS if getattr(args, k) is not None}
-    n_envs = args.n_envs or (TrainConfig.n_envs if args.operators is None else 2)
-    return TrainConfig(algo=args.algo, alpha=args.alpha, controller=args.controller, KI=args.KI,
-                       timesteps=args.timesteps, seed=args.seed, n_envs=n_envs, eval_episodes=args.eval_episodes,
-                       eval_seed=args.eval_seed, operators=args.operators, env_kwargs=env_kwargs,
-                       **{k: getattr(args, k) for k in HYPERPARAMETERS})
-
-
-def run(args) -> int:
-    if args.ship and args.operators is not None:
-        print("consensus-env train: --ship is for single-operator models (no --operators)", file=sys.stderr)
-        return 2
-    result = _run(config_from_args(args), args.out, progress=not args.no_progress)
-    f, pd = result["final_eval"], result["pd_reference"]
-    print(f"{result['run_name']}: {result['timesteps_done']} steps in {result['train_seconds']:.0f} s "
-          f"({result['steps_per_second']:.0f} steps/s)")
-    print(f"  held-out seeds {result['eval_seeds'][0]}..{result['eval_seeds'][-1]}: "
-          f"return {f['mean_return']:.4f} ± {f['std_return']:.4f}, effort_l2 {f['mean_effort_l2']:.1f}, "
-          f"final distance {f['mean_final_distance']:.4f} m")
-    print(f"  PD operator:  return {pd['mean_return']:.4f} ± {pd['std_return']:.4f}, effort_l2 "
-          f"{pd['mean_effort_l2']:.1f}, final distance {pd['mean_final_distance']:.4f} m")
-    for name, p in result["files"].items():
-        print(f"  {name}: {p}")
-    if args.ship:
-        src = Path(result["files"]["model"])
-        size = src.stat().st_size
-        if size >= MAX_MODEL_BYTES:
-            print(f"consensus-env train: not shipped: {src} is {size} bytes (limit {MAX_MODEL_BYTES})", file=sys.stderr)
-            return 1
-        MODELS_DIR.mkdir(exist_ok=True)
-        dest = MODELS_DIR / shipped_name(args.algo, args.controller, args.alpha, args.KI)
-        atomic_write_bytes(dest, src.read_bytes())
-        print(f"  shipped: {dest} ({size} bytes)")
-    return 0

@@ -1,0 +1,145 @@
+"""Argument checks shared by the baselines' functions, and the argparse types of their commands.
+
+Each ``check_*`` function is the one place a rule is written; it returns the normalised value or
+raises ValueError naming the parameter and the value.  The ``arg_*`` factories make argparse
+types that parse the syntax of a command-line value and then, when given one, apply the owning
+function's check, so that a command line and a Python call reject the same values with the same
+words and no range is written twice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+__all__ = ["PAPER_TARGET", "is_int", "is_real", "check_int", "check_number", "check_target", "jsonable",
+           "arg_int", "arg_float", "arg_target", "arg_int_list", "arg_float_pair"]
+
+#: The paper's operator target x_h (Sec. V-B), m.
+PAPER_TARGET = (2.6, 0.9)
+
+
+# --- value checks ---------------------------------------------------------------------------------
+def is_int(v) -> bool:
+    """An integer (Python or numpy), not a bool."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def is_real(v) -> bool:
+    """A real number (Python or numpy), not a bool."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def check_int(name: str, value, minimum: int) -> int:
+    """``value`` as an int if it is an integer >= ``minimum``."""
+    if not is_int(value) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_number(name: str, value, *, minimum: float | None = None, positive: bool = False,
+                 maximum: float | None = None) -> float:
+    """``value`` as a float if it is a finite number, >= ``minimum``, > 0 if ``positive`` and
+    <= ``maximum`` (each when given)."""
+    if not is_real(value) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be a finite number >= {minimum:g}, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be <= {maximum:g}, got {value!r}")
+    return float(value)
+
+
+def check_target(target, *, allow_mapping: bool = False):
+    """``"random"``, ``"paper"`` (:data:`PAPER_TARGET`) or an (x, y) pair in metres; with
+    ``allow_mapping`` also a mapping agent -> target (the env checks its agents and pairs)."""
+    if isinstance(target, str):
+        if target == "paper":
+            return PAPER_TARGET
+        if target == "random":
+            return "random"
+        raise ValueError(f"target must be 'random', 'paper' or an (x, y) pair in metres, got {target!r}")
+    if isinstance(target, Mapping):
+        if allow_mapping:
+            return {a: check_target(t) for a, t in target.items()}
+        raise ValueError("target must be 'random', 'paper' or one (x, y) pair (one operator), got a mapping")
+    try:
+        pair = tuple(float(v) for v in target)
+    except (TypeError, ValueError):
+        raise ValueError(f"target must be 'random', 'paper' or an (x, y) pair in metres, got {target!r}") from None
+    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+        raise ValueError(f"target must be a finite (x, y) pair in metres, got {target!r}")
+    return pair
+
+
+def jsonable(v):
+    """``v`` with numpy scalars and arrays as Python values, tuples as lists, non-finite floats
+    as None (JSON without NaN)."""
+    if v is None or isinstance(v, (bool, str)):
+        return v
+    if is_int(v):
+        return int(v)
+    if is_real(v):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, Mapping):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [jsonable(x) for x in v]
+    return repr(v)
+
+
+# --- argparse types -------------------------------------------------------------------------------
+def _typed(flag: str, parse: Callable[[str], object], what: str, check: Callable | None):
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be {what}, got {text!r}") from None
+        if check is not None:
+            try:
+                value = check(value)
+            except ValueError as exc:
+                raise argparse.ArgumentTypeError(f"{flag}: {exc}") from None
+        return value
+    convert.__name__ = flag  # argparse names the type in its messages
+    return convert
+
+
+def arg_int(flag: str, check: Callable[[int], object] | None = None):
+    """argparse type: an integer, then ``check(value)`` (the owner's rule) if given."""
+    return _typed(flag, int, "an integer", check)
+
+
+def arg_float(flag: str, check: Callable[[float], object] | None = None):
+    """argparse type: a number, then ``check(value)`` (the owner's rule) if given."""
+    return _typed(flag, float, "a number", check)
+
+
+def _pair(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise ValueError(text)
+    return float(parts[0]), float(parts[1])
+
+
+def arg_float_pair(flag: str, check: Callable | None = None):
+    """argparse type: ``X,Y`` (two numbers), then ``check(pair)`` if given."""
+    return _typed(flag, _pair, "X,Y (two numbers)", check)
+
+
+def arg_target(flag: str = "--target", words=("random", "paper")):
+    """argparse type: one of ``words`` or ``X,Y`` in metres; then :func:`check_target`."""
+    def parse(text: str):
+        return text if text in words else _pair(text)
+    return _typed(flag, parse, f"{' or '.join(repr(w) for w in words)} or X,Y in metres",
+                  lambda v: v if isinstance(v, str) else check_target(v))
+
+
+def arg_int_list(flag: str):
+    """argparse type: comma-separated integers."""
+    return _typed(flag, lambda text: [int(v) for v in text.split(",")], "comma-separated integers", None)

@@ -1,0 +1,90 @@
+"""The training callback: held-out evaluations (the learning curve) and a progress bar.
+
+Each evaluation is :func:`baselines.experiments.evaluate.evaluate` of the deterministic policy
+on the run's held-out seeds, the same function (and result) as ``consensus-env evaluate`` and the
+PD reference.  Importing this module imports stable-baselines3 (and torch).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from ..experiments.evaluate import evaluate
+from .config import TrainConfig
+
+__all__ = ["TrainingCallback", "CSV_COLUMNS", "evaluate_policy"]
+
+#: Columns of ``learning_curve.csv`` (one row per evaluation).
+CSV_COLUMNS = ("timesteps", "mean_return", "std_return", "mean_effort_l2", "std_effort_l2",
+               "mean_final_distance", "std_final_distance", "train_return")
+
+
+def evaluate_policy(policy: Callable, cfg: TrainConfig) -> dict:
+    """:func:`~baselines.experiments.evaluate.evaluate` of ``policy`` on ``cfg``'s held-out seeds
+    and env (the Gymnasium env, or the PettingZoo env of ``cfg.operators``)."""
+    return evaluate(policy, seeds=cfg.eval_seeds, operators=cfg.operators, **cfg.env_options())
+
+
+class TrainingCallback(BaseCallback):
+    """Evaluates on the held-out seeds before training, whenever another ``cfg.eval_every``
+    timesteps have been trained on (at the start of a rollout, i.e. after the update on the
+    previous one) and at the end; hands the rows to ``on_eval``; advances a tqdm progress bar.
+    ``transform_obs`` maps env observations to the policy's input (the observation
+    normalisation of the training env, if any)."""
+
+    def __init__(self, cfg: TrainConfig, on_eval: Callable, progress: bool,
+                 transform_obs: Callable | None = None):
+        super().__init__(verbose=0)
+        self.cfg, self.on_eval, self.progress = cfg, on_eval, progress
+        self.transform_obs = transform_obs
+        self.every, self.total = cfg.eval_every, cfg.timesteps
+        self.rows: list[dict] = []
+        self._next = self.every
+        self._bar = None
+        self._shown = 0
+
+    def _policy(self, obs):
+        if self.transform_obs is not None:
+            obs = self.transform_obs(obs)
+        return self.model.predict(obs, deterministic=True)[0]
+
+    def _evaluate(self):
+        t = int(self.num_timesteps)
+        if self.rows and self.rows[-1]["timesteps"] == t:
+            return
+        summary = evaluate_policy(self._policy, self.cfg)
+        recent = [ep["r"] for ep in self.model.ep_info_buffer or ()]
+        train_return = float(np.mean(recent)) if recent else float("nan")
+        self.rows.append({"timesteps": t, **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
+                          "train_return": train_return, "failures": summary["failures"]})
+        self.on_eval(self.rows)
+        if self._bar is not None:
+            self._bar.set_postfix(eval_return=f"{summary['mean_return']:.3f}",
+                                  effort=f"{summary['mean_effort_l2']:.0f}", refresh=False)
+
+    def _on_training_start(self):
+        if self.progress:
+            from tqdm import tqdm
+            self._bar = tqdm(total=self.total, unit="step", desc="train", dynamic_ncols=True, file=sys.stderr)
+        self._evaluate()
+
+    def _on_rollout_start(self):
+        if self.num_timesteps >= self._next:
+            self._evaluate()
+            while self._next <= self.num_timesteps:
+                self._next += self.every
+
+    def _on_step(self):
+        if self._bar is not None:
+            self._bar.update(int(self.num_timesteps) - self._shown)
+            self._shown = int(self.num_timesteps)
+        return True
+
+    def _on_training_end(self):
+        self._evaluate()
+        if self._bar is not None:
+            self._bar.close()

@@ -1,0 +1,209 @@
+"""The settings of a training run: :class:`TrainConfig` (CleanRL style, every knob in one typed
+record), the command line that reproduces it, and the names of its keyword arguments.
+
+Needs neither stable-baselines3 nor torch.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shlex
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from consensus_env.envs import GYM_ID
+from consensus_env.envs.registration import PZ_ID
+
+from ..policies.trained import ALGOS
+
+__all__ = ["TrainConfig", "ALGOS", "LR_SCHEDULES", "CLI_ENV_OPTIONS", "EVAL_SEED", "HYPERPARAMETERS",
+           "split_kwargs"]
+
+#: Env options the ``consensus-env train`` command line takes, with their flags.
+CLI_ENV_OPTIONS = {"target": "--target", "w_track": "--w-track", "w_effort": "--w-effort", "plant": "--plant"}
+LR_SCHEDULES = ("constant", "linear")  # linear: from learning_rate down to 0 at the end of training
+#: First held-out evaluation seed (never used for training).
+EVAL_SEED = 10_000
+
+
+# --- configuration ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of one training run (CleanRL style: every knob in one typed record).
+
+    ``operators`` None trains one operator on the Gymnasium env; a mapping agent -> arm trains
+    a shared policy on the PettingZoo env (one SB3 env slot per agent and env copy).
+    ``n_envs`` is the number of env copies.  ``env_kwargs`` are further env options (target,
+    duration, w_effort, ...); unknown names raise ValueError when the env is built.
+    ``n_steps`` and ``batch_size`` are PPO's rollout length per copy and minibatch size; SAC
+    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``init`` (a model
+    zip of the same algo) warm-starts the run from that model (fine-tuning).  From the file: the
+    network weights and learnt action std (``net_arch`` and ``log_std_init`` must match the
+    model's), the optimizer state, and the algorithm settings this record does not set (PPO's
+    n_epochs, ent_coef, vf_coef, max_grad_norm; SAC's tau, train_freq, gradient_steps and
+    entropy coefficient).  From this record: learning rate and schedule, gamma, batch_size,
+    seed, gSDE, PPO's n_steps and gae_lambda (clip_range is SB3's 0.2), SAC's buffer_size and
+    learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
+    ``settings.json``."""
+
+    algo: str = "ppo"
+    alpha: float = 0.05
+    controller: str = "dynamic"
+    KI: float | None = None
+    timesteps: int = 100_000
+    seed: int = 0
+    n_envs: int = 8
+    eval_episodes: int = 5
+    eval_seed: int = EVAL_SEED
+    n_evals: int = 10
+    learning_rate: float = 3e-4
+    lr_schedule: str = "linear"
+    gamma: float = 0.995
+    net_arch: tuple[int, ...] = (64, 64)
+    log_std_init: float = -2.5
+    n_steps: int = 512
+    batch_size: int = 256
+    gae_lambda: float = 1.0
+    normalize_obs: bool = False
+    normalize_reward: bool = True
+    sde_sample_freq: int = 0
+    operators: Mapping | None = None
+    env_kwargs: Mapping = field(default_factory=dict)
+    init: str | None = None
+
+    def __post_init__(self):
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose from {list(ALGOS)}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        for name in ("timesteps", "n_envs", "eval_episodes", "n_evals", "n_steps", "batch_size"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for name in ("seed", "eval_seed", "sde_sample_freq"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init") + (("KI",) if self.KI is not None else ()):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
+        for name in ("normalize_obs", "normalize_reward"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        arch = tuple(self.net_arch)
+        if not arch or not all(isinstance(w, (int, np.integer)) and w >= 1 for w in arch):
+            raise ValueError(f"net_arch must be a non-empty sequence of positive layer widths, got {self.net_arch!r}")
+        object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
+        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        if self.KI is not None:
+            object.__setattr__(self, "KI", float(self.KI))
+        overlap = set(self.train_seeds) & set(self.eval_seeds)
+        if overlap:
+            raise ValueError(f"training seeds {self.train_seeds[0]}..{self.train_seeds[-1]} overlap the held-out "
+                             f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed")
+        if self.operators is not None:
+            object.__setattr__(self, "operators", dict(self.operators))
+        if self.init is not None:
+            if not isinstance(self.init, (str, os.PathLike)) or not str(self.init):
+                raise ValueError(f"init must be the path of a model zip, got {self.init!r}")
+            object.__setattr__(self, "init", os.fspath(self.init))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+        clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
+        if clash:
+            raise ValueError(f"give {clash} as arguments of their own, not in env_kwargs")
+
+    @property
+    def n_agents(self) -> int:
+        return 1 if self.operators is None else len(self.operators)
+
+    @property
+    def train_seeds(self) -> range:
+        """Seeds of the first episode of each SB3 env slot (later episodes continue their generator)."""
+        return range(self.seed, self.seed + self.n_envs * self.n_agents)
+
+    @property
+    def eval_seeds(self) -> range:
+        return range(self.eval_seed, self.eval_seed + self.eval_episodes)
+
+    @property
+    def eval_every(self) -> int:
+        return max(1, self.timesteps // self.n_evals)
+
+    def env_options(self) -> dict:
+        """Keyword arguments of the env: alpha, controller, KI (when set) and ``env_kwargs``."""
+        opts = {"alpha": self.alpha, "controller": self.controller}
+        if self.KI is not None:
+            opts["KI"] = self.KI
+        return {**opts, **self.env_kwargs}
+
+    @property
+    def run_name(self) -> str:
+        """CleanRL-style name: env, algorithm, controller settings, seed."""
+        version = (GYM_ID if self.operators is None else PZ_ID).rsplit("-", 1)[-1]
+        env = f"Operator-{version}" if self.operators is None else f"OperatorParallel-{version}-{self.n_agents}ops"
+        ctrl = f"{self.controller}__alpha{self.alpha:g}" + ("" if self.KI is None else f"__KI{self.KI:g}")
+        return f"{env}__{self.algo}__{ctrl}__seed{self.seed}"
+
+    def command(self, out) -> str | None:
+        """The ``consensus-env train`` command that reproduces this run (None if it has env
+        options the command line does not take: only target, w_track and w_effort)."""
+        if set(self.env_kwargs) - set(CLI_ENV_OPTIONS):
+            return None
+        default = TrainConfig()
+        parts = ["consensus-env train", f"--algo {self.algo}", f"--alpha {self.alpha:g}",
+                 f"--timesteps {self.timesteps}", f"--seed {self.seed}"]
+        if self.controller != default.controller:
+            parts.append(f"--controller {self.controller}")
+        if self.KI is not None:
+            parts.append(f"--KI {self.KI:g}")
+        if self.operators is not None:
+            parts.append("--operators " + ",".join(str(a) for a in self.operators.values()))
+        flags = {"n_envs": "--n-envs", "eval_episodes": "--eval-episodes", "eval_seed": "--eval-seed",
+                 "n_evals": "--n-evals", "learning_rate": "--learning-rate", "lr_schedule": "--lr-schedule",
+                 "gamma": "--gamma",
+                 "log_std_init": "--log-std-init", "n_steps": "--n-steps", "batch_size": "--batch-size",
+                 "gae_lambda": "--gae-lambda", "sde_sample_freq": "--sde-sample-freq"}
+        for name, flag in flags.items():
+            if getattr(self, name) != getattr(default, name):
+                parts.append(f"{flag} {getattr(self, name):.12g}" if isinstance(getattr(self, name), float)
+                             else f"{flag} {getattr(self, name)}")
+        if self.net_arch != default.net_arch:
+            parts.append("--net-arch " + ",".join(str(w) for w in self.net_arch))
+        for name in ("normalize_obs", "normalize_reward"):
+            if getattr(self, name) != getattr(default, name):
+                flag = name.replace("_", "-")
+                parts.append(f"--{flag}" if getattr(self, name) else f"--no-{flag}")
+        for name, value in self.env_kwargs.items():
+            if name == "target":
+                value = value if isinstance(value, str) else ",".join(f"{float(v):g}" for v in value)
+            parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")
+        if self.init is not None:
+            parts.append(f"--init {shlex.quote(self.init)}")
+        parts.append(f"--out {shlex.quote(os.fspath(out))}")
+        return " ".join(parts)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        d["env_kwargs"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.env_kwargs.items()}
+        return d
+
+
+HYPERPARAMETERS = ("n_evals", "learning_rate", "lr_schedule", "gamma", "gae_lambda", "net_arch", "log_std_init",
+                   "n_steps", "batch_size", "normalize_obs", "normalize_reward", "sde_sample_freq", "init")
+
+
+def split_kwargs(kwargs: dict) -> tuple[dict, dict]:
+    """``kwargs`` split into :class:`TrainConfig` fields (:data:`HYPERPARAMETERS`) and env options."""
+    hyper = {k: kwargs[k] for k in HYPERPARAMETERS if k in kwargs}
+    if "net_arch" in hyper:
+        hyper["net_arch"] = tuple(hyper["net_arch"])
+    return hyper, {k: v for k, v in kwargs.items() if k not in hyper}
