@@ -31,7 +31,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .envs.devices import DEFAULT_DAMPING, DEFAULT_STIFFNESS, DEVICES, force_to_action, make_device
+from .envs.devices import (
+    DEFAULT_DAMPING,
+    DEFAULT_STIFFNESS,
+    DEVICES,
+    force_to_action,
+    make_device,
+)
 
 __all__ = ["play", "PlaySession", "FrameLog", "add_arguments", "run", "parse_target", "parse_set"]
 
@@ -140,6 +146,7 @@ def play(*, robot: int = 0, alpha: float | None = None, controller: str | None =
     import pygame
 
     import consensus_env  # noqa: F401 - registers the env ids
+
     from .envs import GYM_ID
     from .envs.rendering import Renderer, scene_from_task
 
@@ -165,11 +172,10 @@ def play(*, robot: int = 0, alpha: float | None = None, controller: str | None =
             raise ValueError(f"{reserved} is an argument of play(), not an env keyword here")
     kwargs["target"] = parse_target(target)
     env = gym.make(env_id or GYM_ID, robot=robot, **kwargs)
-    recorder = None
     if record is not None:
         from .recording import Recorder
 
-        env = recorder = Recorder(env, record, operator=f"human:{device}")
+        env = Recorder(env, record, operator=f"human:{device}")
     session = PlaySession(record_dir=None if record is None else str(record))
     try:
         _loop(env, session, robot=robot, seed=int(seed), device=device, slowmo=slowmo, virtual_clock=virtual_clock,
@@ -197,7 +203,7 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
     period = slowmo * cfg.action_period
 
     episode, cur_seed = 0, seed
-    obs, info = env.reset(seed=cur_seed)
+    _, info = env.reset(seed=cur_seed)
     dev.reset()
     ret, steps, done, paused = 0.0, 0, False, False
     lag = 0.0
@@ -232,7 +238,7 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
             summary("env" if done else "user")
             episode += 1
             cur_seed = seed + episode
-            obs, info = env.reset(seed=cur_seed)  # the device keeps what the hand holds
+            _, info = env.reset(seed=cur_seed)  # the device keeps what the hand holds
             ret, steps, done = 0.0, 0, False
             clock_start, slots = time.perf_counter(), 0
         action = reward = None
@@ -243,7 +249,7 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
             if before_step is not None:
                 before_step(env)
             action = force_to_action(dev.force(x, dx), cfg.max_force)
-            obs, reward, terminated, truncated, info = env.step(action)
+            _, reward, terminated, truncated, info = env.step(action)
             reward = float(reward)
             ret += reward
             steps += 1

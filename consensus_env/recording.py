@@ -52,6 +52,7 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "DATASET_ID", "SIDECAR", "Recorder", "ParallelRecorder", "Recording",
@@ -217,7 +218,6 @@ class Recording:
             from .envs.parallel import parallel_env
 
             return parallel_env(render_mode=render_mode, **kwargs)
-        import gymnasium as gym
 
         import consensus_env  # noqa: F401 - registers the env ids
 
@@ -277,22 +277,22 @@ class _Episode:
             self.ended_by = "env"
 
 
-class Recorder:
-    """Records every episode of a consensus_env Gymnasium env (``gymnasium.make(GYM_ID, ...)``).
+class Recorder(gym.Wrapper):
+    """A ``gymnasium.Wrapper`` that records every episode of a consensus_env Gymnasium env
+    (``gymnasium.make(GYM_ID, ...)``).
 
-    A ``gymnasium.Wrapper``-like shell: ``reset``/``step`` pass through (actions are cast to
-    float32, the action space's dtype, before the env sees them, so what is stored is exactly
-    what was applied); :meth:`end_episode` marks an episode the person cut short; :meth:`close`
-    (or leaving a ``with`` block) writes ``out_dir`` (see the module doc) and closes the env.
-    ``env_kwargs``: the env's keyword arguments (default: those in ``env.spec``); ``operator``:
-    a name stored with the recording.  ``out_dir`` must not hold a recording already."""
+    ``reset``/``step`` pass through (actions are cast to float32, the action space's dtype,
+    before the env sees them, so what is stored is exactly what was applied; ``reset`` draws a
+    seed from the OS if none is given and records it); :meth:`end_episode` marks an episode the
+    person cut short; :meth:`close` (or leaving a ``with`` block) writes ``out_dir`` (see the
+    module doc) and closes the env.  ``env_kwargs``: the env's keyword arguments (default:
+    those in ``env.spec``); ``operator``: a name stored with the recording.  ``out_dir`` must
+    not hold a recording already."""
 
     def __init__(self, env, out_dir, *, env_kwargs: dict | None = None, operator: str | None = None):
-        import gymnasium as gym
-
         if not isinstance(env, gym.Env):
             raise ValueError(f"env must be a Gymnasium env, got {env!r}")
-        self.env = env
+        super().__init__(env)
         self.config = _config_of(env)
         self.out_dir = Path(out_dir)
         if (self.out_dir / SIDECAR).exists():
@@ -308,19 +308,11 @@ class Recorder:
         from .envs import GYM_ID
 
         self.env_id = spec.id if spec is not None else GYM_ID
+        self._inner_spec = spec
         self.operator = operator
         self.episodes: list[_Episode] = []
         self._current: _Episode | None = None
         self._closed = False
-
-    def __getattr__(self, name):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(self.env, name)
-
-    @property
-    def unwrapped(self):
-        return self.env.unwrapped
 
     def reset(self, *, seed=None, options=None):
         """Reset with ``seed`` (an int; None draws one from the OS and records it)."""
@@ -390,7 +382,7 @@ class Recorder:
                 truncations=np.asarray(truncs), infos={k: np.stack(v) for k, v in ep.nums.items()}))
             meta.append({"seed": ep.seed, "options": encode(ep.options, "options"), "steps": len(ep.actions),
                          "ended_by": ep.ended_by, "strings": ep.strs})
-        spec = self.env.spec
+        spec = self._inner_spec
         if spec is not None:
             spec = dataclasses.replace(spec, kwargs=_jsonable_kwargs(self.env_kwargs))
         with _datasets_path(self.out_dir / "minari"), warnings.catch_warnings():
@@ -436,7 +428,6 @@ def record_episodes(policy, seeds, out_dir, *, operator: str | None = None, env_
     """Run one episode per seed of ``policy`` (obs -> action) on the Gymnasium env
     ``env_id`` (default ``consensus_env.envs.GYM_ID``) made with ``env_kwargs``, and record them
     in ``out_dir``.  Returns ``out_dir``."""
-    import gymnasium as gym
 
     from .envs import GYM_ID
 
@@ -475,6 +466,7 @@ class ParallelRecorder:
         self.env_kwargs = {k: v for k, v in dict(env_kwargs).items() if k != "render_mode"}
         self._encoded_kwargs = encode(self.env_kwargs, "env_kwargs")
         self.operator = operator
+        self.env_id = None   # a ParallelEnv is made by consensus_env.parallel_env, not by an id
         self.agents = list(env.possible_agents)
         self.episodes: list[dict] = []
         self._current = None
@@ -542,7 +534,6 @@ class ParallelRecorder:
                          "ended_by": first.ended_by, "agents": list(eps), "strings": {a: ep.strs for a, ep in eps.items()}})
         np.savez(self.out_dir / NPZ, **arrays)
         side = Recorder._sidecar(self, "parallel", meta)
-        side["env_id"] = None
         (self.out_dir / SIDECAR).write_text(json.dumps(side, indent=1))
 
     def __enter__(self):
@@ -879,7 +870,6 @@ def record_video(policy, path, *, seed: int = 0, fps: float | None = None, env_i
     """Run one episode of ``policy`` (obs -> action) on the Gymnasium env in ``rgb_array`` mode
     and write its frames (the reset frame and one per step, exactly ``env.render()``'s) with
     :func:`write_video` at ``fps`` (default: the env's ``render_fps``).  Returns the path written."""
-    import gymnasium as gym
 
     from .envs import GYM_ID
 

@@ -2,19 +2,14 @@
 virtual-clock mode: the forces follow each device's law computed here from the env's state, the
 HUD shows the env's infos, and the recording replays bit for bit (and a tampered one fails)."""
 
-import os
+import time
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
+import numpy as np
+import pytest
 
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from consensus_env.cli import main  # noqa: E402
-from consensus_env.play import parse_set, parse_target, play  # noqa: E402
-from consensus_env.recording import DATASET_ID, load_recording, replay  # noqa: E402
+from consensus_env.cli import main
+from consensus_env.play import parse_set, parse_target, play
+from consensus_env.recording import DATASET_ID, load_recording, replay
 
 pygame = pytest.importorskip("pygame")
 h5py = pytest.importorskip("h5py")

@@ -2,22 +2,29 @@
 tampered one fails naming the first difference, RecordedPolicy refuses other settings and
 seeds, several-operator recordings, the settings encoding, and the video helpers."""
 
-import os
+import json
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
+import gymnasium as gym
+import numpy as np
+import pytest
 
-import json  # noqa: E402
-
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import consensus_env as ce  # noqa: E402
-from consensus_env.cli import main  # noqa: E402
-from consensus_env.envs import GYM_ID  # noqa: E402
-from consensus_env.recording import (NPZ, SIDECAR, Recorder, RecordedPolicy, decode, encode, load_recording,  # noqa: E402
-                                     record_episodes, record_parallel_episodes, record_video, replay, write_video)
+import consensus_env as ce
+from consensus_env.cli import main
+from consensus_env.envs import GYM_ID
+from consensus_env.recording import (
+    NPZ,
+    SIDECAR,
+    RecordedPolicy,
+    Recorder,
+    decode,
+    encode,
+    load_recording,
+    record_episodes,
+    record_parallel_episodes,
+    record_video,
+    replay,
+    write_video,
+)
 
 pytest.importorskip("minari")
 pytest.importorskip("h5py")

@@ -1,17 +1,12 @@
 """The view: one shared task frame, HUD numbers equal to the env's infos, rgb_array == human."""
 
-import os
+import gymnasium as gym
+import numpy as np
+import pytest
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("MPLBACKEND", "Agg")
-
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import consensus_env as ce  # noqa: E402
-from consensus_env.envs import GYM_ID  # noqa: E402
-from consensus_env.envs.rendering import ARM_COLOURS, Renderer  # noqa: E402
+import consensus_env as ce
+from consensus_env.envs import GYM_ID
+from consensus_env.envs.rendering import ARM_COLOURS, Renderer
 
 pygame = pytest.importorskip("pygame")
 
@@ -71,7 +66,7 @@ def test_hud_numbers_are_the_infos():
     r = env.unwrapped._renderer
     total = 0.0
     for t in range(12):
-        _, reward, term, trunc, info = env.step(np.array([0.5, -0.25 * (t % 3)], dtype=np.float32))
+        _, reward, _, _, info = env.step(np.array([0.5, -0.25 * (t % 3)], dtype=np.float32))
         total += reward
         env.render()
         hud = r.last_hud
