@@ -238,3 +238,22 @@ def test_videos(tmp_path):
     first = env.render()
     env.close()
     assert len(video) == 11 and video[0].shape[:2] == first.shape[:2]  # the reset frame and one per step
+
+
+def test_failed_episode_is_recorded_and_replays(tmp_path):
+    """A closed loop that breaks ends the episode (terminated on Operator-v1); the recording
+    keeps how it ended, and the view reports the status."""
+    kwargs = dict(max_force=1e5, engage_time=0.5, duration=2.0)
+    d = record_episodes(lambda obs: np.ones(2, dtype=np.float32), [0], tmp_path / "f", **kwargs)
+    ep = load_recording(d).episodes[0]
+    assert ep.ended_by == "env" and ep.steps < 40
+    assert bool(ep.terminations[-1] or ep.truncations[-1])
+    assert ep.strings["status"][-1] in ("diverged", "singular") and ep.strings["status"][0] == "ok"
+    assert replay(d, check=True).ok
+    env = gym.make(GYM_ID, render_mode="rgb_array", **kwargs)
+    env.reset(seed=0)
+    for a in ep.actions:
+        *_, info = env.step(a)
+    env.render()
+    assert env.unwrapped._renderer.last_hud["status"] == info["status"] == ep.strings["status"][-1]
+    env.close()
