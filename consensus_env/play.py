@@ -28,6 +28,7 @@ import ast
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -331,9 +332,22 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"consensus-env play: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # noqa: BLE001 - pygame.error: no display to open
+        import pygame
+
+        if not isinstance(exc, pygame.error):
+            raise
+        print(f"consensus-env play: pygame cannot open a window ({exc}); without a display use "
+              f"SDL_VIDEODRIVER=dummy and --virtual-clock", file=sys.stderr)
+        return 2
     for ep in session.episodes:
         print(f"episode {ep['episode']} (seed {ep['seed']}): {ep['steps']} steps, return {ep['return']:.4f}, "
               f"status {ep['status']}, ended by {ep['ended_by']}")
     if session.record_dir:
-        print(f"recorded in {session.record_dir} (consensus-env replay {session.record_dir} --check)")
+        from .recording import SIDECAR
+
+        if (Path(session.record_dir) / SIDECAR).is_file():
+            print(f"recorded in {session.record_dir} (consensus-env replay {session.record_dir} --check)")
+        else:
+            print(f"nothing recorded in {session.record_dir}: no episode had a step")
     return 0

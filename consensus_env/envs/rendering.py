@@ -228,7 +228,12 @@ class Renderer:
         self._draw_markers(surf, scene)
         self._draw_legend(surf, scene)
         self._draw_side(surf, scene)
-        return np.transpose(pg.surfarray.array3d(surf), (1, 0, 2)).copy()
+        return self._pixels(surf)
+
+    def _pixels(self, surf) -> np.ndarray:
+        w, h = surf.get_size()
+        raw = self._pygame().image.tobytes(surf, "RGB")  # row-major RGB: the (H, W, 3) layout, fast
+        return np.frombuffer(raw, dtype=np.uint8).reshape(h, w, 3).copy()
 
     def _update_trace(self, scene: Scene) -> None:
         trace = self._traces.setdefault(scene.world, [])
@@ -487,7 +492,7 @@ class Renderer:
         """What the window shows now, as an (H, W, 3) uint8 array (None without a window)."""
         if self._window is None:
             return None
-        return np.transpose(self._pygame().surfarray.array3d(self._window), (1, 0, 2)).copy()
+        return self._pixels(self._window)
 
     def close(self) -> None:
         if self._window is not None and self._pg is not None:
