@@ -49,7 +49,7 @@ import os
 import platform
 import sys
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -77,6 +77,8 @@ def encode(value, name: str = "value"):
 
     if value is None or isinstance(value, (bool, str)):
         return value
+    if isinstance(value, np.bool_):
+        return bool(value)
     if isinstance(value, (int, np.integer)):
         return int(value)
     if isinstance(value, (float, np.floating)):
@@ -717,7 +719,6 @@ class ReplayResult:
     steps: int
     first_difference: dict | None = None
     version_note: str = ""
-    messages: list = field(default_factory=list)
 
 
 def _compare(rec_val, new_val, where: dict, fieldname: str):

@@ -399,7 +399,7 @@ class Renderer:
             lines.append((str(note), MUTED))
         hud["notes"] = tuple(str(n) for n in scene.notes)
         hud.update(scene.extra)
-        return hud, [(t, c) for t, c in lines]
+        return hud, lines
 
     def _draw_graph(self, surf, scene: Scene, rect) -> None:
         pg = self._pygame()
@@ -420,6 +420,7 @@ class Renderer:
         node_r = 13
         pos = [(cx + R * math.sin(2 * math.pi * k / n), cy - R * math.cos(2 * math.pi * k / n)) for k in range(n)]
         operated = set(scene.agents.values())
+        labels = []
         for i, j in edges:  # arrow from the sender j to the receiver i
             (sx, sy), (ex, ey) = pos[j], pos[i]
             d = math.hypot(ex - sx, ey - sy) or 1.0
@@ -429,10 +430,16 @@ class Renderer:
             start = (sx + ux * node_r + ox, sy + uy * node_r + oy)
             end = (ex - ux * (node_r + 2) + ox, ey - uy * (node_r + 2) + oy)
             self._arrow(surf, (110, 110, 120), start, end, width=2, head=9)
-            if not uniform:
-                label = small.render(f"{W[i, j]:.2g}/{T[i, j]:.3g}s", True, MUTED)
-                mx, my = (start[0] + end[0]) / 2 - uy * 10, (start[1] + end[1]) / 2 + ux * 10
-                surf.blit(label, (mx - label.get_width() / 2, my - label.get_height() / 2))
+            if not uniform:  # near the receiving end, so that each label sits by its arrowhead
+                f = 0.72
+                labels.append((f"{W[i, j]:.2g}/{T[i, j]:.3g}s", start[0] + f * (end[0] - start[0]) - uy * 9,
+                               start[1] + f * (end[1] - start[1]) + ux * 9))
+        tiny = self._font(15)
+        for text, mx, my in labels:  # after every arrow: no line crosses a label
+            label = tiny.render(text, True, TEXT)
+            box = label.get_rect(center=(int(mx), int(my))).inflate(2, 0)
+            pg.draw.rect(surf, (255, 255, 255), box)
+            surf.blit(label, label.get_rect(center=(int(mx), int(my))))
         for k, (px, py) in enumerate(pos):
             c = _colour(k)
             pg.draw.circle(surf, c, (int(px), int(py)), node_r)
