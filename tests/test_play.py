@@ -14,7 +14,7 @@ from consensus_env.recording import DATASET_ID, load_recording, replay
 pygame = pytest.importorskip("pygame")
 h5py = pytest.importorskip("h5py")
 
-ENV = dict(duration=3.0)          # a few seconds of simulated time: 60 agent steps
+ENV = dict(duration=3.0, action_period=0.05, max_force=40.0)   # a few seconds: 60 agent steps of 0.05 s
 K, D = 60.0, 15.0                 # the coupling gains the test asks play for
 
 
@@ -137,7 +137,7 @@ def test_keyboard_force_pause_restart_quit(tmp_path):
                    events=scripted(script, 100), record=rec_dir, window=False)
     frames = session.frames
     assert len(frames) == 30, "Q quits at once"
-    mf = 40.0
+    mf = ENV["max_force"]
     s2 = np.sqrt(0.5)
     want = {0: (0.5 * mf, 0.0), 5: (0.5 * mf * s2, 0.5 * mf * s2), 10: (mf * s2, mf * s2), 12: (0.0, 0.5 * mf),
             20: (-0.5 * mf, 0.0), 25: (-0.5 * mf, 0.0)}
@@ -179,7 +179,7 @@ def test_gamepad_left_stick(tmp_path):
         return []
     session = play(env_kwargs=ENV, virtual_clock=True, device="gamepad", joystick=stick, events=source,
                    record=tmp_path / "pad", window=False)
-    mf, current = 40.0, None
+    mf, current = ENV["max_force"], None
     for f in session.frames:
         current = values.get(f.frame, current)
         s = np.array([current[0], -current[1]])   # screen y points down: pushing up is +y
@@ -192,7 +192,8 @@ def test_gamepad_left_stick(tmp_path):
 def test_real_time_pacing_and_slow_motion():
     n = 6
     t0 = time.perf_counter()
-    session = play(env_kwargs=dict(duration=1.0), device="keyboard", slowmo=2.0, events=scripted({}, n), window=False)
+    session = play(env_kwargs=dict(duration=1.0, action_period=0.05), device="keyboard", slowmo=2.0,
+                   events=scripted({}, n), window=False)
     elapsed = time.perf_counter() - t0
     assert len(session.frames) == n
     assert elapsed >= 0.95 * n * 2.0 * 0.05, "slow motion x2: each 0.05 s step takes 0.1 s of wall time"
@@ -201,8 +202,8 @@ def test_real_time_pacing_and_slow_motion():
 
 
 def test_episode_end_waits_for_the_person():
-    session = play(env_kwargs=dict(duration=0.5), device="keyboard", virtual_clock=True, events=scripted({}, 15),
-                   window=False)
+    session = play(env_kwargs=dict(duration=0.5, action_period=0.05), device="keyboard", virtual_clock=True,
+                   events=scripted({}, 15), window=False)
     assert [f.step for f in session.frames][-1] == 10 and session.frames[-1].action is None
     assert len(session.episodes) == 1 and session.episodes[0]["ended_by"] == "env"
     assert session.episodes[0]["steps"] == 10

@@ -33,7 +33,8 @@ try:
 except ImportError:  # the layout before baselines was split into policies/experiments/training
     from baselines import scripted
 
-SHORT = dict(duration=2.0, alpha=0.05)
+SHORT = dict(duration=2.0, action_period=0.05, alpha=0.05)
+SHORT_STEPS = 40
 
 
 def policy_for(name, **env_kwargs):
@@ -69,7 +70,7 @@ def test_scripted_operator_recording_replays_bit_for_bit(name, tmp_path, capsys)
     assert rec.env_kwargs == SHORT
     ep = rec.episodes[0]
     assert ep.ended_by == "env" and bool(ep.truncations[-1] or ep.terminations[-1])
-    assert ep.actions.dtype == np.float32 and ep.steps == 40
+    assert ep.actions.dtype == np.float32 and ep.steps == SHORT_STEPS
     # the recording is what a separate run of the operator produces
     ref = run_env(pol, 3, **SHORT)
     np.testing.assert_array_equal(ep.observations, np.stack(ref["obs"]))
@@ -161,7 +162,7 @@ def test_recorded_policy_replays_and_refuses(tmp_path):
 
 
 def test_several_operators(tmp_path, capsys):
-    kwargs = dict(duration=1.5, operators={"left": 0, "right": 3}, target={"left": (2.6, 0.9), "right": (1.6, 0.2)})
+    kwargs = dict(duration=1.5, action_period=0.05, operators={"left": 0, "right": 3}, target={"left": (2.6, 0.9), "right": (1.6, 0.2)})
     par = ce.parallel_env(**kwargs)
     pols = {"left": scripted.PDPolicy.for_env(par), "right": scripted.ProportionalPolicy.for_env(par)}
     d = record_parallel_episodes(pols, [0, 2], tmp_path / "par", **kwargs)
@@ -231,9 +232,9 @@ def test_videos(tmp_path):
         write_video(frames, tmp_path / "b.gif", fps=0)
     with pytest.raises(ValueError, match="frames"):
         write_video([], tmp_path / "c.gif", fps=10)
-    out = record_video(policy_for("pd", duration=0.5), tmp_path / "ep.gif", seed=0, duration=0.5)
+    out = record_video(policy_for("pd", duration=0.5), tmp_path / "ep.gif", seed=0, duration=0.5, action_period=0.05)
     video = iio.imread(out, index=None)
-    env = gym.make(GYM_ID, render_mode="rgb_array", duration=0.5)
+    env = gym.make(GYM_ID, render_mode="rgb_array", duration=0.5, action_period=0.05)
     env.reset(seed=0)
     first = env.render()
     env.close()
@@ -243,7 +244,7 @@ def test_videos(tmp_path):
 def test_failed_episode_is_recorded_and_replays(tmp_path):
     """A closed loop that breaks ends the episode (terminated on Operator-v1); the recording
     keeps how it ended, and the view reports the status."""
-    kwargs = dict(max_force=1e5, engage_time=0.5, duration=2.0)
+    kwargs = dict(max_force=1e5, engage_time=0.5, duration=2.0, action_period=0.05)
     d = record_episodes(lambda obs: np.ones(2, dtype=np.float32), [0], tmp_path / "f", **kwargs)
     ep = load_recording(d).episodes[0]
     assert ep.ended_by == "env" and ep.steps < 40
