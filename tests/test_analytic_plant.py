@@ -194,9 +194,9 @@ def test_kernel_matches_numpy_reference(limits):
 @needs_numba
 def test_threaded_and_serial_kernels_are_bit_identical():
     q0s = Q0[None] + np.random.default_rng(8).uniform(-0.2, 0.2, (20, 6, 2))
-    a = AnalyticWorld(ARMS, q0s, elbow_limits=(0.4, 2.2))
-    b = AnalyticWorld(ARMS, q0s, elbow_limits=(0.4, 2.2))
-    a._kernel, b._kernel = analytic.step_serial, analytic.step_parallel
+    a = AnalyticWorld(ARMS, q0s, elbow_limits=(0.4, 2.2), backend="numba")
+    b = AnalyticWorld(ARMS, q0s, elbow_limits=(0.4, 2.2), backend="numba", parallel=True)
+    assert (a._kernel, b._kernel) == (analytic.step_serial, analytic.step_parallel)
     _random_run(a, 9, masks=True)
     _random_run(b, 9, masks=True)
     for f in ("q", "dq", "x", "dx", "speed"):
@@ -431,6 +431,7 @@ def test_vector_env_world_equals_single_env():
     (dict(elbow_limits=(0.0, 4.0)), "elbow_limits"),
     (dict(elbow_limits="wide"), "elbow_limits"),
     (dict(backend="cuda"), "backend"),
+    (dict(parallel="yes"), "parallel"),
 ])
 def test_validation(kwargs, match):
     args = dict(q0=Q0)

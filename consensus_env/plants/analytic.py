@@ -32,8 +32,8 @@ Elbow limits
 
 Implementations
     With numba installed (``CONSENSUS_ENV_KERNELS`` ``auto`` or ``numba``) one compiled call per
-    control period integrates every substep of every arm of every active world (threaded over
-    worlds for large batches); :func:`step_numpy` is the numpy reference of the same step.  Both
+    control period integrates every substep of every arm of every active world (optionally
+    threaded over worlds); :func:`step_numpy` is the numpy reference of the same step.  Both
     do each arm's arithmetic on its own (no reduction across arms, no ``fastmath``), so a world's
     numbers do not depend on its position in the batch or on the batch size.
 """
@@ -46,13 +46,10 @@ from .. import _kernels
 from ..model import stack_arms
 from ..physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS, base_positions
 
-__all__ = ["AnalyticWorld", "step_numpy", "derive_numpy", "STATE_COLUMNS", "PARALLEL_MIN_ARMS"]
+__all__ = ["AnalyticWorld", "step_numpy", "derive_numpy", "STATE_COLUMNS", "SMALL_ANGLE"]
 
 #: Columns of :meth:`AnalyticWorld.snapshot`: joint angles and joint velocities of each arm.
 STATE_COLUMNS = ("q1", "q2", "dq1", "dq2")
-#: Batches with at least this many arms are integrated by the threaded kernel (numba only);
-#: smaller ones by the serial kernel (same numbers, no thread start-up cost).
-PARALLEL_MIN_ARMS = 96
 
 
 # --- numpy reference ------------------------------------------------------------------------------
@@ -65,8 +62,8 @@ def _accel_numpy(q2, w1, w2, t1, t2, a1, a2, a3):
     hc = a2 * s
     r0 = t1 + hc * w2 * (2.0 * w1 + w2)
     r1 = t2 - hc * w1 * w1
-    det = m11 * a3 - m12 * m12
-    return (a3 * r0 - m12 * r1) / det, (m11 * r1 - m12 * r0) / det
+    inv = 1.0 / (m11 * a3 - m12 * m12)
+    return (a3 * r0 - m12 * r1) * inv, (m11 * r1 - m12 * r0) * inv
 
 
 def derive_numpy(state, n, l1, l2, q, dq, x, dx, speed, rows=None) -> None:
@@ -161,37 +158,56 @@ def step_numpy(state, tau, force, active, n, a1, a2, a3, l1, l2, h, substeps, li
 
 
 # --- compiled kernels -----------------------------------------------------------------------------
+#: Largest angle increment (rad) whose sine and cosine the kernel takes from its Taylor
+#: polynomials (terms to d^7 and d^8: truncation below 1e-16 relative); larger increments,
+#: i.e. joint speeds beyond about 100 rad/s at the default substep, go through libm.
+SMALL_ANGLE = 0.05
+
 if _kernels.AVAILABLE:
     import numba
 
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
     @_jit
-    def _accel(q2, w1, w2, t1, t2, a1, a2, a3):  # pragma: no cover - compiled
-        c = np.cos(q2)
-        s = np.sin(q2)
+    def _rotate(c, s, d, base):  # pragma: no cover - compiled
+        """cos and sin of ``base + d`` from ``c = cos(base)``, ``s = sin(base)``: by the angle
+        addition formulas with Taylor polynomials of ``d`` when ``|d| <= SMALL_ANGLE``, else libm."""
+        if abs(d) > SMALL_ANGLE:
+            return np.cos(base + d), np.sin(base + d)
+        d2 = d * d
+        sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 + d2 * (-1.0 / 5040.0))))
+        cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24.0 + d2 * (-1.0 / 720.0 + d2 * (1.0 / 40320.0))))
+        return c * cd - s * sd, s * cd + c * sd
+
+    @_jit
+    def _accel(c, s, w1, w2, t1, t2, a1, a2, a3):  # pragma: no cover - compiled
+        """Joint accelerations given ``c = cos(q2)``, ``s = sin(q2)`` (same formula as numpy's)."""
         m11 = a1 + 2.0 * a2 * c
         m12 = a3 + a2 * c
         hc = a2 * s
         r0 = t1 + hc * w2 * (2.0 * w1 + w2)
         r1 = t2 - hc * w1 * w1
-        det = m11 * a3 - m12 * m12
-        return (a3 * r0 - m12 * r1) / det, (m11 * r1 - m12 * r0) / det
+        inv = 1.0 / (m11 * a3 - m12 * m12)
+        return (a3 * r0 - m12 * r1) * inv, (m11 * r1 - m12 * r0) * inv
 
     @_jit
-    def _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
+    def _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
                q, dq, x, dx, speed):  # pragma: no cover - compiled
-        """Integrate and derive the ``n`` arms of group ``b`` (same arithmetic as step_numpy)."""
+        """Integrate and derive the ``n`` arms of group ``b``: the equations of step_numpy.
+
+        The substep loop is outside the loop over the group's arms, so the arms' independent
+        dependency chains overlap in the processor; ``cos q2`` and ``sin q2`` are carried from
+        stage to stage by :func:`_rotate` instead of calling libm eight times per substep.
+        ``work`` rows of this group hold each arm's held torques and ``cos q2``, ``sin q2``."""
         hh = 0.5 * h
         h6 = h / 6.0
-        spd = 0.0
-        bad = False
+        clo, slo, chi, shi = np.cos(lo), np.sin(lo), np.cos(hi), np.sin(hi)
         for k in range(n):
             i = b * n + k
-            A1, A2, A3, L1, L2 = a1[i], a2[i], a3[i], l1[i], l2[i]
-            q1, q2, w1, w2 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+            q1, q2 = state[i, 0], state[i, 1]
             t1, t2 = tau[i, 0], tau[i, 1]
             if has_force:
+                L1, L2 = l1[i], l2[i]
                 q12 = q1 + q2
                 ex = L2 * np.cos(q12)
                 ey = L2 * np.sin(q12)
@@ -199,40 +215,51 @@ if _kernels.AVAILABLE:
                 x1 = L1 * np.sin(q1) + ey
                 t1 = t1 + (x0 * force[i, 1] - x1 * force[i, 0])
                 t2 = t2 + (ex * force[i, 1] - ey * force[i, 0])
-            m11_lo = m12_lo = m11_hi = m12_hi = 1.0
-            if limits:
-                m11_lo, m12_lo = A1 + 2.0 * A2 * np.cos(lo), A3 + A2 * np.cos(lo)
-                m11_hi, m12_hi = A1 + 2.0 * A2 * np.cos(hi), A3 + A2 * np.cos(hi)
-            for _ in range(substeps):
-                k1a, k1b = _accel(q2, w1, w2, t1, t2, A1, A2, A3)
+            work[i, 0], work[i, 1], work[i, 2], work[i, 3] = t1, t2, np.cos(q2), np.sin(q2)
+        for _ in range(substeps):
+            for k in range(n):
+                i = b * n + k
+                A1, A2, A3 = a1[i], a2[i], a3[i]
+                q1, q2, w1, w2 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
+                t1, t2, c, s = work[i, 0], work[i, 1], work[i, 2], work[i, 3]
+                k1a, k1b = _accel(c, s, w1, w2, t1, t2, A1, A2, A3)
                 w1b = w1 + hh * k1a
                 w2b = w2 + hh * k1b
-                k2a, k2b = _accel(q2 + hh * w2, w1b, w2b, t1, t2, A1, A2, A3)
+                cb, sb = _rotate(c, s, hh * w2, q2)
+                k2a, k2b = _accel(cb, sb, w1b, w2b, t1, t2, A1, A2, A3)
                 w1c = w1 + hh * k2a
                 w2c = w2 + hh * k2b
-                k3a, k3b = _accel(q2 + hh * w2b, w1c, w2c, t1, t2, A1, A2, A3)
+                cc, sc = _rotate(c, s, hh * w2b, q2)
+                k3a, k3b = _accel(cc, sc, w1c, w2c, t1, t2, A1, A2, A3)
                 w1d = w1 + h * k3a
                 w2d = w2 + h * k3b
-                k4a, k4b = _accel(q2 + h * w2c, w1d, w2d, t1, t2, A1, A2, A3)
+                cd, sd = _rotate(c, s, h * w2c, q2)
+                k4a, k4b = _accel(cd, sd, w1d, w2d, t1, t2, A1, A2, A3)
+                dq2 = h6 * (w2 + 2.0 * w2b + 2.0 * w2c + w2d)
                 q1 = q1 + h6 * (w1 + 2.0 * w1b + 2.0 * w1c + w1d)
-                q2 = q2 + h6 * (w2 + 2.0 * w2b + 2.0 * w2c + w2d)
+                c, s = _rotate(c, s, dq2, q2)
+                q2 = q2 + dq2
                 w1 = w1 + h6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
                 w2 = w2 + h6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
                 if limits and (q2 > hi or q2 < lo):
-                    c = np.cos(q2)
                     p1 = (A1 + 2.0 * A2 * c) * w1 + (A3 + A2 * c) * w2
                     if q2 > hi:
-                        q2 = hi
+                        q2, c, s = hi, chi, shi
                         if w2 > 0.0:
                             w2 = 0.0
-                        w1 = (p1 - m12_hi * w2) / m11_hi
                     else:
-                        q2 = lo
+                        q2, c, s = lo, clo, slo
                         if w2 < 0.0:
                             w2 = 0.0
-                        w1 = (p1 - m12_lo * w2) / m11_lo
-            state[i, 0], state[i, 1], state[i, 2], state[i, 3] = q1, q2, w1, w2
-            # derived state
+                    w1 = (p1 - (A3 + A2 * c) * w2) / (A1 + 2.0 * A2 * c)
+                state[i, 0], state[i, 1], state[i, 2], state[i, 3] = q1, q2, w1, w2
+                work[i, 2], work[i, 3] = c, s
+        spd = 0.0
+        bad = False
+        for k in range(n):
+            i = b * n + k
+            L1, L2 = l1[i], l2[i]
+            q1, q2, w1, w2 = state[i, 0], state[i, 1], state[i, 2], state[i, 3]
             s1, c1 = np.sin(q1), np.cos(q1)
             q12 = q1 + q2
             s12, c12 = np.sin(q12), np.cos(q12)
@@ -250,21 +277,21 @@ if _kernels.AVAILABLE:
         speed[b] = np.nan if bad else spd
 
     @_jit
-    def step_serial(state, tau, force, has_force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
+    def step_serial(state, tau, force, has_force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
                     q, dq, x, dx, speed):  # pragma: no cover - compiled
         """One control period of every active group, one group after the other."""
         for b in range(active.shape[0]):
             if active[b]:
-                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
+                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
                        q, dq, x, dx, speed)
 
     @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
     def step_parallel(state, tau, force, has_force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
-                      q, dq, x, dx, speed):  # pragma: no cover - compiled
+                      work, q, dq, x, dx, speed):  # pragma: no cover - compiled
         """One control period of every active group, groups spread over numba's threads."""
         for b in numba.prange(active.shape[0]):
             if active[b]:
-                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
+                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
                        q, dq, x, dx, speed)
 else:  # pragma: no cover - depends on the installed extras
     step_serial = step_parallel = None
@@ -296,6 +323,11 @@ class AnalyticWorld:
     backend:
         ``"numba"`` (the compiled kernel), ``"numpy"`` (the reference) or None: the one
         ``CONSENSUS_ENV_KERNELS`` selects (:func:`consensus_env._kernels.backend`).
+    parallel:
+        With the numba backend, spread the groups over numba's threads (``prange``) instead of
+        stepping them one after the other.  Same numbers either way.  Off by default: it pays
+        only for large batches on otherwise idle cores, and it can halve the speed when the
+        cores are shared with other work (``consensus-env speed`` measures both).
 
     Attributes ``q, dq, x, dx`` are ``(B * n, 2)`` arrays, group ``b`` at rows ``b*n:(b+1)*n``;
     ``x`` and ``x'`` are each end-effector's position and velocity in its own arm's base frame.
@@ -305,7 +337,9 @@ class AnalyticWorld:
 
     def __init__(self, arms, q0, *, dt: float = 0.005, substeps: int = DEFAULT_SUBSTEPS,
                  iterations: int = DEFAULT_ITERATIONS, elbow_limits: tuple | None = None,
-                 backend: str | None = None):
+                 backend: str | None = None, parallel: bool = False):
+        if not isinstance(parallel, (bool, np.bool_)):
+            raise ValueError(f"parallel must be True or False, got {parallel!r}")
         if backend is None:
             backend = _kernels.backend()
         if backend not in ("numba", "numpy"):
@@ -365,10 +399,11 @@ class AnalyticWorld:
         self.t = np.zeros(B)
         self._all = np.ones(B, dtype=bool)
         self._nof = np.zeros((N, 2))
+        self._work = np.zeros((N, 4))
         self.backend = backend
         self._kernel = None
         if backend == "numba":
-            self._kernel = step_parallel if N >= PARALLEL_MIN_ARMS else step_serial
+            self._kernel = step_parallel if parallel else step_serial
         self.read()
 
     # --- lifecycle -----------------------------------------------------------------------------
@@ -387,7 +422,7 @@ class AnalyticWorld:
         self._state[sl, 2:] = 0.0
         self.t[b] = 0.0
         self.max_gap[b] = 0.0
-        self.read()
+        self._read_group(b, sl)
 
     def snapshot(self, b: int) -> np.ndarray:
         """State of group ``b``: an ``(n, 4)`` array of rows ``(q1, q2, q1', q2')``."""
@@ -403,13 +438,18 @@ class AnalyticWorld:
         self._state[sl] = state
         self.t[b] = 0.0
         self.max_gap[b] = 0.0
-        self.read()
+        self._read_group(b, sl)
 
     # --- state ---------------------------------------------------------------------------------
     def read(self) -> None:
         """Derive q, q', x, x' and each group's largest joint speed from the state."""
         l1, l2 = self._par[3], self._par[4]
         derive_numpy(self._state, self.n, l1, l2, self.q, self.dq, self.x, self.dx, self.speed)
+
+    def _read_group(self, b: int, sl: slice) -> None:
+        l1, l2 = self._par[3], self._par[4]
+        derive_numpy(self._state[sl], self.n, l1[sl], l2[sl], self.q[sl], self.dq[sl], self.x[sl], self.dx[sl],
+                     self.speed[b:b + 1])
 
     def healthy(self, gap_limit: float, speed_limit: float) -> np.ndarray:
         """Per group: state finite and every joint speed within ``speed_limit`` (a NaN speed fails
@@ -451,7 +491,7 @@ class AnalyticWorld:
                 force = np.ascontiguousarray(force)
             self._kernel(self._state, tau, force if has_force else self._nof, has_force, act, self.n,
                          a1, a2, a3, l1, l2, self.h, self.substeps, self._limits, self._lo, self._hi,
-                         self.q, self.dq, self.x, self.dx, self.speed)
+                         self._work, self.q, self.dq, self.x, self.dx, self.speed)
         else:
             step_numpy(self._state, tau, force, act, self.n, a1, a2, a3, l1, l2, self.h, self.substeps,
                        self._limits, self._lo, self._hi, self.q, self.dq, self.x, self.dx, self.speed)
@@ -466,8 +506,8 @@ class AnalyticWorld:
         a1, a2, a3, l1, l2 = self._par
         if self._kernel is not None:
             self._kernel(self._state, tau, self._nof, False, self._all, self.n, a1, a2, a3, l1, l2, self.h,
-                         self.substeps, self._limits, self._lo, self._hi, self.q, self.dq, self.x, self.dx,
-                         self.speed)
+                         self.substeps, self._limits, self._lo, self._hi, self._work, self.q, self.dq, self.x,
+                         self.dx, self.speed)
         else:
             step_numpy(self._state, tau, None, self._all, self.n, a1, a2, a3, l1, l2, self.h, self.substeps,
                        self._limits, self._lo, self._hi, self.q, self.dq, self.x, self.dx, self.speed)
