@@ -11,7 +11,8 @@ from __future__ import annotations
 import importlib.util
 
 if importlib.util.find_spec("stable_baselines3") is None:
-    raise ImportError("baselines.sb3 needs stable-baselines3: pip install 'consensus_env[train]'")
+    raise ModuleNotFoundError("baselines.sb3 needs stable-baselines3: pip install 'consensus_env[train]'",
+                              name="stable_baselines3")
 
 from .experiments.evaluate import evaluate  # noqa: E402
 from .policies.trained import (ALGOS, MAX_MODEL_BYTES, METADATA_MEMBER, MODELS_DIR, TrainedPolicy,  # noqa: E402

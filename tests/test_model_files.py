@@ -19,7 +19,8 @@ import pytest
 import consensus_env  # noqa: E402,F401  (registers the envs)
 from consensus_env.envs import GYM_ID
 
-sb3 = pytest.importorskip("baselines.sb3", reason="baselines.sb3 (and stable-baselines3) not available")
+pytest.importorskip("stable_baselines3", reason="baselines.sb3 needs stable-baselines3")
+from baselines import sb3  # noqa: E402
 pytestmark = pytest.mark.train
 
 REPO = Path(__file__).resolve().parents[1]

@@ -26,6 +26,11 @@ from consensus_env.envs import GYM_ID
 __all__ = ["GymVectorVecEnv", "ParallelVecEnv", "make_vec_env", "make_shared_vec_env"]
 
 
+def _item(v):
+    """A world's entry of a batched info as the single env gives it (numpy scalars as Python's)."""
+    return v.item() if isinstance(v, np.generic) else v
+
+
 class _SlotVecEnv(VecEnv):
     """SB3 VecEnv whose env slots all share one observation and action space.  Subclasses
     implement ``reset`` and ``step_wait``; this base keeps episode statistics (the
@@ -102,7 +107,7 @@ class GymVectorVecEnv(_SlotVecEnv):
         if dones.any():
             final_info, final_obs = info["final_info"], info["final_obs"]
             for b in np.flatnonzero(dones):
-                infos[b] = {k: v[b] for k, v in final_info.items()
+                infos[b] = {k: _item(v[b]) for k, v in final_info.items()
                             if not k.startswith("_") and final_info.get("_" + k, np.ones(self.num_envs, bool))[b]}
                 self._episode_end(b, infos[b], np.asarray(final_obs[b]), bool(terminated[b]), bool(truncated[b]))
         return obs, np.asarray(rewards, dtype=np.float32), dones, infos

@@ -22,7 +22,8 @@ from ..policies.trained import ALGOS, MAX_MODEL_BYTES, MODELS_DIR, shipped_name
 from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, TrainConfig
 
 if importlib.util.find_spec("stable_baselines3") is None:  # the CLI turns this into "install the extra"
-    raise ImportError("consensus-env train needs stable-baselines3: pip install 'consensus_env[train]'")
+    raise ModuleNotFoundError("consensus-env train needs stable-baselines3: pip install 'consensus_env[train]'",
+                              name="stable_baselines3")
 
 __all__ = ["add_arguments", "config_from_args", "run"]
 
