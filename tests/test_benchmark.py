@@ -213,3 +213,78 @@ def test_cli_rejects_bad_arguments(argv, name, capsys, tmp_path):
 def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
     rc = main(["benchmark", "--quick", "--out", str(tmp_path / "b"), "--address", "auto", "--no-progress"])
     assert rc == 2 and "address" in capsys.readouterr().err
+
+
+# --- confidence intervals, plant, output directory ------------------------------------------------
+def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path):
+    """Random targets: cells hold mean ± std [95% CI]; the CI is the evaluation's own.  A fixed
+    target (every std 0) keeps the plain means, with no brackets."""
+    tiny = dict(alphas=(0.05,), KIs=(), operators=("pd",), episodes=3, duration=0.5, workers=1, progress=False,
+                figures=False)
+    rand = bm.benchmark(tmp_path / "rand", target="random", **tiny)
+    (row,) = rand["rows"]
+    lo, hi = row["ci95_return"]
+    assert lo < row["mean_return"] < hi and row["failures"] == 0
+    table = (tmp_path / "rand" / "results.md").read_text()
+    assert f"{row['mean_return']:.3f} ± {row['std_return']:.3f} [{lo:.3f}, {hi:.3f}]" in table
+    assert "95% t confidence interval" in table
+    with open(tmp_path / "rand" / "results.csv", newline="") as f:
+        (csv_row,) = list(csv.DictReader(f))
+    assert [float(v) for v in csv_row["ci95_return"].split(";")] == pytest.approx([lo, hi], rel=1e-5)
+    fixed = bm.benchmark(tmp_path / "fixed", **tiny)
+    (frow,) = fixed["rows"]
+    assert frow["std_return"] == 0.0 and frow["ci95_return"] == [frow["mean_return"]] * 2
+    line = next(ln for ln in (tmp_path / "fixed" / "results.md").read_text().splitlines() if ln.startswith("| dynamic"))
+    assert "[" not in line and "±" not in line and f"| {frow['mean_return']:.3f} |" in line
+
+
+def test_plant_is_part_of_a_cell(tmp_path):
+    tiny = dict(alphas=(10.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, workers=1, progress=False,
+                figures=False)
+    cells, _ = bm.grid(**{k: tiny[k] for k in ("alphas", "KIs", "operators", "episodes", "duration")}, plant="pymunk")
+    assert cells[0]["plant"] == "pymunk"
+    payload = bm.benchmark(tmp_path / "b", plant="pymunk", **tiny)
+    assert payload["rows"][0]["plant"] == "pymunk" and payload["settings"]["plant"] == "pymunk"
+    with pytest.raises(ValueError, match="plant"):
+        bm.benchmark(tmp_path / "c", plant="clay", **tiny)
+    assert not (tmp_path / "c").exists()
+
+
+def test_cli_analytic_plant(tmp_path, capsys):
+    pytest.importorskip("consensus_env.plants.analytic")
+    rc = main(["benchmark", "--out", str(tmp_path / "b"), "--plant", "analytic", "--operators", "pd", "--episodes", "1",
+               "--duration", "0.25", "--no-figures", "--no-progress", "--workers", "1"])
+    assert rc == 0
+    rows = _rows(tmp_path / "b")
+    assert {r["plant"] for r in rows} == {"analytic"}
+
+
+def test_stale_temporaries_of_a_killed_sweep_are_removed(tmp_path):
+    out = tmp_path / "bench"
+    (out / "cells").mkdir(parents=True)
+    stale = [out / ".results.json.x1.tmp", out / "cells" / ".dynamic_alpha-10_zero.json.x2.tmp"]
+    for p in stale:
+        p.write_text("half")
+    bm.benchmark(out, alphas=(10.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, workers=1,
+                 progress=False, figures=False)
+    assert not any(p.exists() for p in stale)
+
+
+def test_cli_out_that_is_a_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    rc = main(["benchmark", "--quick", "--out", str(f), "--no-progress", "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "existing file" in err
+    assert f.read_text() == "x"
+
+
+def test_cli_types_apply_the_owners_checks(capsys):
+    """--episodes 0 and --duration -1 are rejected with the words of benchmark's own checks."""
+    for argv, words in ((["--episodes", "0"], bm.check_episodes), (["--duration", "-1"], bm.check_duration)):
+        with pytest.raises(SystemExit):
+            main(["benchmark"] + argv)
+        err = capsys.readouterr().err
+        with pytest.raises(ValueError) as exc:
+            words(int(argv[1]) if argv[0] == "--episodes" else float(argv[1]))
+        assert str(exc.value) in err

@@ -213,3 +213,172 @@ def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
     rc = ev.run(_parser().parse_args(["--operator", "trained", "--alpha", "10", "--episodes", "1",
                                       "--duration", "0.05", "--no-progress"]))
     assert rc == 2 and "no trained operator" in capsys.readouterr().err
+
+
+# --- failures, confidence intervals, plant, output file ---------------------------------------------
+FAILING = dict(engage_time=0.5, duration=0.5, max_force=1e5)  # a full push makes the loop diverge at once
+
+
+def _push(obs):
+    return np.ones((len(obs), 2), dtype=np.float32)
+
+
+def test_failed_episodes_end_terminated_and_are_counted_with_their_price():
+    """A push that breaks the loop ends the episode (terminated, not at the time limit); the
+    evaluation counts it as a failure, keeps the env's price in the return and agrees with a
+    single-env loop that stops at terminated or truncated."""
+    res = ev.evaluate(_push, episodes=2, seed=5, alpha=0.05, **FAILING)
+    assert res["failures"] == 2 and res["all_ok"] is False
+    env = gymnasium.make(GYM_ID, alpha=0.05, **FAILING)
+    for e in res["per_episode"]:
+        obs, _ = env.reset(seed=e["seed"])
+        ret, steps, terminated, truncated = 0.0, 0, False, False
+        while not (terminated or truncated):
+            obs, r, terminated, truncated, info = env.step(np.ones(2, dtype=np.float32))
+            ret += r
+            steps += 1
+        assert terminated and info["failed"] is True
+        assert e["failed"] is True and e["status"] == info["status"] != "ok"
+        assert e["failure_price"] == info["failure_price"] > 0
+        assert e["return"] == ret == info["return"]
+        assert e["time"] == pytest.approx(steps * 0.05) and steps < 10  # ended before the time limit
+    calm = ev.evaluate("zero", episodes=2, seed=5, alpha=0.05, **FAILING)
+    assert calm["failures"] == 0 and all(e["failed"] is False and e["failure_price"] == 0.0
+                                         for e in calm["per_episode"])
+
+
+def test_failures_in_the_cli_json(capsys):
+    rc = main(["evaluate", "--operator", "zero", "--alpha", "0.05", "--episodes", "1", "--duration", "0.5",
+               "--json", "--no-progress"])
+    res = _no_nan(capsys.readouterr().out)
+    assert rc == 0 and res["failures"] == 0 and res["per_episode"][0]["failed"] is False
+
+
+def _t_closed_form(p, df):
+    """Closed forms of Student's t quantile for 1, 2 and 4 degrees of freedom."""
+    if df == 1:
+        return math.tan(math.pi * (p - 0.5))
+    if df == 2:
+        return (2 * p - 1) / math.sqrt(2 * p * (1 - p))
+    a = 4 * p * (1 - p)
+    q = math.cos(math.acos(math.sqrt(a)) / 3) / math.sqrt(a)
+    return 2 * math.sqrt(q - 1)
+
+
+@pytest.mark.parametrize("df", [1, 2, 4])
+@pytest.mark.parametrize("p", [0.975, 0.9, 0.995])
+def test_t_quantile_matches_closed_forms(p, df):
+    assert ev.t_quantile(p, df) == pytest.approx(_t_closed_form(p, df), rel=1e-10)
+
+
+def test_t_quantile_falls_toward_the_normal_quantile():
+    import statistics
+
+    qs = [ev.t_quantile(0.975, df) for df in (1, 2, 3, 5, 10, 30, 100, 1000, 20_000)]
+    assert all(b < a for a, b in zip(qs, qs[1:]))
+    z = statistics.NormalDist().inv_cdf(0.975)
+    assert qs[-1] == pytest.approx(z, rel=1e-12) and qs[-2] == pytest.approx(z, rel=2e-3)
+    for bad in (dict(p=0.4, df=3), dict(p=1.0, df=3), dict(p=0.975, df=0)):
+        with pytest.raises(ValueError, match="p|df"):
+            ev.t_quantile(**bad)
+
+
+def test_ci95_is_the_t_interval_of_every_reported_mean():
+    """Random targets make the episodes differ; each ci95 is mean -/+ t s / sqrt(n) with the
+    closed-form t quantile of n - 1 = 2 degrees of freedom; one episode gives None."""
+    res = ev.evaluate("pd", episodes=3, seed=21, alpha=0.05, target="random", duration=1.0)
+    t = _t_closed_form(0.975, 2)
+    per = res["per_episode"]
+    for m in ev.METRICS:
+        vals = np.array([e[m] for e in per])
+        half = t * vals.std(ddof=1) / math.sqrt(3)
+        assert half > 0, m
+        np.testing.assert_allclose(res[f"ci95_{m}"], [vals.mean() - half, vals.mean() + half], rtol=1e-9, atol=1e-15)
+        assert res[f"ci95_{m}"][0] < res[f"mean_{m}"] < res[f"ci95_{m}"][1]
+    gains = np.array([e["gain"] for e in per])
+    half = t * gains.std(ddof=1) / math.sqrt(3)
+    np.testing.assert_allclose(res["ci95_gain"], [gains.mean() - half, gains.mean() + half], rtol=1e-9)
+    one = ev.evaluate("pd", episodes=1, seed=21, alpha=0.05, target="random", duration=1.0)
+    assert all(one[f"ci95_{m}"] is None for m in ev.METRICS) and one["ci95_gain"] is None
+    json.dumps(res, allow_nan=False)
+    assert "95% t confidence interval" in ev.format_summary(res)
+
+
+def test_seeds_name_the_episodes():
+    a = ev.evaluate("pd", seeds=[7, 3], alpha=0.05, target="random", duration=0.5)
+    b = ev.evaluate("pd", episodes=1, seed=3, alpha=0.05, target="random", duration=0.5)
+    assert a["seeds"] == [7, 3] and a["seed"] == 7 and a["episodes"] == 2
+    assert a["per_episode"][1] == b["per_episode"][0]
+    for kwargs in (dict(seeds=[1], episodes=1), dict(seeds=[]), dict(seeds=[-1]), dict(seeds="12"), dict()):
+        with pytest.raises(ValueError, match="seed|episodes"):
+            ev.evaluate("pd", alpha=0.05, duration=0.05, **kwargs)
+
+
+def test_several_operators_run_the_parallel_env():
+    """operators= runs the PettingZoo env, every agent through the policy; the episode's numbers
+    are the agents' means (checked against a direct loop)."""
+    ops = {"operator_0": 0, "operator_3": 3}
+    res = ev.evaluate("pd", seeds=[4], operators=ops, alpha=0.05, duration=0.5)
+    env = consensus_env.parallel_env(operators=ops, alpha=0.05, duration=0.5, target=ev.PAPER_TARGET)
+    pd = PDPolicy.for_env(env)
+    obs, _ = env.reset(seed=4)
+    ret = np.zeros(2)
+    while env.agents:
+        obs, rew, term, trunc, info = env.step({a: pd(obs[a]) for a in ops})
+        ret += [rew[a] for a in ops]
+    e = res["per_episode"][0]
+    assert e["return"] == pytest.approx(ret.mean(), rel=1e-12)
+    assert e["effort_l2"] == pytest.approx(np.mean([info[a]["effort_l2"] for a in ops]), rel=1e-12)
+    assert set(e["target"]) == set(ops) and res["operators"] == ops
+
+
+def test_plant_goes_to_the_scenario():
+    kw = dict(episodes=1, seed=0, alpha=0.05, duration=0.5)
+    default = ev.evaluate("pd", **kw)
+    pymunk = ev.evaluate("pd", plant="pymunk", **kw)
+    assert default["plant"] == pymunk["plant"] == "pymunk" and default["per_episode"] == pymunk["per_episode"]
+    with pytest.raises(ValueError, match="plant"):
+        ev.evaluate("pd", plant="clay", **kw)
+
+
+def test_analytic_plant_through_the_cli(capsys):
+    pytest.importorskip("consensus_env.plants.analytic")
+    rc = main(["evaluate", "--operator", "pd", "--alpha", "0.05", "--episodes", "1", "--duration", "0.5",
+               "--plant", "analytic", "--json", "--no-progress"])
+    res = _no_nan(capsys.readouterr().out)
+    assert rc == 0 and res["plant"] == "analytic" and res["all_ok"]
+
+
+def test_cli_plant_choices_come_from_the_registry(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--operator", "pd", "--alpha", "1", "--plant", "clay"])
+    assert exc.value.code == 2 and "--plant" in capsys.readouterr().err
+
+
+def test_cli_out_writes_the_json_and_rejects_a_directory(tmp_path, capsys):
+    out = tmp_path / "res" / "eval.json"
+    out.parent.mkdir()
+    stale = out.parent / f".{out.name}.abc123.tmp"  # left by a killed writer of this file
+    other = out.parent / ".someone-else.tmp"
+    stale.write_text("half")
+    other.write_text("keep")
+    argv = ["evaluate", "--operator", "zero", "--alpha", "1", "--episodes", "1", "--duration", "0.05", "--no-progress"]
+    assert main(argv + ["--out", str(out)]) == 0
+    assert json.loads(out.read_text())["operator"] == "zero"
+    assert not stale.exists() and other.exists()
+    capsys.readouterr()
+    assert main(argv + ["--out", str(tmp_path)]) == 2  # an existing directory
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "directory" in err
+
+
+def test_cli_model_that_is_not_an_sb3_zip_is_one_line(tmp_path, capsys):
+    import zipfile
+
+    bad = tmp_path / "not_a_model.zip"
+    with zipfile.ZipFile(bad, "w") as zf:
+        zf.writestr("hello.txt", "hi")
+    rc = main(["evaluate", "--operator", "trained", "--alpha", "0.05", "--model", str(bad), "--episodes", "1",
+               "--duration", "0.05", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and str(bad) in err and "not an SB3 model" in err

@@ -182,3 +182,36 @@ def test_cli(tmp_path, capsys, monkeypatch):
     assert re.search(r"optimum: return -?\d+\.\d+ up to 1 s", text) and "pd: return" in text
     assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--split", "5.0"]) == 2  # beyond the episode
     assert main(["optimal", "--alpha", "-1", "--iterations", "1"]) == 2
+
+
+def test_split_is_checked_against_the_episode_before_any_work(monkeypatch, capsys):
+    """A split beyond the episode (or negative) is refused before a single episode is run."""
+    def no_work(*args, **kwargs):
+        raise AssertionError("the optimisation ran before the split was checked")
+
+    monkeypatch.setattr(optimal, "_episode", no_work)
+    monkeypatch.setattr(optimal, "levenberg_marquardt", no_work)
+    for split in (2.5, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="split"):
+            optimal.optimise(alpha=0.05, iterations=1, split=split, **SHORT)
+    assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--split", "31"]) == 2  # the default 30 s
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "split" in err
+
+
+def test_optimise_with_split_reports_the_phase_returns(short_result):
+    r = optimal.optimise(alpha=0.05, iterations=1, w_effort=4e-3, split=1.0, **SHORT)
+    ph = r.summary()["phase_returns"]
+    assert ph["split"] == 1.0
+    assert ph["optimum"]["before"] + ph["optimum"]["after"] == pytest.approx(r.mean_return, rel=1e-12)
+    assert ph["pd"]["before"] + ph["pd"]["after"] == pytest.approx(r.start["mean_return"], rel=1e-12)
+
+
+def test_cli_out_that_is_a_directory_is_one_line(tmp_path, capsys, monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("the optimisation ran before --out was checked")
+
+    monkeypatch.setattr(optimal, "levenberg_marquardt", no_work)
+    assert main(["optimal", "--alpha", "0.05", "--iterations", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err and "directory" in err

@@ -167,3 +167,60 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     rep._atomic_write_text(path, "new\n")
     assert path.read_text() == "new\n"
     assert np.array_equal(sorted(p.name for p in tmp_path.iterdir()), ["table.csv"])
+
+
+# --- the shared pool, plant, output directory ----------------------------------------------------------
+def test_runs_go_through_the_shared_backend(monkeypatch, tmp_path):
+    """reproduce has no pool of its own: its runs are tasks of consensus_env.backends."""
+    from consensus_env import backends
+
+    seen = []
+    real = backends.run_tasks
+
+    def spy(fn, tasks, on_done, **kw):
+        seen.append((fn, list(tasks), kw))
+        return real(fn, tasks, on_done, **kw)
+
+    monkeypatch.setattr(backends, "run_tasks", spy)
+    rows = rep.reproduce(tmp_path, presets=["V-A"], duration_scale=0.01, progress=False, workers=1, figures=False)
+    assert [r["name"] for r in rows] == ["V-A"] and rows[0]["plant"] == "pymunk"
+    ((fn, tasks, kw),) = seen
+    assert fn is rep._run_preset and [t[0] for t in tasks] == ["V-A"] and kw["workers"] == 1
+
+
+def test_plant_replaces_the_presets_plant(tmp_path):
+    rows = rep.reproduce(tmp_path, presets=["V-A"], duration_scale=0.01, progress=False, workers=1, figures=False,
+                         plant="pymunk")
+    assert rows[0]["plant"] == "pymunk"
+    assert json.loads((tmp_path / "reproduce.json").read_text())["plant"] == "pymunk"
+    with pytest.raises(ValueError, match="plant"):
+        rep.reproduce(tmp_path / "never", presets=["V-A"], plant="clay", progress=False)
+    assert not (tmp_path / "never").exists()
+
+
+def test_analytic_plant_runs(tmp_path):
+    pytest.importorskip("consensus_env.plants.analytic")
+    code = cli.main(["reproduce", "--out", str(tmp_path), "--preset", "V-A", "--plant", "analytic", "--quick",
+                     "--no-progress", "--no-figures", "--workers", "1"])
+    (row,) = json.loads((tmp_path / "reproduce.json").read_text())["rows"]
+    assert code == 0 and row["plant"] == "analytic" and row["status"] == "ok"
+
+
+def test_stale_temporaries_are_removed(tmp_path):
+    (tmp_path / "figures").mkdir()
+    stale = [tmp_path / ".reproduce.csv.k1ll3d.tmp", tmp_path / "figures" / ".v-a_x.png.k1ll3d.tmp"]
+    for p in stale:
+        p.write_bytes(b"half")
+    rep.reproduce(tmp_path, presets=["V-A"], duration_scale=0.01, progress=False, workers=1)
+    assert not any(p.exists() for p in stale)
+
+
+def test_cli_out_that_is_a_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    code = cli.main(["reproduce", "--out", str(f), "--quick", "--preset", "V-A", "--no-progress", "--no-figures"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "existing file" in err and f.read_text() == "x"
+    code = cli.main(["reproduce", "--out", str(f / "sub"), "--quick", "--preset", "V-A", "--no-progress",
+                     "--no-figures"])
+    assert code == 2 and "file" in capsys.readouterr().err
