@@ -256,5 +256,10 @@ def test_failed_episode_is_recorded_and_replays(tmp_path):
     for a in ep.actions:
         *_, info = env.step(a)
     env.render()
-    assert env.unwrapped._renderer.last_hud["status"] == info["status"] == ep.strings["status"][-1]
+    hud = env.unwrapped._renderer.last_hud
+    assert hud["status"] == info["status"] == ep.strings["status"][-1]
+    if "failed" in info:   # Operator-v1 reports the failure and its price; the HUD shows both
+        assert hud["failed"] == info["failed"] and bool(info["failed"])
+        assert hud["failure_price"] == info["failure_price"]
+        assert any("FAILED" in line for line, _ in env.unwrapped._renderer.last_hud_lines)
     env.close()

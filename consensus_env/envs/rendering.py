@@ -99,6 +99,8 @@ class Scene:
     weights: np.ndarray | None = None
     delays: np.ndarray | None = None
     gamma: np.ndarray | None = None
+    failed: bool | None = None          # the closed loop failed (info "failed"; None if the env does not say)
+    failure_price: float | None = None  # the price charged in the last reward when it failed
     cursor: np.ndarray | None = None   # task-space point the virtual coupling pulls toward
     notes: tuple = ()
     world: int = 0
@@ -133,6 +135,7 @@ def scene_from_task(task, b: int = 0, *, returns: dict | None = None, cursor=Non
         agents={name: int(arm) for name, arm in cfg.operators}, operators=operators,
         alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None,
         weights=np.asarray(net.weights), delays=np.asarray(net.delays), gamma=np.asarray(net.gamma),
+        failed=first.get("failed"), failure_price=first.get("failure_price"),
         cursor=None if cursor is None else np.asarray(cursor, dtype=float), notes=tuple(notes), world=b,
         extra=dict(extra or {}))
 
@@ -383,6 +386,10 @@ class Renderer:
         if scene.controller == "kinematic":
             gains += f"   KI = {_fmt(scene.KI)}"
         lines.append((gains, TEXT))
+        hud["failed"] = scene.failed
+        if scene.failed:
+            hud["failure_price"] = scene.failure_price
+            lines.append((f"closed loop FAILED: price {_fmt(scene.failure_price)} in the last reward", BAD))
         lines.append((f"shift since engagement = {_fmt(scene.shift_norm, '.4f')} m", TEXT))
         per = {}
         for name, vals in scene.operators.items():
