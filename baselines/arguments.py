@@ -15,8 +15,8 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["PAPER_TARGET", "is_int", "is_real", "check_int", "check_number", "check_target", "jsonable",
-           "arg_int", "arg_float", "arg_target", "arg_int_list", "arg_float_pair"]
+__all__ = ["PAPER_TARGET", "is_int", "is_real", "check_int", "check_number", "check_target", "check_scenario_field",
+           "check_env_option", "jsonable", "arg_int", "arg_float", "arg_target", "arg_int_list", "arg_float_pair"]
 
 #: The paper's operator target x_h (Sec. V-B), m.
 PAPER_TARGET = (2.6, 0.9)
@@ -75,6 +75,22 @@ def check_target(target, *, allow_mapping: bool = False):
     if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
         raise ValueError(f"target must be a finite (x, y) pair in metres, got {target!r}")
     return pair
+
+
+def check_scenario_field(name: str, value):
+    """``value`` as the :class:`~consensus_env.scenarios.Scenario` field ``name`` holds it, checked
+    by the Scenario itself (the paper's scenario with that one change)."""
+    from consensus_env.scenarios import paper_scenario
+
+    return getattr(paper_scenario(**{name: value}), name)
+
+
+def check_env_option(name: str, value):
+    """``value`` as the operator env's option ``name`` holds it, checked by the env's own
+    validation (:func:`consensus_env.envs.core.make_config`, every other option at its default)."""
+    from consensus_env.envs.core import make_config
+
+    return getattr(make_config(**{name: value}), name)
 
 
 def jsonable(v):

@@ -22,7 +22,8 @@ from .training.config import CLI_ENV_OPTIONS, EVAL_SEED, HYPERPARAMETERS, LR_SCH
 from .training.run import train, train_shared  # noqa: E402
 from consensus_env.envs import GYM_ID as ENV_ID  # noqa: E402
 
-__all__ = ["ALGOS", "TrainConfig", "train", "train_shared", "evaluate", "trained_policy", "shipped_models",
+__all__ = [  # noqa: F822 - make_vec_env, make_shared_vec_env and CSV_COLUMNS come from __getattr__
+    "ALGOS", "TrainConfig", "train", "train_shared", "evaluate", "trained_policy", "shipped_models",
            "shipped_name", "TrainedPolicy", "make_vec_env", "make_shared_vec_env", "add_arguments", "run",
            "config_from_args", "HYPERPARAMETERS", "CSV_COLUMNS", "EVAL_SEED", "ENV_ID", "MODELS_DIR",
            "MAX_MODEL_BYTES", "METADATA_MEMBER", "CLI_ENV_OPTIONS", "LR_SCHEDULES"]

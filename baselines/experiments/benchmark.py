@@ -60,7 +60,6 @@ import argparse
 import csv
 import io
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -71,7 +70,8 @@ from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text
 from consensus_env.scenarios import PLANTS, paper_scenario
 
-from ..arguments import arg_float, arg_int, arg_target, check_int, check_number, check_target
+from ..arguments import (arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field,
+                         check_target)
 from .evaluate import METRICS, evaluate
 
 __all__ = ["benchmark", "grid", "run_cell", "cell_name", "summarise", "format_markdown", "add_arguments", "run",
@@ -105,14 +105,16 @@ ROW_COLUMNS: dict[str, str | None] = {
 
 
 # --- the grid -------------------------------------------------------------------------------------
-def _check_values(name: str, values) -> tuple[float, ...]:
+def _check_values(name: str, values, field: str) -> tuple[float, ...]:
+    """A sequence of distinct values of the Scenario field ``field`` (the Scenario checks each)."""
     if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
         raise ValueError(f"{name} must be a sequence of numbers >= 0, got {values!r}")
     out = []
     for v in values:
-        if (not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool)
-                or not math.isfinite(v) or v < 0):
-            raise ValueError(f"{name} must contain finite numbers >= 0, got {v!r}")
+        try:
+            check_scenario_field(field, v)
+        except ValueError as exc:
+            raise ValueError(f"{name} contains {v!r}: {exc}") from None
         out.append(float(v))
     if len(set(out)) != len(out):
         raise ValueError(f"{name} contains a value more than once: {list(values)!r}")
@@ -180,8 +182,8 @@ def check_seed(seed) -> int:
 
 
 def check_duration(duration) -> float | None:
-    """The episode length after the warm-up: None (the env's) or a finite number of seconds > 0."""
-    return None if duration is None else check_number("duration", duration, positive=True)
+    """The episode length after the warm-up: None (the env's) or a length the env accepts."""
+    return None if duration is None else check_env_option("duration", duration)
 
 
 def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPISODES, seed: int = 0,
@@ -190,8 +192,8 @@ def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPIS
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
     ships.  ``trained`` cells exist only for dynamic alphas with a shipped model.  ``plant``:
     None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`."""
-    alphas = _check_values("alphas", alphas)
-    KIs = _check_values("KIs", KIs)
+    alphas = _check_values("alphas", alphas, "alpha")
+    KIs = _check_values("KIs", KIs, "KI")
     explicit = operators is not None
     ops = _check_operators(operators if explicit else OPERATORS)
     episodes = check_episodes(episodes)

@@ -72,11 +72,11 @@ from consensus_env.envs import GYM_ID
 from consensus_env.files import atomic_write_text
 from consensus_env.scenarios import CONTROLLERS, PLANTS
 
-from ..arguments import (PAPER_TARGET, arg_float, arg_int, arg_target, check_int, check_number, check_target,
-                         jsonable)
+from ..arguments import (PAPER_TARGET, arg_float, arg_int, arg_target, check_env_option, check_int, check_number,
+                         check_scenario_field, check_target, jsonable)
 
 __all__ = ["evaluate", "run_episodes", "run_parallel_episodes", "make_operator", "summarise", "episode_gain",
-           "t_quantile", "confidence_interval", "compact", "format_summary", "add_arguments", "run", "OPERATORS",
+           "t_quantile", "confidence_interval", "compact", "check_episodes", "check_seed", "format_summary", "add_arguments", "run", "OPERATORS",
            "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA", "PAPER_TARGET", "CONTROLLERS"]
 
 #: Operator names understood by :func:`evaluate` (and ``--operator``).
@@ -97,16 +97,25 @@ _FINAL_KEYS = ("effort_l2", "effort_l1", "distance", "shift_norm", "status", "cl
 
 
 def _scenario_kwargs(alpha, controller, KI) -> dict:
-    alpha = check_number("alpha", alpha, minimum=0.0)
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    """The scenario options of an evaluation; the Scenario checks their values, this function
+    only that KI comes with the kinematic controller (the only one with a PI servo)."""
     kwargs = dict(alpha=alpha, controller=controller)
     if KI is not None:
         if controller != "kinematic":
             raise ValueError(f"KI (the PI servo's integral gain) applies only to controller='kinematic', "
                              f"got KI={KI!r} with controller={controller!r}")
-        kwargs["KI"] = check_number("KI", KI, minimum=0.0)
+        kwargs["KI"] = KI
     return kwargs
+
+
+def check_episodes(episodes) -> int:
+    """The number of episodes: an integer >= 1."""
+    return check_int("episodes", episodes, 1)
+
+
+def check_seed(seed) -> int:
+    """A seed: an integer >= 0."""
+    return check_int("seed", seed, 0)
 
 
 def _check_seeds(episodes, seed, seeds) -> list[int]:
@@ -115,14 +124,17 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
             raise ValueError("give seeds, or episodes and seed, not both")
         if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
             raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
-        out = [check_int("seeds", s, 0) for s in seeds]
+        try:
+            out = [check_seed(s) for s in seeds]
+        except ValueError as exc:
+            raise ValueError(f"seeds: {exc}") from None
         if not out:
             raise ValueError("seeds must name at least one seed, got an empty sequence")
         return out
     if episodes is None or seed is None:
         raise ValueError("evaluate needs episodes and seed (or seeds)")
-    episodes = check_int("episodes", episodes, 1)
-    seed = check_int("seed", seed, 0)
+    episodes = check_episodes(episodes)
+    seed = check_seed(seed)
     return list(range(seed, seed + episodes))
 
 
@@ -519,15 +531,16 @@ def format_summary(result: dict) -> str:
 
 # --- command line -------------------------------------------------------------------------------------
 def _check_alpha(v):
-    return check_number("alpha", v, minimum=0.0)
+    return check_scenario_field("alpha", v)
 
 
 def _check_KI(v):
-    return check_number("KI", v, minimum=0.0)
+    check_scenario_field("KI", v)
+    return v
 
 
 def _check_duration(v):
-    return check_number("duration", v, positive=True)
+    return check_env_option("duration", v)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -539,9 +552,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--KI", type=arg_float("--KI", _check_KI), default=None,
                         help="PI servo integral gain (kinematic controller only; default 10)")
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
-    parser.add_argument("--episodes", type=arg_int("--episodes", lambda v: check_int("episodes", v, 1)), default=10,
+    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=10,
                         help="episodes (default 10)")
-    parser.add_argument("--seed", type=arg_int("--seed", lambda v: check_int("seed", v, 0)), default=0,
+    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=0,
                         help="seed of the first episode; episode k uses seed + k (default 0)")
     parser.add_argument("--target", type=arg_target("--target"), default="paper",
                         help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres")
