@@ -3,8 +3,14 @@
 The floor is the bare world: the same pymunk space the scenario builds (same arms, iterations
 and substeps), stepped for one control period with fixed torques and nothing else.  Every other
 row is timed in the same process (warm-up, then the median of several repeats) and reported in
-microseconds and as a ratio to its floor.  Targets (issue 5) are printed beside the ratios; no
-test asserts a time.
+microseconds and as a ratio to its floor.
+
+The analytic plant (``plant="analytic"``) has rows of its own: its bare batched world
+(:meth:`~consensus_env.plants.analytic.AnalyticWorld.step_bare`, floor: the pymunk bare world)
+and the vector env on it (floor: the analytic bare world of the same size), per world and
+control period for ``N`` = 1 to 4096 worlds.  Rows per world and control period are also shown
+as throughput (world-periods per second).  Targets are printed beside the ratios; no test
+asserts a time.
 """
 
 from __future__ import annotations
@@ -19,11 +25,16 @@ import time
 import numpy as np
 
 from . import _kernels
+from .envs.registration import GYM_ID
 from .physics import World
+from .plants.analytic import AnalyticWorld
 from .scenarios import paper_scenario, tiled_scenario
 from .simulation import ClosedLoop
 
-__all__ = ["measure", "run_benchmark", "add_arguments", "run"]
+__all__ = ["measure", "run_benchmark", "add_arguments", "run", "ANALYTIC_SIZES"]
+
+#: World counts of the analytic plant's cost table.
+ANALYTIC_SIZES = (1, 4, 16, 64, 256, 1024, 4096)
 
 
 def measure(fn, *, number: int, repeats: int = 5, warmup: int | None = None) -> float:
@@ -93,7 +104,7 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
     par = measure(pstep, number=ka, repeats=reps)
     add(f"ParallelEnv.step ({periods} control periods)", par, f"{periods} x ClosedLoop.step", periods * dyn,
         "agent step")
-    genv = gym.make("consensus_env/Operator-v0")
+    genv = gym.make(GYM_ID)
     genv.reset(seed=0)
     a1 = np.array([0.3, 0.2], dtype=np.float32)
 
@@ -102,8 +113,8 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         if term or trunc:
             genv.reset()
     gy = measure(gstep, number=ka, repeats=reps)
-    add(f"gymnasium.make(Operator-v0).step ({periods} periods)", gy, f"{periods} x ClosedLoop.step", periods * dyn,
-        "agent step")
+    add(f"gymnasium.make({GYM_ID.split('/')[-1]}).step ({periods} periods)", gy, f"{periods} x ClosedLoop.step",
+        periods * dyn, "agent step")
 
     # reset with the default warm-up (cached) against simulating that warm-up
     engage = genv.unwrapped.config.engage_steps
@@ -119,7 +130,7 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
 
     # vector env: per world and control period
     for N in (8, 32):
-        venv = gym.make_vec("consensus_env/Operator-v0", num_envs=N, vectorization_mode="vector_entry_point")
+        venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point")
         venv.reset(seed=0)
         acts = np.tile(a1, (N, 1))
         kv = max(5, k // (10 * N) * 4) if not quick else 5
@@ -127,6 +138,29 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         add(f"vector env N={N}, per world and control period", us / (N * periods), "bare world (n=6)", bare6,
             "world x control period")
         venv.close()
+
+    # the analytic plant: bare batched world and vector env, per world and control period
+    analytic = {}
+    for N in ANALYTIC_SIZES:
+        bare_us = _analytic_bare(sc, N, quick)
+        add(f"analytic bare world N={N}, per world and control period", bare_us, "bare world (n=6)", bare6,
+            "world x control period")
+        venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point", plant="analytic")
+        venv.reset(seed=0)
+        acts = np.tile(a1, (N, 1))
+        number, repeats = _vector_budget(N, quick)
+        us = measure(lambda: venv.step(acts), number=number, repeats=repeats, warmup=1) / (N * periods)
+        add(f"vector env N={N} (analytic plant), per world and control period", us,
+            f"analytic bare world N={N}, per world and control period", bare_us, "world x control period")
+        analytic[N] = us
+        venv.close()
+    if _kernels.AVAILABLE:
+        N = 1024
+        threaded = _analytic_bare(sc, N, quick, parallel=True)
+        add(f"analytic bare world N={N} threaded (parallel=True), per world and control period", threaded,
+            f"analytic bare world N={N}, per world and control period",
+            next(r["us"] for r in rows if r["name"] == f"analytic bare world N={N}, per world and control period"),
+            "world x control period")
 
     # scaling with the number of arms (ring networks, Table I repeated)
     scaling = {}
@@ -169,12 +203,35 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         {"target": "Gymnasium agent step <= 1.2x its ClosedLoop.steps", "value": gy / (periods * dyn), "limit": 1.2},
         {"target": "reset() <= 0.1x simulating the warm-up", "value": rs / warm_us, "limit": 0.1},
     ]
+    pymunk32 = next(r["us"] for r in rows if r["name"].startswith("vector env N=32,"))
+    targets += [
+        {"target": "analytic vector env N=1024: >= 100,000 world-periods/s (<= 10 us each)", "value": analytic[1024],
+         "limit": 10.0},
+        {"target": "analytic vector env N=1024 per world-period <= 0.1x pymunk vector env N=32",
+         "value": analytic[1024] / pymunk32, "limit": 0.1},
+    ]
     if reacher is not None:
         targets.append({"target": "per arm: our control period < one Reacher-v5 step", "value": (dyn / 6) / reacher,
                         "limit": 1.0})
     for t in targets:
         t["met"] = bool(t["value"] <= t["limit"])
     return {"rows": rows, "targets": targets, "machine": machine_info(), "quick": quick}
+
+
+def _analytic_bare(scenario, N: int, quick: bool, parallel: bool = False) -> float:
+    """Microseconds per world and control period of ``AnalyticWorld.step_bare`` with ``N`` worlds."""
+    world = AnalyticWorld(scenario.arms, np.broadcast_to(scenario.q0, (N, scenario.n, 2)), dt=scenario.dt,
+                          substeps=scenario.substeps, parallel=parallel)
+    tau = np.tile([[0.5, -0.2]], (world.N, 1))
+    number = max(3, (2000 if quick else 20000) // N)
+    return measure(lambda: world.step_bare(tau), number=number, repeats=3 if quick else 5) / N
+
+
+def _vector_budget(N: int, quick: bool) -> tuple[int, int]:
+    """(calls per repeat, repeats) of a vector env step with ``N`` worlds: about the same number of
+    world-steps for every ``N``, at least one call of each of three repeats."""
+    number = max(1, (40 if quick else 400) // N)
+    return number, 3
 
 
 def machine_info() -> dict:
@@ -200,6 +257,10 @@ def format_table(result: dict) -> str:
     lines = ["| what | per | us | floor | ratio |", "|---|---|---:|---|---:|"]
     for r in result["rows"]:
         lines.append(f"| {r['name']} | {r['per']} | {r['us']:.1f} | {r['floor']} | {r['ratio']:.2f} |")
+    rates = [r for r in result["rows"] if r["per"] == "world x control period"]
+    if rates:
+        lines += ["", "| throughput | world-periods/s |", "|---|---:|"]
+        lines += [f"| {r['name'].replace(', per world and control period', '')} | {1e6 / r['us']:,.0f} |" for r in rates]
     lines += ["", "| target | measured | limit | met |", "|---|---:|---:|---|"]
     for t in result["targets"]:
         lines.append(f"| {t['target']} | {t['value']:.3f} | {t['limit']:g} | {'yes' if t['met'] else 'NO'} |")
