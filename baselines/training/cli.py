@@ -116,10 +116,10 @@ def run(args) -> int:
     if args.ship and args.operators is not None:
         print(f"{prog}: --ship is for single-operator models (no --operators)", file=sys.stderr)
         return 2
-    from .run import _run
+    from .run import train_config
 
     try:
-        result = _run(config_from_args(args), args.out, progress=not args.no_progress)
+        result = train_config(config_from_args(args), args.out, progress=not args.no_progress)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2

@@ -95,7 +95,7 @@ from ..experiments.evaluate import compact
 from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
 from .config import EVAL_SEED, TrainConfig, split_kwargs
 
-__all__ = ["train", "train_shared", "REWARD_CLIP", "make_training_env"]
+__all__ = ["train", "train_shared", "train_config", "REWARD_CLIP", "make_training_env"]
 
 #: VecNormalize's reward clip during training: none, so that the failure price stays whole.
 REWARD_CLIP = np.inf
@@ -270,7 +270,11 @@ def _build_model(cfg: TrainConfig, env, init_data: bytes | None = None):
                policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init})
 
 
-def _run(cfg: TrainConfig, out, progress: bool) -> dict:
+def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
+    """Train the run ``cfg`` describes into ``out`` (default ``runs/<run name>``): what
+    :func:`train`, :func:`train_shared` and ``consensus-env train`` do once they have built the
+    :class:`TrainConfig`.  Returns the settings, the final evaluation, the PD reference, the
+    learning curve rows and the file paths."""
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -343,7 +347,7 @@ def train(algo: str = "ppo", *, alpha: float, controller: str = "dynamic", KI: f
     hyper, env_kwargs = split_kwargs(kwargs)
     cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
                       n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, env_kwargs=env_kwargs, **hyper)
-    return _run(cfg, out, progress)
+    return train_config(cfg, out, progress)
 
 
 def train_shared(algo: str = "ppo", *, operators: Mapping, alpha: float, controller: str = "dynamic",
@@ -360,4 +364,4 @@ def train_shared(algo: str = "ppo", *, operators: Mapping, alpha: float, control
     cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
                       n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, operators=operators,
                       env_kwargs=env_kwargs, **hyper)
-    return _run(cfg, out, progress)
+    return train_config(cfg, out, progress)
