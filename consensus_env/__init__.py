@@ -7,7 +7,7 @@ simulated on pymunk arms, with operator environments for RL.
 
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import PAPER_EDGES, Network
-from .scenarios import PAPER_Q0, PRESETS, Scenario, paper_scenario, preset, tiled_scenario
+from .scenarios import PAPER_Q0, PRESETS, ROBUST, Scenario, paper_scenario, preset, robust_scenario, tiled_scenario
 from .simulation import STATUSES, ClosedLoop, PDOperator, Trajectory, simulate
 
 from .envs import OperatorEnv, OperatorVectorEnv, env, parallel_env, register_envs
@@ -18,7 +18,7 @@ __version__ = "0.2.0.dev0"
 
 __all__ = [
     "ArmParams", "PAPER_ARMS", "PAPER_THETA_HAT0", "PAPER_Q0", "PAPER_EDGES",
-    "Network", "Scenario", "paper_scenario", "tiled_scenario", "preset", "PRESETS",
+    "Network", "Scenario", "paper_scenario", "robust_scenario", "tiled_scenario", "preset", "PRESETS", "ROBUST",
     "ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES",
     "parallel_env", "env", "OperatorEnv", "OperatorVectorEnv",
 ]

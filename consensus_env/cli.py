@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "benchmark": ("baselines.experiments.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
     "train": ("baselines.training.cli", "train an operator with stable-baselines3"),
     "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
+    "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
     "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),
     "replay": ("consensus_env.recording", "re-simulate a recorded episode; --check compares it bit for bit"),
 }

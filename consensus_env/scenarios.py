@@ -18,7 +18,8 @@ from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import Network
 from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
 
-__all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset"]
+__all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset", "ROBUST",
+           "robust_scenario", "CONTROLLERS", "PLANTS"]
 
 #: Reconstructed initial joint angles (rad) of Sec. V, rows = robots 1..6, columns (q1, q2).
 PAPER_Q0: np.ndarray = np.array([
@@ -275,6 +276,24 @@ def _gain(name: str, value, size: int, allow_zero: bool):
         need = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be {need}, got {value!r}")
     return vals[0] if len(vals) == 1 else vals
+
+
+#: The robust configuration: Scenario fields that keep every operator episode up (measured with
+#: the PD operator and hostile operators on noisy random-target episodes at every alpha of the
+#: benchmark, both controllers; ``consensus-env failures``).  Each acts only where the paper's
+#: loop would break: the elbow is kept 0.3 rad away from the straight (0) and folded (pi)
+#: singular configurations by a hard stop in the plant; the kinematic estimates are projected
+#: onto [1, 4] m (every Table I length and every initial estimate of Sec. V-A lies inside), so
+#: that with the elbow stop |det J_hat| >= 1 * 1 * sin(0.3) = 0.30 m^2 always; the dynamic
+#: estimates are projected onto [0, 30] (the true a1, a2, a3 of Table I are 1.3 to 12.1; the
+#: paper's vartheta_hat(0) = 0 lies on the boundary, inside).  The Sec. V values move by less
+#: than 1 mm.
+ROBUST: dict = dict(elbow_limits=(0.3, float(np.pi) - 0.3), theta_bounds=(1.0, 4.0), vartheta_bounds=(0.0, 30.0))
+
+
+def robust_scenario(**changes) -> Scenario:
+    """The paper's scenario with the :data:`ROBUST` options (and ``changes``) applied."""
+    return paper_scenario(**{**ROBUST, **changes})
 
 
 def paper_scenario(**changes) -> Scenario:

@@ -1,0 +1,210 @@
+"""Does breaking the network pay?  Failures of PD and hostile operators, per controller setting.
+
+    consensus-env failures [--episodes N] [--seed S] [--configs paper,robust] [--out DIR]
+        [--workers N] [--backend local|ray] [--plant pymunk|analytic] [--quick]
+
+For every configuration (``paper``: the paper's controller; ``robust``: with
+:data:`consensus_env.ROBUST`), every setting of the benchmark's sweep (dynamic alpha in
+:data:`~baselines.experiments.benchmark.ALPHAS`, kinematic KI in
+:data:`~baselines.experiments.benchmark.KIS` at alpha = 0) and every operator of
+:data:`OPERATORS` (the zero operator, the paper's PD human and the hostile policies of
+:mod:`baselines.policies.hostile`), it runs ``episodes`` episodes on random targets with the
+paper's Sec. V-D measurement noise (seeds ``seed, seed + 1, ...``; without noise a constant
+policy would give the same trajectory on every seed), and counts the episodes whose closed
+loop failed.  On each seed it also checks what the env promises: a failed episode's return is
+below the zero operator's return on that seed (``pays``: the number of failed episodes that
+return at least as much; it must be 0).
+
+Output in ``OUT`` (atomic files; a rerun reuses every finished task file of the same
+settings): ``OUT/tasks/*.json``, ``OUT/failures.json`` and ``OUT/failures.md`` (one table per
+configuration: failures out of ``episodes`` per operator and setting, and the ``pays`` count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from consensus_env import backends
+from consensus_env.files import atomic_write_text
+from consensus_env.scenarios import PLANTS, ROBUST
+
+from ..policies.hostile import hostile_policies
+
+__all__ = ["failures", "run_task", "format_markdown", "CONFIGS", "OPERATORS", "NOISE", "add_arguments", "run"]
+
+#: The configurations compared: the paper's controller, and the robust options.
+CONFIGS = {"paper": {}, "robust": dict(ROBUST)}
+#: The paper's measurement noise of Sec. V-D: (q rad, q' rad/s, x m).
+NOISE = (0.002, 0.005, 0.01)
+#: Operators, in table order.
+OPERATORS = ("zero", "pd", *hostile_policies(1))
+FORMAT = 1
+
+
+def _settings(config: str, controller: str, alpha: float, KI, operator: str, episodes: int, seed: int,
+              plant: str, duration) -> dict:
+    return {"format": FORMAT, "config": config, "controller": controller, "alpha": float(alpha),
+            "KI": None if KI is None else float(KI), "operator": operator, "episodes": int(episodes),
+            "seed": int(seed), "plant": plant, "duration": duration}
+
+
+def run_task(s: dict) -> dict:
+    """Run one (configuration, setting, operator) task; a pure function of its settings."""
+    from .evaluate import evaluate
+
+    env_kwargs = dict(CONFIGS[s["config"]], plant=s["plant"], noise=NOISE)
+    if s["duration"] is not None:
+        env_kwargs["duration"] = s["duration"]
+    op = s["operator"]
+    if op not in ("zero", "pd"):
+        steps = round((s["duration"] or 30.0) / 0.05)
+        op = hostile_policies(steps, seed=s["seed"])[op]
+    start = time.perf_counter()
+    r = evaluate(op, seeds=list(range(s["seed"], s["seed"] + s["episodes"])), alpha=s["alpha"],
+                 controller=s["controller"], KI=s["KI"], target="random", num_envs=min(16, s["episodes"]),
+                 **env_kwargs)
+    eps = r["per_episode"]
+    return {"settings": s, "statuses": [e["status"] for e in eps], "returns": [e["return"] for e in eps],
+            "times": [e["time"] for e in eps], "wall_time": time.perf_counter() - start}
+
+
+def _tasks(configs, episodes, seed, plant, duration, alphas, KIs):
+    cells = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
+    return [_settings(c, ctl, a, k, op, episodes, seed, plant, duration)
+            for c in configs for ctl, a, k in cells for op in OPERATORS]
+
+
+def _name(s: dict) -> str:
+    ki = "" if s["KI"] is None else f"_KI-{s['KI']:g}"
+    return f"{s['config']}_{s['controller']}_alpha-{s['alpha']:g}{ki}_{s['operator']}"
+
+
+def _summary(results: list[dict]) -> list[dict]:
+    """One row per (configuration, setting): failures per operator and the ``pays`` count."""
+    rows: dict = {}
+    zero = {}
+    for r in results:
+        s = r["settings"]
+        key = (s["config"], s["controller"], s["alpha"], s["KI"])
+        if s["operator"] == "zero":
+            zero[key] = r["returns"]
+    for r in results:
+        s = r["settings"]
+        key = (s["config"], s["controller"], s["alpha"], s["KI"])
+        row = rows.setdefault(key, {"config": s["config"], "controller": s["controller"], "alpha": s["alpha"],
+                                    "KI": s["KI"], "episodes": s["episodes"], "failures": {}, "pays": 0})
+        failed = [st != "ok" for st in r["statuses"]]
+        row["failures"][s["operator"]] = int(sum(failed))
+        if key in zero and s["operator"] != "zero":
+            row["pays"] += int(sum(f and ret >= z for f, ret, z in zip(failed, r["returns"], zero[key])))
+    return list(rows.values())
+
+
+def format_markdown(rows: list[dict]) -> str:
+    """One table per configuration: failed episodes per operator and setting."""
+    out = []
+    for config in dict.fromkeys(r["config"] for r in rows):
+        rs = [r for r in rows if r["config"] == config]
+        ops = list(rs[0]["failures"])
+        eps = rs[0]["episodes"]
+        out.append(f"**{config}** ({'the paper' + chr(39) + 's controller' if not CONFIGS[config] else ', '.join(f'{k}={v}' for k, v in CONFIGS[config].items())}); failed episodes out of {eps} per cell:")
+        out.append("")
+        out.append("| controller | alpha | KI | " + " | ".join(ops) + " | all | pays |")
+        out.append("|---|---|---|" + "---:|" * (len(ops) + 2))
+        for r in rs:
+            fails = [r["failures"].get(o, 0) for o in ops]
+            ki = "-" if r["KI"] is None else f"{r['KI']:g}"
+            total = sum(f for o, f in zip(ops, fails) if o != "zero")
+            n_ops = len([o for o in ops if o != "zero"])
+            out.append(f"| {r['controller']} | {r['alpha']:g} | {ki} | " + " | ".join(str(f) for f in fails)
+                       + f" | {total}/{n_ops * eps} | {r['pays']} |")
+        out.append("")
+    out.append("'all': failed episodes of the PD and hostile operators together; 'pays': failed episodes whose "
+               "return is at least the zero operator's on the same seed (the failure price makes it 0). Random "
+               f"targets, measurement noise {NOISE}.")
+    return "\n".join(out) + "\n"
+
+
+def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, configs=tuple(CONFIGS),
+             plant: str = "pymunk", duration=None, alphas=None, KIs=None, backend: str = "local",
+             workers: int | None = None, progress: bool = True) -> dict:
+    """Run the sweep (see the module docstring) into ``out_dir``; return the payload."""
+    from tqdm.auto import tqdm
+
+    from .benchmark import ALPHAS, KIS
+
+    bad = [c for c in configs if c not in CONFIGS]
+    if bad or not configs:
+        raise ValueError(f"configs must name configurations from {list(CONFIGS)}, got {list(configs)!r}")
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    tasks = _tasks(configs, episodes, seed, plant, duration, ALPHAS if alphas is None else alphas,
+                   KIS if KIs is None else KIs)
+    out = Path(out_dir)
+    task_dir = out / "tasks"
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {out} exists and is not a directory")
+    task_dir.mkdir(parents=True, exist_ok=True)
+    done: dict = {}
+    for s in tasks:
+        p = task_dir / f"{_name(s)}.json"
+        try:
+            data = json.loads(p.read_text())
+            if data["settings"] == s:
+                done[_name(s)] = data
+        except (OSError, ValueError, KeyError):
+            pass
+    todo = [s for s in tasks if _name(s) not in done]
+    start = time.perf_counter()
+    with tqdm(total=len(tasks), initial=len(done), desc="failures", unit="task", disable=not progress,
+              file=sys.stderr) as bar:
+        def on_done(s, data):
+            atomic_write_text(task_dir / f"{_name(s)}.json", json.dumps(data) + "\n")
+            done[_name(s)] = data
+            bar.update()
+
+        backends.run_tasks(run_task, todo, on_done, backend=backend, workers=workers)
+    results = [done[_name(s)] for s in tasks]
+    rows = _summary(results)
+    payload = {"settings": {"episodes": episodes, "seed": seed, "configs": {c: {k: list(v) if isinstance(v, tuple)
+                                                                                else v for k, v in CONFIGS[c].items()}
+                                                                            for c in configs},
+                            "plant": plant, "noise": list(NOISE), "duration": duration, "operators": list(OPERATORS)},
+               "rows": rows, "wall_time": time.perf_counter() - start}
+    atomic_write_text(out / "failures.json", json.dumps(payload, indent=1) + "\n")
+    atomic_write_text(out / "failures.md", format_markdown(rows))
+    return payload
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--episodes", type=int, default=15, help="episodes per operator and setting (default 15)")
+    parser.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
+    parser.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, from {list(CONFIGS)}")
+    parser.add_argument("--plant", choices=PLANTS, default="pymunk")
+    parser.add_argument("--duration", type=float, default=None, help="episode length after the warm-up, s")
+    parser.add_argument("--quick", action="store_true", help="2 episodes of 5 s per task (a smoke test)")
+    parser.add_argument("--out", default="failures_out", metavar="DIR")
+    parser.add_argument("--backend", choices=backends.BACKENDS, default="local")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    try:
+        payload = failures(args.out, episodes=2 if args.quick else args.episodes, seed=args.seed,
+                           configs=tuple(c for c in args.configs.split(",") if c), plant=args.plant,
+                           duration=5.0 if args.quick else args.duration, backend=args.backend,
+                           workers=args.workers, progress=not args.no_progress)
+    except ValueError as exc:
+        print(f"consensus-env failures: {exc}", file=sys.stderr)
+        return 2
+    print(format_markdown(payload["rows"]))
+    return 1 if any(r["pays"] for r in payload["rows"]) else 0
