@@ -66,7 +66,7 @@ def _set_pymunk_velocities(world: World, dq: np.ndarray) -> None:
     world.read()
 
 
-def trajectory_errors(seeds=(0, 1, 2), substeps=(DEFAULT_SUBSTEPS, 2 * DEFAULT_SUBSTEPS), seconds=1.0) -> list:
+def trajectory_errors(seeds=(0, 1, 2), substeps=(1, 2, DEFAULT_SUBSTEPS, 2 * DEFAULT_SUBSTEPS), seconds=1.0) -> list:
     from ..scenarios import PAPER_Q0
 
     arms, q0, vt = PAPER_ARMS, np.array(PAPER_Q0), vartheta_of(PAPER_ARMS)
