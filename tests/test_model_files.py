@@ -185,6 +185,23 @@ def test_a_file_that_is_not_a_model_is_refused_without_unpickling(decoy):
     assert not rec.unpickled
 
 
+@pytest.mark.parametrize("members", [
+    {"hello.txt": "a zip, but not a model"},
+    {"data": "not json", "policy.pth": ""},
+    {"data": "{}", "policy.pth": "garbage"},
+    {"data": '{"policy_class": {":type:": "x"}}', "policy.pth": b"\x80\x04garbage"},
+], ids=["no-members", "bad-json", "empty-record", "bad-weights"])
+def test_a_zip_that_is_not_a_model_is_a_value_error_naming_it(tmp_path, members):
+    import zipfile
+
+    path = tmp_path / "odd.zip"
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    with pytest.raises(ValueError, match=str(path)):
+        sb3.trained_policy(path=path)
+
+
 # --- nothing else in the package loads pickles ----------------------------------------------------------
 _LOADERS = {"pickle", "cloudpickle", "dill", "joblib", "marshal", "torch", "shelve", "PPO", "SAC", "A2C", "TD3",
             "DDPG", "DQN", "cls", "model", "algo", "algorithm"}

@@ -19,6 +19,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import pickle
 import re
 import zipfile
 from pathlib import Path
@@ -93,7 +94,8 @@ def load_model(source, algo: str, *, label: str, **load_kwargs):
     cls = _algo_class(algo)
     try:
         return cls.load(io.BytesIO(source) if isinstance(source, bytes) else source, device="cpu", **load_kwargs)
-    except (AssertionError, KeyError, TypeError, RuntimeError, ValueError, AttributeError, EOFError) as e:
+    except (AssertionError, KeyError, IndexError, TypeError, RuntimeError, ValueError, AttributeError, EOFError,
+            pickle.UnpicklingError, zipfile.BadZipFile) as e:
         raise ValueError(f"{label} is not a compatible {algo} model: {type(e).__name__}: {e}") from None
 
 
