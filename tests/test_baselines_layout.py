@@ -114,3 +114,14 @@ def test_models_ship_inside_the_package():
     from baselines.policies.trained import MODELS_DIR
 
     assert MODELS_DIR == REPO / "baselines" / "models" and sorted(MODELS_DIR.glob("*.zip"))
+
+
+def test_the_command_line_parser_imports_neither_torch_nor_sb3():
+    """Building every subcommand's options stays light: torch and SB3 load only when a run does."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from consensus_env.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
