@@ -22,7 +22,16 @@ _DELAY_TOL = 1e-9
 MAX_DELAY = 60.0
 
 
+#: Smallest control period (s): delays are counted in whole periods of at least this length.
+MIN_DT = 1e-6
+
+
 def _as_matrix(name: str, value, n: int | None = None) -> np.ndarray:
+    """A real float array; booleans, complex numbers and non-numbers are refused (never cast)."""
+    raw = np.asarray(value, dtype=object) if not isinstance(value, np.ndarray) else value
+    kinds = {type(v) for v in np.ravel(raw)} if raw.dtype == object else set()
+    if raw.dtype.kind in "bc" or any(issubclass(k, (bool, np.bool_, complex, np.complexfloating)) for k in kinds):
+        raise ValueError(f"{name} must be real numbers (not booleans or complex numbers), got {value!r}")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -53,8 +62,9 @@ class Network:
     """
 
     def __init__(self, weights, delays=0.0, *, dt: float = 0.005):
-        if not isinstance(dt, (int, float, np.floating)) or not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+        if (not isinstance(dt, (int, float, np.floating, np.integer)) or isinstance(dt, bool)
+                or not np.isfinite(dt) or dt < MIN_DT):
+            raise ValueError(f"dt must be a finite number of seconds >= {MIN_DT:g}, got {dt!r}")
         W = _as_matrix("weights", weights)
         if W.ndim != 2 or W.shape[0] != W.shape[1] or W.shape[0] == 0:
             raise ValueError(f"weights must be a non-empty square (n, n) array, got shape {W.shape}")

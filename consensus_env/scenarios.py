@@ -15,7 +15,7 @@ import numpy as np
 
 from .control.servos import CONTROLLERS
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
-from .network import Network
+from .network import MIN_DT, Network
 from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
 
 __all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset", "ROBUST",
@@ -31,6 +31,10 @@ PAPER_Q0.setflags(write=False)
 #: Plants a scenario can run on: the pymunk reference, or the batched closed-form integrator.
 PLANTS = ("pymunk", "analytic")
 
+#: Bounds on the work of one control period: pymunk substeps and solver iterations per period.
+MAX_SUBSTEPS = 1000
+#: Bounds on the control period (s).
+MAX_DT = 1.0
 # gain name -> number of entries of its diagonal
 _GAINS = {"K": 2, "Gamma": 3, "Lambda": 2, "KP": 2, "KI": 2}
 
@@ -146,14 +150,14 @@ class Scenario:
             set_(name, float(v))
         for name, size in _GAINS.items():
             set_(name, _gain(name, getattr(self, name), size, allow_zero=(name == "KI")))
-        if not _is_real(self.dt) or not np.isfinite(self.dt) or self.dt <= 0:
-            raise ValueError(f"dt must be a finite positive number of seconds, got {self.dt!r}")
+        if not _is_real(self.dt) or not np.isfinite(self.dt) or not MIN_DT <= self.dt <= MAX_DT:
+            raise ValueError(f"dt must be a number of seconds in [{MIN_DT:g}, {MAX_DT:g}], got {self.dt!r}")
         if abs(self.network.dt - self.dt) > 1e-12:
             raise ValueError(f"network.dt={self.network.dt} differs from the scenario's dt={self.dt}")
         for name in ("substeps", "iterations"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 1 <= v <= MAX_SUBSTEPS:
+                raise ValueError(f"{name} must be an integer in [1, {MAX_SUBSTEPS}], got {v!r}")
         if self.noise is not None:
             try:
                 noise = tuple(float(s) for s in self.noise)

@@ -343,6 +343,8 @@ class OperatorTask:
             raise ValueError(f"options must be a mapping or None, got {options!r}")
         options = dict(options or {})  # only "target" is read; other keys are left to wrappers
         target = normalise_target(options["target"], self.cfg.agents) if "target" in options else cfg.target
+        if target == "random" or (isinstance(target, dict) and "random" in target.values()):
+            _check_random_target(cfg.scenario)  # before any work
         noise_seed = int(rng.integers(2**63 - 1))
         if self.noisy:  # the warm-up depends on the noise: run it in a loop of its own
             warm = ClosedLoop(cfg.scenario, seed=noise_seed)

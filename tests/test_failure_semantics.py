@@ -1,0 +1,205 @@
+"""Breaking the network never pays: failures terminate, are priced, and the robust options hold.
+
+Hostile operators (constant full force, bang-bang, random) act on random targets with the
+paper's measurement noise at every setting of the benchmark's sweep; whenever one breaks the
+closed loop, its return must be below the zero operator's on that seed.  Under Operator-v0's
+semantics (``failure="truncate"``) the same policies *do* profit, which is what the price is for.
+"""
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+import consensus_env as ce
+from baselines.experiments.benchmark import ALPHAS, KIS
+from baselines.experiments.evaluate import evaluate
+from baselines.policies.hostile import ConstantPolicy, hostile_policies
+from consensus_env.envs.core import OBS, make_config, worst_step_cost
+
+NOISE = (0.002, 0.005, 0.01)
+SHORT = dict(engage_time=2.0, duration=4.0, noise=NOISE, target="random")
+CELLS = [("dynamic", a, None) for a in ALPHAS] + [("kinematic", 0.0, k) for k in KIS]
+
+
+def _returns(policy, cell, seeds, **kwargs):
+    controller, alpha, KI = cell
+    r = evaluate(policy, seeds=seeds, alpha=alpha, controller=controller, KI=KI, **{**SHORT, **kwargs})
+    return [(e["return"], e["status"]) for e in r["per_episode"]]
+
+
+def test_hostile_failures_never_pay_at_any_setting():
+    seeds = [31, 32]
+    steps = round(SHORT["duration"] / 0.05)
+    failed = 0
+    for cell in CELLS:
+        zero = _returns("zero", cell, seeds)
+        assert all(s == "ok" for _, s in zero), (cell, zero)
+        for name, policy in hostile_policies(steps, seed=5).items():
+            for (ret, status), (z, _), seed in zip(_returns(policy, cell, seeds), zero, seeds):
+                if status != "ok":
+                    failed += 1
+                    assert ret < z, f"{name} at {cell}, seed {seed}: failing returned {ret:.3f} >= zero's {z:.3f}"
+    assert failed >= 10, "the sweep must contain failures, or it tests nothing"
+
+
+def test_under_v0_semantics_breaking_the_network_pays():
+    """The control experiment: with an unpriced truncation the full pull toward the base ends the
+    episode early and returns more than doing nothing."""
+    cell = ("dynamic", 1.0, None)
+    kw = dict(duration=10.0, failure="truncate")
+    pull = ConstantPolicy(5 * np.pi / 4)
+    hostile = _returns(pull, cell, [3, 4], **kw)
+    zero = _returns("zero", cell, [3, 4], **kw)
+    assert all(s != "ok" for _, s in hostile)
+    assert all(h > z for (h, _), (z, _) in zip(hostile, zero))
+    priced = _returns(pull, cell, [3, 4], duration=10.0)
+    assert all(p < z for (p, _), (z, _) in zip(priced, zero))
+
+
+def test_fixed_failure_price_and_bound_closed_form():
+    env = ce.OperatorEnv(alpha=1.0, target="random", engage_time=1.0, duration=5.0, failure_price=123.0)
+    env.reset(seed=2)
+    total, prices = 0.0, []
+    while True:
+        obs, r, term, trunc, info = env.step(np.array([-1.0, -1.0], dtype=np.float32))
+        total += r
+        prices.append(info["failure_price"])
+        if term or trunc:
+            break
+    assert term and info["failed"] and prices[-1] == 123.0 and all(p == 0.0 for p in prices[:-1])
+    assert info["return"] == pytest.approx(total)
+    cfg = make_config(target=(3.0, 4.0))
+    expected = (1.0 * (4.2 + 2 * 0.05 + 5.0) ** 2 + 1e-3 * 2 * 40.0**2) * 0.05
+    assert worst_step_cost(cfg, np.array([3.0, 4.0])) == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(ValueError, match="failure_price"):
+        ce.OperatorEnv(failure_price=-1.0)
+    with pytest.raises(ValueError, match="failure_price"):
+        ce.OperatorEnv(failure_price="max")
+    with pytest.raises(ValueError, match="failure"):
+        ce.OperatorEnv(failure="ignore")
+
+
+def test_det_guard_catches_a_fold_between_samples():
+    """An elbow started just short of pi and folded hard passes pi between two samples: the
+    estimated Jacobian's determinant changes sign without ever being inside (-det_min, det_min).
+    The run must still end "singular"."""
+    q0 = np.array(ce.PAPER_Q0)
+    q0[0, 1] = np.pi - 0.02
+    sc = ce.paper_scenario(q0=q0, det_min=1e-9, alpha=1.0)
+    loop = ce.ClosedLoop(sc)
+    F = np.zeros((6, 2))
+    F[0] = -400.0 * loop.x[0] / np.linalg.norm(loop.x[0])  # push the tip toward the base
+    dets = []
+    for _ in range(400):
+        status = loop.step(F)
+        dets.append(loop.controller.det[0].copy())
+        if status != "ok":
+            break
+    assert status == "singular"
+    assert np.sign(dets[-1]) != np.sign(dets[-2])
+    assert min(abs(dets[-1]), abs(dets[-2])) > sc.det_min, "the crossing must skip the det_min band"
+
+
+def test_every_controller_state_is_watched():
+    loop = ce.ClosedLoop(ce.paper_scenario())
+    for _ in range(5):
+        loop.step()
+    x_before = loop.x.copy()
+    loop.controller.int_dxo[3, 1] = np.inf
+    assert loop.step() == "diverged"
+    assert np.all(np.isfinite(loop.x)) and np.array_equal(loop.x, x_before)
+    loop = ce.ClosedLoop(ce.paper_scenario(controller="kinematic"))
+    loop.controller.vartheta_hat[:] = np.nan  # unused by the PI servo, still watched
+    assert loop.step() == "diverged"
+
+
+def test_active_mask_must_have_one_bool_per_copy():
+    loop = ce.ClosedLoop(ce.paper_scenario(), seeds=[0, 1])
+    for bad in (np.array([True]), np.array([True, False, True]), np.array([1, 0])):
+        with pytest.raises(ValueError, match="active"):
+            loop.step(active=bad)
+
+
+def test_time_and_work_inputs_are_bounded_before_any_work():
+    with pytest.raises(ValueError, match="duration"):
+        ce.simulate(ce.paper_scenario(), 1e9)
+    with pytest.raises(ValueError, match="record_every"):
+        ce.simulate(ce.paper_scenario(), 3600.0)
+    with pytest.raises(ValueError, match="engage_time"):
+        ce.OperatorEnv(engage_time=1e7)
+    with pytest.raises(ValueError, match="duration"):
+        ce.OperatorEnv(duration=1e6)
+    with pytest.raises(ValueError, match="action_period"):
+        ce.OperatorEnv(action_period=60.0, duration=30.0)
+    for name, value in (("substeps", 10**6), ("iterations", 10**5), ("dt", True)):
+        with pytest.raises(ValueError, match=name):
+            ce.paper_scenario(**{name: value})
+
+
+def test_random_targets_need_arms_long_enough():
+    short = [ce.ArmParams(m1=1, m2=1, I1=0.1, I2=0.1, l1=0.3, l2=0.3, lc1=0.15, lc2=0.15)] * 6
+    with pytest.raises(ValueError, match="target"):
+        ce.OperatorEnv(arms=short, target="random")
+    env = ce.OperatorEnv(arms=short, target=(0.3, 0.1))
+    with pytest.raises(ValueError, match="target"):
+        env.reset(seed=0, options={"target": "random"})
+
+
+def test_vector_env_copies_and_validates_every_seed_first():
+    venv = ce.OperatorVectorEnv(num_envs=3, engage_time=0.5, duration=0.5)
+    for clone in (pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)):
+        assert clone.num_envs == 3
+    venv.reset(seed=10)
+    before = venv.task.loop.steps.copy(), venv.task.targets.copy()
+    obs = venv.step(np.zeros((3, 2)))[0]
+    with pytest.raises(ValueError, match=r"seed\[2\]"):
+        venv.reset(seed=[1, 2, -1])
+    assert np.array_equal(venv.task.observe()[:, 0], obs), "a rejected reset must not touch any world"
+    clone = pickle.loads(pickle.dumps(venv))
+    a, b = clone.reset(seed=4)[0], venv.reset(seed=4)[0]
+    assert np.array_equal(a, b)
+    assert before[0].shape == (3,)
+
+
+@pytest.mark.parametrize("bad", [dict(weights=np.array([[0, 0.5j], [0.5, 0]])),
+                                 dict(weights=np.array([[False, True], [True, False]])),
+                                 dict(weights=[[0, 0.5], [0.5, 0]], delays=True),
+                                 dict(weights=[[0, 0.5], [0.5, 0]], dt=True),
+                                 dict(weights=[[0, 0.5], [0.5, 0]], dt=1e-300)],
+                         ids=["complex", "bool-weights", "bool-delays", "bool-dt", "tiny-dt"])
+def test_network_refuses_non_real_numbers(bad):
+    with pytest.raises(ValueError):
+        ce.Network(**bad)
+
+
+def test_robust_configuration_keeps_the_breaking_policies_up():
+    """Where the paper's configuration fails (the pull that folds the elbow at alpha = 1, the PD
+    operator's adaptive drift at alpha = 10 on a far target), the robust one holds."""
+    pull = ConstantPolicy(5 * np.pi / 4)
+    kw = dict(duration=10.0)
+    paper = _returns(pull, ("dynamic", 1.0, None), [3, 4], **kw)
+    robust = _returns(pull, ("dynamic", 1.0, None), [3, 4], **kw, **ce.ROBUST)
+    assert all(s != "ok" for _, s in paper) and all(s == "ok" for _, s in robust)
+
+
+@pytest.mark.parametrize("name", ["V-B alpha=10", "V-B alpha=0.05", "V-C KI=10"])
+def test_robust_configuration_keeps_the_paper_values(name):
+    spec = ce.PRESETS[name]
+    op = ce.PDOperator()
+    a = ce.simulate(ce.preset(name), spec["duration"], op, record_every=100)
+    b = ce.simulate(ce.preset(name).replace(**ce.ROBUST), spec["duration"], op, record_every=100)
+    assert a.status == b.status == "ok"
+    assert np.all(np.abs(b.final_mean - a.final_mean) < 2e-3)
+
+
+def test_robust_options_are_validated():
+    with pytest.raises(ValueError, match="vartheta_hat0"):
+        ce.paper_scenario(vartheta_bounds=(1.0, 30.0))  # the paper's vartheta_hat(0) = 0 lies outside
+    with pytest.raises(ValueError, match="elbow"):
+        ce.paper_scenario(elbow_limits=(2.0, 3.0))  # PAPER_Q0's elbows lie outside
+    for name, value in (("sigma", -1.0), ("e_mod", np.nan), ("torque_limit", 0.0), ("vartheta_bounds", (0, 1, 2))):
+        with pytest.raises(ValueError, match=name):
+            ce.paper_scenario(**{name: value})
+    assert OBS.ELAPSED == 8 and ce.OperatorEnv().observation_space.shape == (OBS.LOCAL_SIZE,)
