@@ -191,6 +191,7 @@ def test_a_file_that_is_not_a_model_is_refused_without_unpickling(decoy):
     {"data": "{}", "policy.pth": "garbage"},
     {"data": '{"policy_class": {":type:": "x"}}', "policy.pth": b"\x80\x04garbage"},
 ], ids=["no-members", "bad-json", "empty-record", "bad-weights"])
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")  # torch, on the bad weights
 def test_a_zip_that_is_not_a_model_is_a_value_error_naming_it(tmp_path, members):
     import zipfile
 
