@@ -36,7 +36,8 @@ from consensus_env.scenarios import PLANTS, ROBUST
 
 from ..policies.hostile import hostile_policies
 
-__all__ = ["failures", "run_task", "format_markdown", "CONFIGS", "OPERATORS", "NOISE", "add_arguments", "run"]
+__all__ = ["failures", "run_task", "format_markdown", "trace", "format_trace", "CONFIGS", "OPERATORS", "NOISE",
+           "add_arguments", "run"]
 
 #: The configurations compared: the paper's controller, and the robust options.
 CONFIGS = {"paper": {}, "robust": dict(ROBUST)}
@@ -184,6 +185,64 @@ def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, 
     return payload
 
 
+def trace(operator: str, *, alpha: float, seed: int, controller: str = "dynamic", KI=None, config: str = "paper",
+          noise=NOISE, every: int = 10, **env_kwargs) -> list[dict]:
+    """One episode of ``operator`` ("pd", "zero" or a hostile policy's name) on a random target,
+    recording what can leave its physical range first, every ``every`` agent steps and at the
+    end: the elbow angles' distance to the singular configurations 0 and pi, the smallest
+    ``|det J_hat|``, the smallest kinematic estimate ``theta_hat`` and the largest dynamic
+    estimate ``|vartheta_hat|`` over the arms, the largest pivot gap and torque, the status."""
+    import gymnasium
+
+    from consensus_env.envs import GYM_ID
+
+    from ..policies.scripted import make_policy
+
+    if config not in CONFIGS:
+        raise ValueError(f"config must be one of {list(CONFIGS)}, got {config!r}")
+    kw = dict(CONFIGS[config], alpha=alpha, controller=controller, target="random", noise=noise, **env_kwargs)
+    if KI is not None:
+        kw["KI"] = KI
+    env = gymnasium.make(GYM_ID, **kw).unwrapped
+    try:
+        steps = env.config.max_agent_steps
+        hostile = hostile_policies(steps, seed=seed)
+        if operator in hostile:
+            policy = hostile[operator]
+        elif operator in ("pd", "zero", "proportional"):
+            policy = make_policy(operator, env)
+        else:
+            raise ValueError(f"operator must be 'pd', 'zero', 'proportional' or one of {list(hostile)}, got {operator!r}")
+        obs, info = env.reset(seed=seed)
+        loop = env.task.loop
+        ctl = loop.controller
+        rows = []
+        for k in range(steps):
+            obs, _, term, trunc, info = env.step(policy(obs))
+            if k % every == 0 or term or trunc:
+                q2 = loop.q[:, 1]
+                rows.append({"step": k + 1, "time": info["time"], "status": info["status"],
+                             "elbow_margin": float(np.min(np.minimum(np.abs(q2), np.abs(np.pi - np.abs(q2))))),
+                             "det_min": float(np.min(np.abs(ctl.det))), "theta_hat_min": float(ctl.theta_hat.min()),
+                             "vartheta_hat_max": float(np.abs(ctl.vartheta_hat).max()),
+                             "gap": float(np.max(loop.world.gap)), "torque_max": float(np.abs(loop.tau).max()),
+                             "return": info["return"], "target": info["target"].tolist()})
+            if term or trunc:
+                break
+    finally:
+        env.close()
+    return rows
+
+
+def format_trace(rows: list[dict]) -> str:
+    head = "| step | t (s) | status | elbow to 0/pi (rad) | min abs det J_hat (m^2) | min theta_hat (m) | max abs vartheta_hat | gap (mm) | max abs tau (N m) |"
+    lines = [head, "|" + "---:|" * 9]
+    for r in rows:
+        lines.append(f"| {r['step']} | {r['time']:.2f} | {r['status']} | {r['elbow_margin']:.3f} | {r['det_min']:.3g} | "
+                     f"{r['theta_hat_min']:.3f} | {r['vartheta_hat_max']:.3g} | {1e3 * r['gap']:.3g} | {r['torque_max']:.3g} |")
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=15, help="episodes per operator and setting (default 15)")
     parser.add_argument("--seed", type=int, default=20_000, help="first seed (default 20000)")
@@ -195,9 +254,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=backends.BACKENDS, default="local")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
+    trace_group = parser.add_argument_group("trace one episode instead of the sweep")
+    trace_group.add_argument("--trace", metavar="OPERATOR", default=None,
+                             help="pd, zero or a hostile policy (const0..const7, bang2, bang10, bang40, random)")
+    trace_group.add_argument("--alpha", type=float, default=10.0)
+    trace_group.add_argument("--controller", default="dynamic")
+    trace_group.add_argument("--KI", type=float, default=None)
+    trace_group.add_argument("--trace-config", default="paper", choices=list(CONFIGS))
+    trace_group.add_argument("--every", type=int, default=10, help="agent steps between trace rows")
 
 
 def run(args) -> int:
+    if args.trace is not None:
+        try:
+            rows = trace(args.trace, alpha=args.alpha, seed=args.seed, controller=args.controller, KI=args.KI,
+                         config=args.trace_config, every=args.every, plant=args.plant)
+        except ValueError as exc:
+            print(f"consensus-env failures: {exc}", file=sys.stderr)
+            return 2
+        print(f"target {rows[-1]['target']}, final status {rows[-1]['status']}, return {rows[-1]['return']:.3f}")
+        print(format_trace(rows))
+        return 0
     try:
         payload = failures(args.out, episodes=2 if args.quick else args.episodes, seed=args.seed,
                            configs=tuple(c for c in args.configs.split(",") if c), plant=args.plant,
