@@ -15,6 +15,7 @@ from numpy.testing import assert_allclose
 
 import consensus_env as ce
 from consensus_env import _kernels
+from consensus_env.envs.registration import GYM_ID
 from consensus_env.model import forward_kinematics, inertia, coriolis, jacobian, theta_of, vartheta_of
 from consensus_env.physics import DEFAULT_SUBSTEPS, World
 from consensus_env.plants import analytic
@@ -169,22 +170,38 @@ def test_energy_is_conserved_without_torque(capsys):
 
 
 # --- implementations and determinism -----------------------------------------------------------------
-def _random_run(world, seed, periods=200, masks=False):
+def _draws(seed, periods, N, B, hold=10):
+    """Random torques and forces, each held for ``hold`` periods; a force every third period;
+    a random mask (about 80 % of the groups active) every period."""
     rng = np.random.default_rng(seed)
+    blocks = -(-periods // hold)
+    taus = np.repeat(rng.uniform(-4, 4, (blocks, N, 2)), hold, axis=0)[:periods]
+    forces = np.repeat(rng.uniform(-8, 8, (blocks, N, 2)), hold, axis=0)[:periods]
+    masks = rng.random((periods, B)) < 0.8
+    return taus, forces, masks
+
+
+def _random_run(world, seed, periods=200, masks=False):
+    taus, forces, act = _draws(seed, periods, world.N, world.B)
     for k in range(periods):
-        tau, F = rng.uniform(-4, 4, (world.N, 2)), rng.uniform(-8, 8, (world.N, 2))
-        active = rng.random(world.B) < 0.8 if masks else None
-        world.step(tau, force=F if k % 3 else None, active=active)
+        world.step(taus[k], force=forces[k] if k % 3 else None, active=act[k] if masks else None)
     return world
 
 
 @needs_numba
-@pytest.mark.parametrize("limits", [None, (0.4, 2.2)])
+@pytest.mark.parametrize("limits", [None, (1.3, 1.8)])
 def test_kernel_matches_numpy_reference(limits):
     q0s = Q0[None] + np.random.default_rng(6).uniform(-0.2, 0.2, (4, 6, 2))
-    ref = _random_run(AnalyticWorld(ARMS, q0s, elbow_limits=limits, backend="numpy"), 7, masks=True)
-    fast = _random_run(AnalyticWorld(ARMS, q0s, elbow_limits=limits, backend="numba"), 7, masks=True)
+    ref = AnalyticWorld(ARMS, q0s, elbow_limits=limits, backend="numpy")
+    fast = AnalyticWorld(ARMS, q0s, elbow_limits=limits, backend="numba")
+    taus, forces, masks = _draws(7, 200, ref.N, ref.B)
+    stops = 0
+    for k in range(200):
+        for w in (ref, fast):
+            w.step(taus[k], force=forces[k] if k % 3 else None, active=masks[k])
+        stops += 0 if limits is None else int(np.isin(ref.q[:, 1], limits).sum())
     assert np.abs(ref.q - q0s.reshape(-1, 2)).max() > 0.1
+    assert limits is None or stops > 20, "the run must press arms against the stops"
     for f in ("q", "dq", "x", "dx"):
         assert_allclose(getattr(fast, f), getattr(ref, f), rtol=0, atol=1e-12, err_msg=f)
     assert_allclose(fast.speed, ref.speed, rtol=1e-12)
@@ -243,10 +260,10 @@ def test_snapshot_restore_and_rebuild_are_bit_identical(backend):
     b = AnalyticWorld(ARMS, np.stack([Q0, Q0]), backend=backend)
     b.restore(1, snap)
     assert np.array_equal(b.q[6:], snap[:, :2]) and np.array_equal(b.dq[6:], snap[:, 2:])
-    rng = np.random.default_rng(12)
-    for _ in range(80):  # the same draws as _random_run(a, 12), routed to group 1
-        tau, F = rng.uniform(-4, 4, (6, 2)), rng.uniform(-8, 8, (6, 2))
-        b.step(np.concatenate([np.zeros((6, 2)), tau]), force=None if _ % 3 == 0 else np.concatenate([0 * F, F]))
+    taus, forces, _ = _draws(12, 80, 6, 1)  # the draws of _random_run(a, 12), routed to group 1
+    for k in range(80):
+        pad = np.zeros((6, 2))
+        b.step(np.concatenate([pad, taus[k]]), force=np.concatenate([pad, forces[k]]) if k % 3 else None)
     for f in ("q", "dq", "x", "dx"):
         assert np.array_equal(getattr(b, f)[6:], getattr(a, f)), f
     a.rebuild(0, Q0)
@@ -275,7 +292,8 @@ def test_nonfinite_state_fails_healthy(backend):
 
 
 # --- elbow limits --------------------------------------------------------------------------------------
-def test_elbow_stop_is_inelastic_and_keeps_joint1_momentum():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_elbow_stop_is_inelastic_and_keeps_joint1_momentum(backend):
     """Torque-free, q1 is cyclic, so (M q')_1 is conserved by the free motion and by the stop's
     joint-2 impulse alike; the stop zeroes q2' and takes kinetic energy out."""
     vt = vartheta_of(ARMS)
@@ -285,12 +303,12 @@ def test_elbow_stop_is_inelastic_and_keeps_joint1_momentum():
     p1 = np.einsum("nj,nj->n", inertia(q, vt)[:, 0], dq)
     e0 = kinetic_energy(q, dq, vt)
     # one 10 ms substep that crosses the stop ends on it, at rest relative to link 1
-    one = AnalyticWorld(ARMS, q, dt=0.01, substeps=1, elbow_limits=(0.3, hi))
+    one = AnalyticWorld(ARMS, q, dt=0.01, substeps=1, elbow_limits=(0.3, hi), backend=backend)
     one.restore(0, np.concatenate([q, dq], axis=1))
     one.step(np.zeros((6, 2)))
     assert np.all(one.q[:, 1] == hi) and np.all(one.dq[:, 1] == 0.0)
     # through the stop with the default substeps: q2 held, momentum kept, energy lost
-    w = AnalyticWorld(ARMS, q, elbow_limits=(0.3, hi))
+    w = AnalyticWorld(ARMS, q, elbow_limits=(0.3, hi), backend=backend)
     w.restore(0, np.concatenate([q, dq], axis=1))
     for _ in range(4):
         w.step(np.zeros((6, 2)))
@@ -385,10 +403,11 @@ def test_closed_loop_snapshot_restore_round_trip():
 
 
 # --- environments ------------------------------------------------------------------------------------------
-def test_gymnasium_env_passes_check_env():
+@pytest.mark.parametrize("env_id", sorted({GYM_ID, "consensus_env/Operator-v0"}))
+def test_gymnasium_env_passes_check_env(env_id):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("consensus_env/Operator-v0", plant="analytic")
+    env = gym.make(env_id, plant="analytic")
     check_env(env.unwrapped)
     assert isinstance(env.unwrapped.task.loop.world, AnalyticWorld)
     env.close()
@@ -396,7 +415,7 @@ def test_gymnasium_env_passes_check_env():
 
 def test_vector_env_world_equals_single_env():
     N, seed = 3, 40
-    venv = gym.make_vec("consensus_env/Operator-v0", num_envs=N, vectorization_mode="vector_entry_point",
+    venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point",
                         plant="analytic", engage_time=1.0)
     assert isinstance(venv.unwrapped.task.loop.world, AnalyticWorld)
     acts = np.random.default_rng(14).uniform(-1, 1, (6, N, 2)).astype(np.float32)
@@ -406,7 +425,7 @@ def test_vector_env_world_equals_single_env():
         o, r, *_ = venv.step(a)
         vrecs += [o, r]
     for i in range(N):
-        env = gym.make("consensus_env/Operator-v0", plant="analytic", engage_time=1.0)
+        env = gym.make(GYM_ID, plant="analytic", engage_time=1.0)
         obs, _ = env.reset(seed=seed + i)
         assert np.array_equal(obs, vrecs[0][i])
         for k, a in enumerate(acts):
