@@ -15,11 +15,13 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from consensus_env.envs.core import PAPER_TARGET as _PAPER_TARGET
+
 __all__ = ["PAPER_TARGET", "is_int", "is_real", "check_int", "check_number", "check_target", "check_scenario_field",
            "check_env_option", "jsonable", "arg_int", "arg_float", "arg_target", "arg_int_list", "arg_float_pair"]
 
-#: The paper's operator target x_h (Sec. V-B), m.
-PAPER_TARGET = (2.6, 0.9)
+#: The paper's operator target x_h (Sec. V-B), m: the env's, defined once there.
+PAPER_TARGET = _PAPER_TARGET
 
 
 # --- value checks ---------------------------------------------------------------------------------

@@ -40,6 +40,8 @@ from consensus_env.envs import GYM_ID
 from consensus_env.scenarios import CONTROLLERS
 
 from ..arguments import check_int, check_number
+from consensus_env.envs.core import reward_residuals
+
 from ..policies.open_loop import ELAPSED, OpenLoopPolicy
 
 __all__ = ["default_blocks", "block_basis", "levenberg_marquardt", "OpenLoopPolicy", "OptimalResult", "optimise",
@@ -235,7 +237,6 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
     B = block_basis(blocks, T)
     target = np.asarray(target, dtype=np.float64)
     dt = cfg.action_period
-    s_track, s_effort = math.sqrt(cfg.w_track * dt), math.sqrt(cfg.w_effort * dt)
 
     # the starting point: the paper's PD operator's force sequence on this episode
     import gymnasium
@@ -262,7 +263,8 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
         # the env sees F / max_force as float32: score what it applies
         F = (F / cfg.max_force).astype(np.float32).astype(np.float64) * cfg.max_force
         C, _, _, _, ok = _episode(F, seed, env_kwargs, cfg.max_force)
-        r = np.concatenate([s_track * (C - target).reshape(len(ps), -1), s_effort * F.reshape(len(ps), -1)], axis=1)
+        r_track, r_effort = reward_residuals(C, target, F, cfg.w_track, cfg.w_effort, dt)  # the env's reward
+        r = np.concatenate([r_track.reshape(len(ps), -1), r_effort.reshape(len(ps), -1)], axis=1)
         r[~ok] = np.nan
         return r
 

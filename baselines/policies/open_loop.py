@@ -13,12 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from consensus_env.envs.core import OBS
+
 from ..arguments import check_number
 
 __all__ = ["OpenLoopPolicy", "ELAPSED"]
 
-#: Index of the elapsed-fraction entry of an operator observation.
-ELAPSED = 8
+#: Index of the elapsed-fraction entry of an operator observation (the env's layout).
+ELAPSED = OBS.ELAPSED
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 Each policy is built for an env's settings (``policy = PDPolicy.for_env(env)``) and called as
 ``action = policy(obs)``; observations are those of ``consensus_env`` operator envs (local or
-network; only the first 9 entries are read), actions are normalised forces in [-1, 1]^2 (the
+network; only the local entries of the layout ``consensus_env.envs.core.OBS`` are read), actions are normalised forces in [-1, 1]^2 (the
 env multiplies by ``max_force`` and clips).
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from consensus_env.envs.core import VEL_SCALE
+from consensus_env.envs.core import OBS, VEL_SCALE
 
 __all__ = ["ZeroPolicy", "PDPolicy", "ProportionalPolicy", "SCRIPTED", "make_policy"]
 
@@ -43,11 +43,11 @@ class _Scaled:
 
     def _parts(self, obs):
         obs = np.asarray(obs, dtype=np.float64)
-        if obs.shape[-1] < 9:
-            raise ValueError(f"obs must have at least 9 entries, got shape {obs.shape}")
-        own = obs[..., 0:2] * self.reach           # x - x_h (m)
-        vel = obs[..., 2:4] * VEL_SCALE            # x' (m/s)
-        cons = obs[..., 4:6] * self.reach          # c - x_h (m)
+        if obs.shape[-1] < OBS.LOCAL_SIZE:
+            raise ValueError(f"obs must have at least {OBS.LOCAL_SIZE} entries, got shape {obs.shape}")
+        own = obs[..., OBS.OWN_POSITION] * self.reach      # x - x_h (m)
+        vel = obs[..., OBS.OWN_VELOCITY] * VEL_SCALE       # x' (m/s)
+        cons = obs[..., OBS.CONSENSUS] * self.reach        # c - x_h (m)
         return own, vel, cons
 
     def _action(self, F):

@@ -20,7 +20,7 @@ from ..scenarios import Scenario, paper_scenario
 from ..simulation import ClosedLoop
 
 __all__ = ["TaskConfig", "OperatorTask", "make_config", "SCENARIO_FIELDS", "OBS", "ObsLayout", "reward_terms",
-           "worst_step_cost", "FAILURE_MODES", "PAPER_TARGET", "DEFAULT_TARGET", "VEL_SCALE",
+           "reward_residuals", "worst_step_cost", "FAILURE_MODES", "PAPER_TARGET", "DEFAULT_TARGET", "VEL_SCALE",
            "MAX_ENGAGE_TIME", "MAX_EPISODE_DURATION"]
 
 SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
@@ -64,17 +64,28 @@ MAX_ENGAGE_TIME = 600.0
 MAX_EPISODE_DURATION = 3600.0
 
 
+def reward_residuals(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float,
+                     w_effort: float, dt_agent: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reward of one agent step as residuals ``(r_track, r_effort)``, each (..., 2), whose
+    squared norms are the two cost terms:
+
+        r_track = sqrt(w_track dt_agent) (c - x_h),   r_effort = sqrt(w_effort dt_agent) F
+
+    so that ``reward = -(||r_track||^2 + ||r_effort||^2)``.  This is the only definition of the
+    reward: :func:`reward_terms` (the env) and the open-loop optimum's least squares both use it.
+    ``consensus``, ``targets`` and ``forces`` (..., 2) broadcast against each other."""
+    return np.sqrt(w_track * dt_agent) * (consensus - targets), np.sqrt(w_effort * dt_agent) * forces
+
+
 def reward_terms(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float, w_effort: float,
                  dt_agent: float) -> tuple[np.ndarray, np.ndarray]:
-    """The reward of one agent step, as its two terms ``(track, effort)`` (both <= 0):
+    """The reward of one agent step as its two terms ``(track, effort)`` (both <= 0):
 
         track = -w_track ||c - x_h||^2 dt_agent,   effort = -w_effort ||F||^2 dt_agent
 
-    ``consensus`` (..., 2) and ``targets``, ``forces`` (..., 2) broadcast against each other.
-    This is the only definition of the reward; the env and the open-loop optimum both use it."""
-    d2 = np.sum((consensus - targets) ** 2, axis=-1)
-    f2 = np.sum(forces**2, axis=-1)
-    return -w_track * d2 * dt_agent, -w_effort * f2 * dt_agent
+    computed from :func:`reward_residuals`."""
+    r_track, r_effort = reward_residuals(consensus, targets, forces, w_track, w_effort, dt_agent)
+    return -np.sum(r_track**2, axis=-1), -np.sum(r_effort**2, axis=-1)
 
 
 def worst_step_cost(cfg: "TaskConfig", targets: np.ndarray) -> np.ndarray:
