@@ -16,7 +16,14 @@ from numpy.testing import assert_allclose
 import consensus_env as ce
 from consensus_env import _kernels
 from consensus_env.envs.registration import GYM_ID
-from consensus_env.model import forward_kinematics, inertia, coriolis, jacobian, theta_of, vartheta_of
+from consensus_env.model import (
+    coriolis,
+    forward_kinematics,
+    inertia,
+    jacobian,
+    theta_of,
+    vartheta_of,
+)
 from consensus_env.physics import DEFAULT_SUBSTEPS, World
 from consensus_env.plants import analytic
 from consensus_env.plants.analytic import AnalyticWorld
@@ -339,6 +346,21 @@ def test_elbow_limits_like_pymunk_rotary_limit(sign):
 
 
 # --- closed loop, Theorem 1 and Sec. V ------------------------------------------------------------------
+def test_interface_matches_the_pymunk_world():
+    """Every public attribute and method of the pymunk World exists here with the same shape."""
+    q0s = np.stack([Q0, Q0, Q0])
+    a, p = AnalyticWorld(ARMS, q0s), World(ARMS, q0s)
+    public = {name for name in dir(p) if not name.startswith("_")} - {"spaces"}
+    assert public <= set(dir(a)), public - set(dir(a))
+    for name in public:
+        va, vp = getattr(a, name), getattr(p, name)
+        if isinstance(vp, np.ndarray):
+            assert va.shape == vp.shape and va.dtype == vp.dtype, name
+        elif not callable(vp):
+            assert va == vp, name
+    assert a.snapshot(1).shape == (6, 4)
+
+
 def test_make_world_builds_the_analytic_plant():
     sc = ce.paper_scenario(plant="analytic")
     w = make_world(sc, 3)
