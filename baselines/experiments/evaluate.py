@@ -1,8 +1,9 @@
 """Evaluate an operator policy on the operator envs: return, effort, shift, gain and failures.
 
-    consensus-env evaluate --operator {zero,pd,proportional,trained} --alpha A
+    consensus-env evaluate --operator {zero,pd,proportional,trained,recording:DIR} --alpha A
         [--controller dynamic|kinematic] [--KI K] [--plant pymunk|analytic] [--episodes N] [--seed S]
         [--target paper|random|X,Y] [--duration T] [--model PATH] [--out FILE.json] [--json]
+        [--record DIR] [--video DIR]
 
 or from Python::
 
@@ -79,8 +80,12 @@ __all__ = ["evaluate", "run_episodes", "run_parallel_episodes", "make_operator",
            "t_quantile", "confidence_interval", "compact", "check_episodes", "check_seed", "format_summary", "add_arguments", "run", "OPERATORS",
            "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA", "PAPER_TARGET", "CONTROLLERS"]
 
-#: Operator names understood by :func:`evaluate` (and ``--operator``).
+#: Operator names understood by :func:`evaluate` (and ``--operator``); ``"recording:DIR"``
+#: replays a recorded episode (:data:`RECORDING_PREFIX`).
 OPERATORS = ("zero", "pd", "proportional", "trained")
+#: ``operator="recording:DIR"`` replays the episodes recorded in DIR (``consensus-env play
+#: --record DIR``, ``evaluate --record DIR``) as an operator, refusing other settings or seeds.
+RECORDING_PREFIX = "recording:"
 #: Per-episode metrics averaged by :func:`evaluate` (the gain is handled apart: it can be undefined).
 METRICS = ("return", "effort_l2", "effort_l1", "final_distance", "shift")
 #: Worlds stepped together by one vector env.
@@ -150,6 +155,10 @@ def make_operator(operator, env, *, alpha: float, controller: str, model: str | 
         if model is not None:
             raise ValueError("model applies only to operator='trained'")
         return operator
+    if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
+        from consensus_env.recording import RecordedPolicy
+
+        return RecordedPolicy(operator[len(RECORDING_PREFIX):], env)
     if operator not in OPERATORS:
         raise ValueError(f"operator must be one of {OPERATORS} or a callable obs -> action, got {operator!r}")
     if model is not None and operator != "trained":
@@ -391,7 +400,8 @@ def run_parallel_episodes(env, policy, seeds: list[int], bar=None) -> list[dict]
 def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, seeds=None,
              alpha: float = DEFAULT_ALPHA, controller: str = "dynamic", KI: float | None = None,
              target=PAPER_TARGET, operators: Mapping | None = None, num_envs: int | None = None,
-             model: str | None = None, trajectories: bool = False, progress: bool = False, **env_kwargs) -> dict:
+             model: str | None = None, trajectories: bool = False, progress: bool = False, record=None,
+             video=None, **env_kwargs) -> dict:
     """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
 
     ``operator``: ``"zero"``, ``"pd"``, ``"proportional"``, ``"trained"`` (see
@@ -408,14 +418,28 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
     [...], "consensus": [[x, y], ...]}`` (absolute time, from engagement) to ``per_episode``
     (one operator only).  ``progress`` shows a tqdm bar over agent steps.
 
+    ``operator="recording:DIR"`` replays a recorded operator on its recorded settings and seeds
+    (default: every recorded seed); other settings or seeds are refused (ValueError), since that
+    would be an open-loop replay, not the recorded person.  ``record=DIR`` also records the
+    episodes (Minari, :func:`consensus_env.recording.record_episodes`) and ``video=DIR`` writes
+    one MP4 per episode (:func:`consensus_env.recording.record_video`, the ``rgb_array`` frames);
+    one operator only, each re-running the deterministic episodes in a single env.
+
     Returns a JSON-serialisable dict (no NaN: undefined values are None); see the module doc.
     """
     import gymnasium
 
     import consensus_env  # noqa: F401 - registers the env
 
+    recorded = isinstance(operator, str) and operator.startswith(RECORDING_PREFIX)
+    if recorded and episodes is None and seed is None and seeds is None:
+        from consensus_env.recording import load_recording
+
+        seeds = load_recording(operator[len(RECORDING_PREFIX):]).seeds
     seed_list = _check_seeds(episodes, seed, seeds)
     n = len(seed_list)
+    if (record is not None or video is not None) and operators is not None:
+        raise ValueError("record and video apply only to one operator (operators=None)")
     scen = _scenario_kwargs(alpha, controller, KI)
     tgt = check_target(target, allow_mapping=operators is not None)
     if operators is not None:
@@ -464,7 +488,11 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
                         cfg = env.config
                         policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
                         bar = start_bar(n * cfg.max_agent_steps)
-                    per_episode += run_episodes(env, policy, seed_list[start:start + size], trajectories, bar)
+                    chunk = seed_list[start:start + size]
+                    if recorded:  # the recorded operator acts only on its own settings and seeds
+                        policy.check_env(env)
+                        policy.reset(chunk)
+                    per_episode += run_episodes(env, policy, chunk, trajectories, bar)
                 finally:
                     env.close()
                 start += size
@@ -472,6 +500,8 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
         if bar is not None:
             bar.close()
 
+    if record is not None or video is not None:
+        _record_and_film(operator, policy, seed_list, record, video, target=tgt, **scen, **env_kwargs)
     sc = cfg.scenario
     statuses = [e["status"] for e in per_episode]
     settings = {
@@ -485,6 +515,28 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
     }
     return {**settings, **summarise(per_episode), "units": dict(_UNITS), "statuses": statuses,
             "all_ok": all(s == "ok" for s in statuses), "per_episode": per_episode}
+
+
+def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> None:
+    """Re-run the (deterministic) episodes of ``policy`` in single envs to record and film them."""
+    from pathlib import Path
+
+    from consensus_env import recording
+
+    if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
+        raise ValueError("a recorded operator is already recorded: record and video apply to live operators")
+
+    def single(obs):
+        return np.asarray(policy(np.asarray(obs)[None]))[0]
+
+    name = _operator_name(operator)
+    if record is not None:
+        recording.record_episodes(single, seeds, record, operator=name, **env_kwargs)
+    if video is not None:
+        out = Path(video)
+        out.mkdir(parents=True, exist_ok=True)
+        for s in seeds:
+            recording.record_video(single, out / f"{name.replace(':', '_')}_seed{s}.mp4", seed=s, **env_kwargs)
 
 
 # --- output -------------------------------------------------------------------------------------------
@@ -545,17 +597,19 @@ def _check_duration(v):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env evaluate``."""
-    parser.add_argument("--operator", required=True, choices=OPERATORS, help="the operator policy")
+    parser.add_argument("--operator", required=True, type=_arg_operator, metavar="OPERATOR",
+                        help=f"the operator policy: one of {', '.join(OPERATORS)}, or {RECORDING_PREFIX}DIR "
+                             "(a recorded episode, on its own settings and seeds)")
     parser.add_argument("--alpha", required=True, type=arg_float("--alpha", _check_alpha),
                         help="integral gain of eq. (6); 1/alpha is the manipulability index")
     parser.add_argument("--controller", choices=CONTROLLERS, default="dynamic", help="embedded controller")
     parser.add_argument("--KI", type=arg_float("--KI", _check_KI), default=None,
                         help="PI servo integral gain (kinematic controller only; default 10)")
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
-    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=10,
-                        help="episodes (default 10)")
-    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=0,
-                        help="seed of the first episode; episode k uses seed + k (default 0)")
+    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=None,
+                        help="episodes (default 10; a recording: its own)")
+    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=None,
+                        help="seed of the first episode; episode k uses seed + k (default 0; a recording: its own)")
     parser.add_argument("--target", type=arg_target("--target"), default="paper",
                         help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres")
     parser.add_argument("--duration", type=arg_float("--duration", _check_duration), default=None,
@@ -565,7 +619,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "load only files you trust)")
     parser.add_argument("--out", metavar="FILE.json", default=None, help="also write the JSON result to this file")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    parser.add_argument("--record", metavar="DIR", default=None,
+                        help="also record the episodes (a Minari dataset in DIR, replayable with consensus-env replay)")
+    parser.add_argument("--video", metavar="DIR", default=None, help="also write one MP4 per episode into DIR")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _arg_operator(text: str) -> str:
+    if text in OPERATORS or (text.startswith(RECORDING_PREFIX) and len(text) > len(RECORDING_PREFIX)):
+        return text
+    raise argparse.ArgumentTypeError(f"operator must be one of {OPERATORS} or {RECORDING_PREFIX}DIR, got {text!r}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -577,9 +640,12 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["plant"] = args.plant
     try:
         out = None if args.out is None else backends.check_output_file(args.out, "--out")
-        result = evaluate(args.operator, episodes=args.episodes, seed=args.seed, alpha=args.alpha,
-                          controller=args.controller, KI=args.KI, target=args.target, model=args.model,
-                          progress=not args.no_progress, **env_kwargs)
+        seeding = dict(episodes=10 if args.episodes is None else args.episodes, seed=args.seed or 0)
+        if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
+            seeding = {}  # the recorded seeds
+        result = evaluate(args.operator, alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target,
+                          model=args.model, progress=not args.no_progress, record=args.record, video=args.video,
+                          **seeding, **env_kwargs)
         if out is not None:
             atomic_write_text(backends.prepare_output_file(out, "--out"),
                               json.dumps(result, indent=1, allow_nan=False) + "\n")
