@@ -19,7 +19,7 @@ from .network import MIN_DT, Network
 from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
 
 __all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset", "ROBUST",
-           "robust_scenario", "CONTROLLERS", "PLANTS"]
+           "robust_scenario", "CONFIGURATIONS", "CONTROLLERS", "PLANTS"]
 
 #: Reconstructed initial joint angles (rad) of Sec. V, rows = robots 1..6, columns (q1, q2).
 PAPER_Q0: np.ndarray = np.array([
@@ -293,6 +293,11 @@ def _gain(name: str, value, size: int, allow_zero: bool):
 #: paper's vartheta_hat(0) = 0 lies on the boundary, inside).  The Sec. V values move by less
 #: than 1 mm.
 ROBUST: dict = dict(elbow_limits=(0.3, float(np.pi) - 0.3), theta_bounds=(1.0, 4.0), vartheta_bounds=(0.0, 30.0))
+
+
+#: The named configurations of the controller the experiments compare: the paper's, and
+#: :data:`ROBUST`.  Each maps to Scenario field changes.
+CONFIGURATIONS: dict = {"paper": {}, "robust": ROBUST}
 
 
 def robust_scenario(**changes) -> Scenario:

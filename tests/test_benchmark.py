@@ -15,7 +15,7 @@ from consensus_env.cli import main
 PNG = b"\x89PNG\r\n\x1a\n"
 FIGURES = ["effort_vs_alpha.png", "shift_vs_alpha.png", "gain_vs_alpha.png", "kinematic_KI.png", "trajectories.png"]
 #: A tiny grid: 2 dynamic + 1 kinematic setting x 2 operators, 2 short episodes each.
-TINY = dict(alphas=(10.0, 0.0), KIs=(10.0,), operators=("zero", "pd"), episodes=2, duration=0.5)
+TINY = dict(alphas=(10.0, 0.0), KIs=(10.0,), operators=("zero", "pd"), episodes=2, duration=0.5, configs=("paper",))
 
 
 def _rows(out):
@@ -219,7 +219,7 @@ def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
 def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path):
     """Random targets: cells hold mean ± std [95% CI]; the CI is the evaluation's own.  A fixed
     target (every std 0) keeps the plain means, with no brackets."""
-    tiny = dict(alphas=(0.05,), KIs=(), operators=("pd",), episodes=3, duration=0.5, workers=1, progress=False,
+    tiny = dict(alphas=(0.05,), KIs=(), operators=("pd",), episodes=3, duration=0.5, workers=1, progress=False, configs=("paper",),
                 figures=False)
     rand = bm.benchmark(tmp_path / "rand", target="random", **tiny)
     (row,) = rand["rows"]
@@ -288,3 +288,22 @@ def test_cli_types_apply_the_owners_checks(capsys):
         with pytest.raises(ValueError) as exc:
             words(int(argv[1]) if argv[0] == "--episodes" else float(argv[1]))
         assert str(exc.value) in err
+
+
+def test_both_configurations_are_reported(tmp_path):
+    """The default sweep reports the paper's configuration for every operator and the robust one
+    (consensus_env.ROBUST) for the zero and PD operators, in a table of its own."""
+    import consensus_env as ce
+
+    payload = bm.benchmark(tmp_path / "b", alphas=(1.0,), KIs=(0.0,), operators=("zero", "pd", "proportional"),
+                           episodes=1, duration=0.5, workers=1, progress=False, figures=False)
+    configs = [(r["config"], r["operator"]) for r in payload["rows"]]
+    assert configs.count(("paper", "proportional")) == 2 and ("robust", "proportional") not in configs
+    assert configs.count(("robust", "pd")) == 2 and configs.count(("robust", "zero")) == 2
+    md = (tmp_path / "b" / "results.md").read_text()
+    assert "The robust configuration" in md and "theta_bounds" in md
+    cell = json.loads((tmp_path / "b" / "cells" / "robust_dynamic_alpha-1_pd.json").read_text())
+    assert cell["settings"]["config"] == "robust"
+    assert set(ce.ROBUST) <= set(bm.CONFIGURATIONS["robust"])
+    with pytest.raises(ValueError, match="configs"):
+        bm.benchmark(tmp_path / "c", configs=("sturdy",), progress=False, figures=False)

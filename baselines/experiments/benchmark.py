@@ -68,7 +68,7 @@ import numpy as np
 
 from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text
-from consensus_env.scenarios import PLANTS, paper_scenario
+from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
 from ..arguments import (arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field,
                          check_target)
@@ -90,12 +90,16 @@ DEFAULT_OUT = "benchmark_out"
 #: The reduced grid of ``--quick``.
 QUICK = dict(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0), operators=("zero", "pd"), episodes=1, duration=10.0)
 #: Version of the cell-file layout; cells of another version are recomputed.
-FORMAT = 2
+FORMAT = 3
+#: The configurations the benchmark reports (``consensus_env.scenarios.CONFIGURATIONS``): the
+#: paper's for every operator, the robust one for the operators of :data:`ROBUST_OPERATORS`.
+CONFIGS = ("paper", "robust")
+ROBUST_OPERATORS = ("zero", "pd")
 
 #: Row fields, in CSV order, with units (None: no unit).
 #: ``ci95_*`` is the 95 % t confidence interval of the mean ([low, high]; None with one episode).
 ROW_COLUMNS: dict[str, str | None] = {
-    "controller": None, "alpha": None, "KI": None, "plant": None, "operator": None,
+    "config": None, "controller": None, "alpha": None, "KI": None, "plant": None, "operator": None,
     "episodes": None, "seed": None, "duration": "s", "engage_time": "s", "target": "m",
     **{f"{s}_{m}": u for m, u in (("return", None), ("effort_l2", "N^2 s"), ("effort_l1", "N s"),
                                    ("final_distance", "m"), ("shift", "m")) for s in ("mean", "std", "ci95")},
@@ -134,8 +138,8 @@ def _check_operators(operators) -> tuple[str, ...]:
 
 
 def _settings(controller: str, alpha: float, KI, operator: str, episodes: int, seed: int, duration, target,
-              plant=None) -> dict:
-    return {"format": FORMAT, "controller": controller, "alpha": float(alpha),
+              plant=None, config: str = "paper") -> dict:
+    return {"format": FORMAT, "config": config, "controller": controller, "alpha": float(alpha),
             "KI": None if KI is None else float(KI), "operator": operator, "episodes": int(episodes),
             "seed": int(seed), "duration": None if duration is None else float(duration),
             "target": target if isinstance(target, str) else [float(v) for v in target], "plant": plant}
@@ -186,7 +190,7 @@ def check_duration(duration) -> float | None:
     return None if duration is None else check_env_option("duration", duration)
 
 
-def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPISODES, seed: int = 0,
+def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPISODES, seed: int = 0, configs=("paper",),
          duration=None, target="paper", plant: str | None = None) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs; operators in the
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
@@ -211,19 +215,26 @@ def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPIS
         if explicit and unavailable:
             raise ImportError(f"operator 'trained' needs baselines.policies.trained and the 'train' extra: {note}")
         notes.append(note)
+    if isinstance(configs, str) or not configs or any(c not in CONFIGURATIONS for c in configs) \
+            or len(set(configs)) != len(configs):
+        raise ValueError(f"configs must name configurations from {list(CONFIGURATIONS)}, each once, got {configs!r}")
     cells = []
     settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
-    for controller, alpha, KI in settings:
-        for op in ops:
-            if op == "trained" and (controller != "dynamic" or alpha not in with_model):
-                continue
-            cells.append(_settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant))
+    for config in configs:
+        for controller, alpha, KI in settings:
+            for op in ops:
+                if op == "trained" and (controller != "dynamic" or alpha not in with_model):
+                    continue
+                if config != "paper" and op not in ROBUST_OPERATORS:
+                    continue
+                cells.append(_settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config))
     return cells, notes
 
 
 def cell_name(s: dict) -> str:
-    """File-name stem of a cell: ``dynamic_alpha-0.05_pd``, ``kinematic_alpha-0_KI-10_zero``."""
-    name = f"{s['controller']}_alpha-{s['alpha']:g}"
+    """File-name stem of a cell: ``dynamic_alpha-0.05_pd``, ``kinematic_alpha-0_KI-10_zero``,
+    ``robust_dynamic_alpha-10_pd``."""
+    name = ("" if s.get("config", "paper") == "paper" else f"{s['config']}_") + f"{s['controller']}_alpha-{s['alpha']:g}"
     if s["KI"] is not None:
         name += f"_KI-{s['KI']:g}"
     return f"{name}_{s['operator']}"
@@ -236,6 +247,7 @@ def run_cell(settings: dict) -> dict:
     env_kwargs = {} if settings["duration"] is None else {"duration": settings["duration"]}
     if settings.get("plant") is not None:
         env_kwargs["plant"] = settings["plant"]
+    env_kwargs.update(CONFIGURATIONS[settings.get("config", "paper")])
     result = evaluate(settings["operator"], episodes=settings["episodes"], seed=settings["seed"],
                       alpha=settings["alpha"], controller=settings["controller"], KI=settings["KI"],
                       target=settings["target"], trajectories=True, **env_kwargs)
@@ -273,7 +285,8 @@ def _status_text(statuses: list[str]) -> str:
 
 def _row(cell: dict) -> dict:
     s, r = cell["settings"], cell["result"]
-    row = {"controller": s["controller"], "alpha": s["alpha"], "KI": s["KI"], "plant": r["plant"],
+    row = {"config": s.get("config", "paper"), "controller": s["controller"], "alpha": s["alpha"], "KI": s["KI"],
+           "plant": r["plant"],
            "operator": s["operator"], "episodes": s["episodes"], "seed": s["seed"], "duration": r["duration"],
            "engage_time": r["engage_time"], "target": s["target"]}
     for m in METRICS:
@@ -315,10 +328,22 @@ _STD_KEYS = [f"std_{m}" for m in METRICS] + ["std_gain"]
 
 
 def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
-    """The rows as a Markdown table, then the summary sentence and notes.  Cells show mean ± std
-    [95 % confidence interval of the mean] over the episodes, or the mean alone when every
-    standard deviation of the table is 0 (every seed gave the same episode) or there is one
-    episode per cell."""
+    """The paper configuration's rows as a Markdown table, then the summary sentence and notes,
+    then (if the sweep ran it) the robust configuration's table.  Cells show mean ± std [95 %
+    confidence interval of the mean] over the episodes, or the mean alone when every standard
+    deviation of the table is 0 (every seed gave the same episode) or there is one episode per
+    cell."""
+    paper = [r for r in rows if r.get("config", "paper") == "paper"]
+    others = [r for r in rows if r.get("config", "paper") != "paper"]
+    text = _table(paper, summary)
+    for config in dict.fromkeys(r["config"] for r in others):
+        opts = ", ".join(f"{k}={v}" for k, v in CONFIGURATIONS[config].items())
+        text += (f"\n**The {config} configuration** ({opts}; `consensus_env.scenarios.CONFIGURATIONS`), same "
+                 f"episodes:\n\n" + _table([r for r in others if r["config"] == config], None))
+    return text
+
+
+def _table(rows: list[dict], summary: dict | None) -> str:
     multi = any(r["episodes"] > 1 for r in rows)
     identical = multi and all(r[k] in (0.0, None) for r in rows for k in _STD_KEYS)
     show_std = multi and not identical
@@ -604,8 +629,8 @@ def _require_matplotlib() -> None:
 # --- the sweep --------------------------------------------------------------------------------------
 def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local", address: str | None = None,
               episodes: int | None = None, seed: int = 0, alphas=None, KIs=None, operators=None, duration=None,
-              target="paper", plant: str | None = None, workers: int | None = None, progress: bool = True,
-              figures: bool = True) -> dict:
+              target="paper", plant: str | None = None, configs=None, workers: int | None = None,
+              progress: bool = True, figures: bool = True) -> dict:
     """Run the sweep into ``out_dir`` (resuming from its finished cells); return the results payload.
 
     ``quick``: the reduced grid :data:`QUICK` (its values are the defaults of ``alphas``, ``KIs``,
@@ -617,6 +642,9 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
     "random" or (x, y); ``plant``: None (the env's, pymunk) or one of
     :data:`consensus_env.scenarios.PLANTS`.  ``backend``: "local" (``workers`` processes, default ``min(2, CPUs)``;
     1 runs in this process) or "ray" (``address`` of a cluster, else a local instance).
+    ``configs``: the configurations to report (default :data:`CONFIGS`, both; ``--quick``: the
+    paper's only); the robust one runs the operators of :data:`ROBUST_OPERATORS` and gets a table
+    of its own (the summary and figures are the paper configuration's).
     ``progress`` shows a tqdm bar; ``figures`` writes the PNGs (needs matplotlib).
 
     Returns the dict written to ``results.json``: ``rows`` (see :data:`ROW_COLUMNS`),
@@ -634,7 +662,7 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
                         operators=q.get("operators") if operators is None else operators,
                         episodes=q.get("episodes", DEFAULT_EPISODES) if episodes is None else episodes,
                         seed=seed, duration=q.get("duration") if duration is None else duration, target=target,
-                        plant=plant)
+                        plant=plant, configs=(("paper",) if quick else CONFIGS) if configs is None else tuple(configs))
     backends.check_options(backend, workers, address)
     backends.check_output_dir(out_dir, "out_dir")
     if figures:
@@ -668,13 +696,16 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
 
     ordered = [stored[name] for name in names]
     rows = [_row(c) for c in ordered]
-    summary = summarise(rows)
-    fig_paths = [p.relative_to(out).as_posix() for p in _figures(out / "figures", rows, ordered)] if figures else []
+    paper_rows = [r for r in rows if r["config"] == "paper"]
+    paper_cells = [c for c in ordered if c["settings"]["config"] == "paper"]
+    summary = summarise(paper_rows)
+    fig_paths = ([p.relative_to(out).as_posix() for p in _figures(out / "figures", paper_rows, paper_cells)]
+                 if figures else [])
     s0 = cells[0]
     payload = {
         "note": ("Manipulability benchmark of consensus_env (baselines.benchmark). The interaction graph "
                  "(the paper's Fig. 1) and q0 are a documented reconstruction, not in the paper's text."),
-        "settings": {"quick": bool(quick), "alphas": sorted({s["alpha"] for s in cells if s["controller"] == "dynamic"},
+        "settings": {"quick": bool(quick), "configs": list(dict.fromkeys(s["config"] for s in cells)), "alphas": sorted({s["alpha"] for s in cells if s["controller"] == "dynamic"},
                                                             reverse=True),
                      "KIs": sorted({s["KI"] for s in cells if s["controller"] == "kinematic"}, reverse=True),
                      "operators": list(dict.fromkeys(s["operator"] for s in cells)), "episodes": s0["episodes"],
@@ -705,6 +736,14 @@ def _arg_operators(text: str) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError(f"--operators: {exc}") from None
 
 
+def _arg_configs(text: str) -> tuple[str, ...]:
+    configs = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not configs or any(c not in CONFIGURATIONS for c in configs):
+        raise argparse.ArgumentTypeError(f"configs must be a comma-separated list from {list(CONFIGURATIONS)}, "
+                                         f"got {text!r}")
+    return configs
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env benchmark``."""
     parser.add_argument("--quick", action="store_true",
@@ -725,6 +764,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", type=arg_target("--target"), default="paper",
                         help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per seed) or X,Y in metres")
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
+    parser.add_argument("--configs", type=_arg_configs, default=None,
+                        help=f"comma-separated configurations from {list(CONFIGURATIONS)} (default: {','.join(CONFIGS)}; "
+                             "--quick: paper); the robust one runs the zero and PD operators")
     parser.add_argument("--operators", type=_arg_operators, default=None,
                         help="comma-separated operators (default: zero,pd,proportional and trained where a "
                              "model ships; --quick: zero,pd)")
@@ -742,7 +784,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         payload = benchmark(args.out, quick=args.quick, backend=args.backend, address=args.address,
                             episodes=args.episodes, seed=args.seed, duration=args.duration, target=args.target,
-                            plant=args.plant,
+                            plant=args.plant, configs=args.configs,
                             operators=args.operators, workers=args.workers, progress=not args.no_progress,
                             figures=not args.no_figures)
     except (ImportError, ValueError) as exc:

@@ -32,7 +32,7 @@ import numpy as np
 
 from consensus_env import backends
 from consensus_env.files import atomic_write_text
-from consensus_env.scenarios import PLANTS, ROBUST
+from consensus_env.scenarios import CONFIGURATIONS, PLANTS
 
 from ..policies.hostile import hostile_policies
 
@@ -40,7 +40,7 @@ __all__ = ["failures", "run_task", "format_markdown", "trace", "format_trace", "
            "add_arguments", "run"]
 
 #: The configurations compared: the paper's controller, and the robust options.
-CONFIGS = {"paper": {}, "robust": dict(ROBUST)}
+CONFIGS = CONFIGURATIONS
 #: The paper's measurement noise of Sec. V-D: (q rad, q' rad/s, x m).
 NOISE = (0.002, 0.005, 0.01)
 #: Operators, in table order.
