@@ -133,6 +133,7 @@ class ClosedLoop:
         self.force[sl] = 0.0
         self.tau[sl] = 0.0
         self.controller.reset_copy(b, self.world.x[sl])
+        self.controller.seed_links(b, self.rngs[b])  # a random network's draws: spawned, the noise stream is untouched
         self.xo0[sl] = self.controller.xo[sl]
         self._det_sign[sl] = 0.0  # unknown until the first period
 
@@ -157,6 +158,7 @@ class ClosedLoop:
         self.world.restore(b, snap["world"])
         self.controller.restore(b, snap["controller"])
         self.rngs[b] = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.controller.seed_links(b, self.rngs[b])
         self.steps[b] = snap["steps"]
         self.status[b] = snap["status"]
         self._max_gap[b] = snap.get("max_gap", self.world.gap[b])
@@ -191,6 +193,13 @@ class ClosedLoop:
         for several.  (The state that ended a diverged run is not counted: it may be inf.)"""
         g = self._max_gap
         return float(g[0]) if self.B == 1 else g.copy()
+
+    @property
+    def max_gaps(self) -> np.ndarray:
+        """:attr:`max_gap` of every copy as a read-only (B,) array (no copy)."""
+        v = self._max_gap.view()
+        v.flags.writeable = False
+        return v
 
     @property
     def ok(self) -> bool:

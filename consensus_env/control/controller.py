@@ -17,6 +17,15 @@ as ``x_o``.  No task-space velocity is used (Remark 1).  Like ``x_oj(t - T_ij)``
 ``x_oj'(t - T_ij)`` is 0 while ``t < T_ij``; the jump of the delayed signal at ``t = T_ij`` is not
 differentiated (its impulse is not fed forward).
 
+Network models other than the paper's (jitter, loss, switching, the held initial history; see
+:mod:`consensus_env.network`) run through a :class:`~consensus_env.links.LinkProcess`: each
+period it says which sample (send period) each in-edge holds and the active weights ``w_ij(k)``;
+when a new sample arrives its value and rate are copied from the delay buffers into per-edge
+held values, which the controller then uses until a newer one arrives (value and rate of the
+same sample; before the first, the history's value and a zero rate).  The paper's network keeps
+the original delay line (``hist[k - d_ij]``), and the general path reproduces it bit for bit
+when the model degenerates to it (e.g. ``Jitter(T, T)``).
+
 There is one readable implementation, :meth:`Controller.step_reference`, composed of the cited
 pure functions of :mod:`consensus_env.control.laws`; the compiled kernel of
 :mod:`consensus_env._kernels` (when numba is installed) computes the same equations arm by arm
@@ -28,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _kernels
+from ..links import LinkProcess
 from ..model import det2, jacobian, kinematic_regressor
 from .laws import (consensus_error, jacobian_rate_times, kinematic_adaptation, leakage, observer_rate, project,
                    reference_acceleration, reference_velocity, sliding_star)
@@ -60,6 +70,8 @@ class Controller:
         self.torque_limit = sc.torque_limit
         self.K, self.Gamma, self.Lambda, self.KP, self.KI = (np.asarray(getattr(sc, g)) for g in
                                                                ("K", "Gamma", "Lambda", "KP", "KI"))
+        self.links = None if net.is_paper else LinkProcess(net, B)
+        self.history_initial = net.history == "initial"
         # padded neighbour tables (n, K) -> stacked for the copies with index offsets
         W, D = net.weights, net.delay_steps
         Kmax = max(1, int((W > 0).sum(axis=1).max()))
@@ -74,6 +86,10 @@ class Controller:
         self.w = np.tile(w, (B, 1))
         self.d = np.tile(d, (B, 1))
         self.L = int(D.max()) + 1  # ring-buffer length
+        if self.links is not None:  # neighbours of the union graph, weights of the active one
+            self.nb, self.w = self.links.nb, self.links.w
+            self.d = np.zeros_like(self.links.held)
+            self.L = self.links.R
         # only what the controller may know: its initial estimates and the observer offset
         self.theta_hat0 = np.array(sc.theta_hat0)
         self.vartheta_hat0 = np.array(sc.vartheta_hat0)
@@ -99,6 +115,10 @@ class Controller:
         self.xo_rate = np.zeros((N, 2))
         self.qr_dot = np.zeros((N, 2))
         self.det = np.ones(N)
+        Kn = self.nb.shape[1]
+        self.held_x = np.zeros((N, Kn, 2))     # per edge: value and rate of the held sample
+        self.held_rate = np.zeros((N, Kn, 2))
+        self.xo_init = np.zeros((N, 2))        # x_o(0), the "initial" history
 
     def reset_copy(self, b: int, x0: np.ndarray) -> None:
         """Reset copy ``b`` (its arms' states) with ``x_o(0) = x0 + obs_offset``."""
@@ -112,6 +132,17 @@ class Controller:
         self.vartheta_hat[sl] = self.vartheta_hat0
         self.xo[sl] = x0 + self._obs_offset
         self.det[sl] = 1.0
+        if self.links is not None:
+            self.links.reset_copy(b)
+            self.held_x[sl] = 0.0
+            self.held_rate[sl] = 0.0
+            self.xo_init[sl] = self.xo[sl]
+
+    def seed_links(self, b: int, rng: np.random.Generator) -> None:
+        """Copy ``b``'s link process draws from a generator spawned from ``rng`` (see
+        :meth:`consensus_env.links.LinkProcess.reseed`); nothing for a network without randomness."""
+        if self.links is not None and self.links.net.is_random:
+            self.links.reseed(b, rng)
 
     def snapshot(self, b: int) -> dict:
         """Copy ``b``'s controller state (integrators, estimates, delay buffers, period count)."""
@@ -119,6 +150,10 @@ class Controller:
         snap = {name: getattr(self, name)[sl].copy() for name in self._STATE}
         snap["hist"], snap["hist_rate"] = self.hist[:, sl].copy(), self.hist_rate[:, sl].copy()
         snap["k"] = int(self.k[b])
+        if self.links is not None:
+            snap["links"] = self.links.snapshot(b)
+            snap["held_x"], snap["held_rate"] = self.held_x[sl].copy(), self.held_rate[sl].copy()
+            snap["xo_init"] = self.xo_init[sl].copy()
         return snap
 
     def restore(self, b: int, snap: dict) -> None:
@@ -128,11 +163,20 @@ class Controller:
             getattr(self, name)[sl] = snap[name]
         self.hist[:, sl], self.hist_rate[:, sl] = snap["hist"], snap["hist_rate"]
         self.k[b] = snap["k"]
+        if self.links is not None:
+            self.links.restore(b, snap["links"])
+            self.held_x[sl], self.held_rate[sl] = snap["held_x"], snap["held_rate"]
+            self.xo_init[sl] = snap["xo_init"]
 
     def finite(self) -> np.ndarray:
         """Per copy: whether every controller state (observers, integrators, estimates) is finite."""
+        names = ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat")
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = sum(float(getattr(self, name).sum()) for name in names)
+        if np.isfinite(total):  # the common case, decided by one sum per state (inf - inf is NaN too)
+            return np.ones(self.B, dtype=bool)
         ok = np.ones(self.N, dtype=bool)
-        for name in ("xo", "int_s", "int_dxo", "int_sq", "theta_hat", "vartheta_hat"):
+        for name in names:
             ok &= np.isfinite(getattr(self, name)).all(axis=1)
         return ok.reshape(self.B, self.n).all(axis=1)
 
@@ -142,6 +186,14 @@ class Controller:
         out = buf[steps % self.L, self.nb]
         out[steps < 0] = 0.0
         return out
+
+    def _held(self, held: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+        """The held neighbour samples (N, K, 2); ``before`` (N, K, 2) or None (zeros) where none
+        has arrived yet."""
+        none = self.links.held < 0
+        if not none.any():
+            return held
+        return np.where(none[..., None], 0.0 if before is None else before, held)
 
     # --- one control period ----------------------------------------------------------------------
     def step(self, q: np.ndarray, dq: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,11 +212,21 @@ class Controller:
             self._kpar = _kernels.controller_parameters(self)
             self._ktau = np.zeros((self.N, 2))
             self._kdet = np.zeros(self.N)
+            if self.links is None:
+                self._kheld = np.zeros((1, 1), dtype=np.int64)
+                self._kfresh = np.zeros((1, 1), dtype=np.bool_)
+        general = self.links is not None
+        if general:
+            self.links.advance(self.k)
+            held, fresh = self.links.held, self.links.fresh
+        else:
+            held, fresh = self._kheld, self._kfresh
         _kernels.controller_kernel(
             np.ascontiguousarray(q), np.ascontiguousarray(dq), np.ascontiguousarray(x), self.k, self.n, self.L,
             self.servo.kernel_mode, self.nb, self.w, self.d, self._kpar, self.theta_nominal, self.vartheta_nominal,
             self.xo, self.int_s, self.int_dxo, self.int_sq, self.theta_hat, self.vartheta_hat, self.hist, self.hist_rate,
-            self.xo_rate, self.qr_dot, self._ktau, self._kdet)
+            self.xo_rate, self.qr_dot, self._ktau, self._kdet,
+            general, self.history_initial, held, fresh, self.held_x, self.held_rate, self.xo_init)
         self.det = self._kdet
         self.k += 1
         return self._ktau, self._kdet
@@ -175,7 +237,15 @@ class Controller:
         rows = np.repeat(self.k % self.L, self.n)
         idx = np.arange(self.N)
         self.hist[rows, idx] = self.xo
-        xo_d = self._delayed(self.hist, k_arm)
+        links = self.links
+        if links is None:
+            xo_d = self._delayed(self.hist, k_arm)
+        else:
+            links.advance(self.k)
+            fr = links.fresh
+            self.held_x[fr] = self.hist[links.held[fr] % self.L, self.nb[fr]]
+            before = self.xo_init[self.nb] if self.history_initial else None
+            xo_d = self._held(self.held_x, before)
         e = consensus_error(self.xo, xo_d, self.w)
         J_hat = jacobian(q, self.theta_hat)
         det = det2(J_hat)
@@ -194,7 +264,11 @@ class Controller:
         qr_ddot = None
         if self.servo.needs_reference_acceleration:
             self.hist_rate[rows, idx] = xo_rate
-            rate_d = self._delayed(self.hist_rate, k_arm)
+            if links is None:
+                rate_d = self._delayed(self.hist_rate, k_arm)
+            else:
+                self.held_rate[fr] = self.hist_rate[links.held[fr] % self.L, self.nb[fr]]
+                rate_d = self._held(self.held_rate, None)
             de = consensus_error(xo_rate, rate_d, self.w)
             dv = -de - self.alpha * s_star
             Jdot_qr = jacobian_rate_times(q, dq, self.theta_hat, theta_rate, qr_dot)

@@ -344,6 +344,7 @@ class OperatorTask:
         self.price = np.zeros((copies, self.A))          # failure price charged on the last step
         self.failed = np.zeros(copies, dtype=bool)
         self.c0 = np.zeros((copies, 2))
+        self._consensus: np.ndarray | None = None  # cache of consensus(), cleared when the loop moves
         self._forces = np.zeros((copies * self.n, 2))
         self._reach = cfg.reach
 
@@ -370,6 +371,7 @@ class OperatorTask:
                              f"acts (status {snap['status']!r} at t = {snap['steps'] * cfg.scenario.dt:g} s): this "
                              f"scenario is unstable on its own; change its gains, network or start")
         self.loop.restore(b, snap, gen)
+        self._consensus = None
         shared = draw_target(rng, cfg.scenario) if isinstance(target, str) else None
         for a, name in enumerate(cfg.agents):
             if shared is not None:  # target="random": one draw shared by every agent
@@ -385,12 +387,14 @@ class OperatorTask:
         self.clipped[b] = 0
         self.returns[b] = self.price[b] = 0.0
         self.failed[b] = False
-        self.c0[b] = self.consensus()[b]
+        self.c0[b] = self.consensus()[b].copy()
 
     # --- quantities -----------------------------------------------------------------------------
     def consensus(self) -> np.ndarray:
-        """Mean task-space position of each world's arms (B, 2)."""
-        return self.loop.x.reshape(self.B, self.n, 2).mean(axis=1)
+        """Mean task-space position of each world's arms (B, 2); computed once per state."""
+        if self._consensus is None:
+            self._consensus = self.loop.x.reshape(self.B, self.n, 2).mean(axis=1)
+        return self._consensus
 
     def observe(self) -> np.ndarray:
         cfg, L = self.cfg, self._reach
@@ -429,6 +433,7 @@ class OperatorTask:
         loop = self.loop
         for _ in range(cfg.periods_per_action):  # forces are finite by construction (clipped actions)
             loop.advance(forces, active=active)
+        self._consensus = None
         dt_a = cfg.action_period
         c = self.consensus()
         track, effort = reward_terms(c[:, None, :], self.targets, F, cfg.w_track, cfg.w_effort, dt_a)
@@ -468,27 +473,42 @@ class OperatorTask:
             return np.maximum(bound + paid, 0.0)
         return np.full(paid.shape, float(cfg.failure_price))
 
-    def info(self, b: int, a: int, track: float = 0.0, effort: float = 0.0) -> dict:
-        c = self.consensus()[b]
-        x = self.loop.x[b * self.n:(b + 1) * self.n]
-        shift = c - self.c0[b]
+    def batch_info(self, a: int, track=None, effort=None, worlds=None) -> dict[str, np.ndarray]:
+        """Agent ``a``'s info of every world in ``worlds`` (default: all), as arrays with one row
+        per world (the layout of a Gymnasium vector env's info).  ``track``/``effort``: this
+        step's reward terms per world (default 0)."""
+        w = np.arange(self.B) if worlds is None else np.asarray(worlds, dtype=np.int64)
+        k = w.size
+        c = self.consensus()[w]
+        x = self.loop.x.reshape(self.B, self.n, 2)[w]
+        shift = c - self.c0[w]
+        tgt = self.targets[w, a]
+        d = c - tgt
+        rel = x - c[:, None, :]
+        zeros = np.zeros(k)
         return {
-            "reward_track": float(track),
-            "reward_effort": float(effort),
-            "effort_l2": float(self.effort_l2[b, a]),
-            "effort_l1": float(self.effort_l1[b, a]),
-            "force": self.F[b, a].copy(),
-            "consensus": c.copy(),
-            "target": self.targets[b, a].copy(),
-            "distance": float(np.hypot(*(c - self.targets[b, a]))),
-            "spread": float(np.max(np.hypot(*(x - c).T))),
-            "shift": shift.copy(),
-            "shift_norm": float(np.hypot(*shift)),
-            "clipped": int(self.clipped[b, a]),
-            "status": str(self.loop.status[b]),
-            "failed": bool(self.failed[b]),
-            "failure_price": float(self.price[b, a]),
-            "return": float(self.returns[b, a]),
-            "time": float(self.steps[b] * self.cfg.action_period),
-            "max_gap": float(np.atleast_1d(self.loop.max_gap)[b]),
+            "reward_track": zeros.copy() if track is None else np.asarray(track, dtype=np.float64)[w],
+            "reward_effort": zeros.copy() if effort is None else np.asarray(effort, dtype=np.float64)[w],
+            "effort_l2": self.effort_l2[w, a].copy(),
+            "effort_l1": self.effort_l1[w, a].copy(),
+            "force": self.F[w, a].copy(),
+            "consensus": c,
+            "target": tgt.copy(),
+            "distance": np.hypot(d[:, 0], d[:, 1]),
+            "spread": np.max(np.hypot(rel[..., 0], rel[..., 1]), axis=1),
+            "shift": shift,
+            "shift_norm": np.hypot(shift[:, 0], shift[:, 1]),
+            "clipped": self.clipped[w, a].astype(np.int64),
+            "status": np.array([str(v) for v in self.loop.status[w]], dtype=object),
+            "failed": self.failed[w].copy(),
+            "failure_price": self.price[w, a].copy(),
+            "return": self.returns[w, a].copy(),
+            "time": self.steps[w] * self.cfg.action_period,
+            "max_gap": self.loop.max_gaps[w].astype(np.float64),
         }
+
+    def info(self, b: int, a: int, track: float = 0.0, effort: float = 0.0) -> dict:
+        """Agent ``a``'s info in world ``b`` (Python scalars; positions and forces as (2,) arrays)."""
+        rows = self.batch_info(a, np.full(self.B, track), np.full(self.B, effort), worlds=[b])
+        return {key: (v[0].copy() if v.ndim > 1 else v[0].item() if v.dtype != object else str(v[0]))
+                for key, v in rows.items()}

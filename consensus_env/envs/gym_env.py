@@ -196,8 +196,7 @@ class OperatorVectorEnv(VectorEnv):
             self.task.reset_copy(b, self._rngs[b], options)
         self._autoreset[:] = False
         self._started = True
-        infos = self._infos(range(self.num_envs))
-        return self.task.observe()[:, 0], infos
+        return self.task.observe()[:, 0], self._infos()
 
     def step(self, actions):
         if not self._started:
@@ -239,16 +238,16 @@ class OperatorVectorEnv(VectorEnv):
         else:
             self._autoreset = ended.copy()
             fresh = np.zeros(B, dtype=bool)
-        for b in range(B):
-            info = task.info(b, 0, 0.0 if fresh[b] else track[b, 0], 0.0 if fresh[b] else effort[b, 0])
-            infos = self._add_info(infos, info, b)
+        infos.update(self._infos(np.where(fresh, 0.0, track[:, 0]), np.where(fresh, 0.0, effort[:, 0])))
         return task.observe()[:, 0], rewards, terminated, truncated, infos
 
-    def _infos(self, worlds, track=None, effort=None) -> dict:
+    def _infos(self, track=None, effort=None) -> dict:
+        """Every world's info, batched the Gymnasium way (``info[key]`` an array with one row per
+        world, ``info["_" + key]`` its mask, here all True)."""
         infos: dict = {}
-        for b in worlds:
-            info = self.task.info(b, 0, 0.0 if track is None else track[b], 0.0 if effort is None else effort[b])
-            infos = self._add_info(infos, info, b)
+        for key, value in self.task.batch_info(0, track, effort).items():
+            infos[key] = value
+            infos["_" + key] = np.ones(self.num_envs, dtype=bool)
         return infos
 
     def render(self):
