@@ -269,12 +269,41 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def training_rows(quick: bool = False) -> list[dict]:
+    """PPO end to end on the analytic plant against PPO on a zero-cost env with the same spaces
+    and settings, measured in this run (needs the ``train`` extra; see
+    :mod:`baselines.training.throughput`, imported only here)."""
+    from baselines.training.throughput import training_throughput
+
+    return training_throughput(plant="analytic", rollouts=1 if quick else 3)
+
+
+def format_training(rows: list[dict]) -> str:
+    lines = ["| PPO (n_envs, n_steps, batch) | operator env, analytic plant (agent steps/s) | zero-cost env (steps/s) "
+             "| ratio | target |", "|---|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['n_envs']}, {r['n_steps']}, {r['batch_size']} | {r['env_steps_per_s']:.0f} | "
+                     f"{r['zero_cost_steps_per_s']:.0f} | {r['ratio']:.2f} | >= 0.5: {'yes' if r['ratio'] >= 0.5 else 'NO'} |")
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test; noisier ratios)")
+    parser.add_argument("--training", action="store_true",
+                        help="also measure PPO end to end on the analytic plant against a zero-cost env "
+                             "(needs the train extra)")
 
 
 def run(args: argparse.Namespace) -> int:
     result = run_benchmark(quick=args.quick, progress=not args.json)
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    if args.training:
+        result["training"] = training_rows(args.quick)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(format_table(result))
+        if args.training:
+            print()
+            print(format_training(result["training"]))
     return 0

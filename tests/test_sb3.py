@@ -482,3 +482,24 @@ def test_init_with_a_zip_that_is_not_a_model_names_it(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and str(bad) in err and "not an SB3 model" in err
     assert not (tmp_path / "r").exists()
+
+
+def test_training_throughput_compares_against_a_zero_cost_env():
+    """The zero-cost env has the operator env's spaces, pays nothing per step, and ends episodes
+    at the time limit; the throughput rows are measured, not asserted (a ratio is printed)."""
+    from baselines.training.adapters import make_vec_env
+    from baselines.training.throughput import ZeroCostVecEnv, training_throughput
+
+    env = make_vec_env(2, engage_time=0.5)
+    zero = ZeroCostVecEnv(2, env.observation_space, env.action_space, episode_steps=3)
+    obs = zero.reset()
+    assert obs.shape == (2,) + env.observation_space.shape
+    for _ in range(2):
+        _, r, done, _ = zero.step(np.zeros((2, 2)))
+        assert not done.any() and not r.any()
+    _, _, done, infos = zero.step(np.zeros((2, 2)))
+    assert done.all() and infos[0]["TimeLimit.truncated"] and "terminal_observation" in infos[0]
+    env.close()
+    (row,) = training_throughput(plant="pymunk", rollouts=1, settings=((2, 16, 16),), engage_time=0.5)
+    assert row["env_steps_per_s"] > 0 and row["zero_cost_steps_per_s"] > 0
+    assert row["ratio"] == pytest.approx(row["env_steps_per_s"] / row["zero_cost_steps_per_s"])
