@@ -66,9 +66,16 @@ if AVAILABLE:
 
     @_jit
     def controller_kernel(q, dq, x, k, n, L, mode, nb, w, d, par, theta0, vartheta0, xo, int_s, int_dxo, int_sq,
-                          theta_hat, vartheta_hat, hist, hist_rate, xo_rate, qr_dot, tau, det):  # pragma: no cover
+                          theta_hat, vartheta_hat, hist, hist_rate, xo_rate, qr_dot, tau, det,
+                          general, initial, held, fresh, held_x, held_rate, xo_init):  # pragma: no cover
         """One control period for all arms; the equations of Controller.step_reference.
-        ``mode`` 0: adaptive torque servo (eq. 12-13), 1: PI velocity servo; ``par``: PARAMETERS."""
+        ``mode`` 0: adaptive torque servo (eq. 12-13), 1: PI velocity servo; ``par``: PARAMETERS.
+
+        ``general`` False: the paper's delay line, neighbour ``j`` of slot ``m`` read at
+        ``hist[k - d]`` (0 before the first sample).  True (a :class:`~consensus_env.links.LinkProcess`
+        ran for this period): slot ``m`` uses the held sample of send period ``held[i, m]``
+        (copied from the buffers when ``fresh``), or before the first one 0 (``initial`` False)
+        or ``xo_init[j]`` (``initial`` True) with a zero rate, weighed by ``w`` (the active graph)."""
         alpha, beta, lam, dt, det_min, lo, hi = par[0], par[1], par[2], par[3], par[4], par[5], par[6]
         sigma, e_mod, tlim = par[7], par[8], par[9]
         robust = sigma > 0.0 or e_mod > 0.0
@@ -79,6 +86,14 @@ if AVAILABLE:
             slot = k[i // n] % L
             hist[slot, i, 0] = xo[i, 0]
             hist[slot, i, 1] = xo[i, 1]
+        if general:  # new samples: copy their values (their rates after pass 2)
+            for i in range(N):
+                for m in range(Kn):
+                    if fresh[i, m]:
+                        r_ = held[i, m] % L
+                        j = nb[i, m]
+                        held_x[i, m, 0] = hist[r_, j, 0]
+                        held_x[i, m, 1] = hist[r_, j, 1]
         # pass 2: kinematic loop (eq. 6-8, 14)
         e = np.empty((N, 2))
         s_star = np.empty((N, 2))
@@ -91,6 +106,18 @@ if AVAILABLE:
             e0 = 0.0
             e1 = 0.0
             for m in range(Kn):
+                if general:
+                    if held[i, m] >= 0:
+                        e0 += w[i, m] * (xo[i, 0] - held_x[i, m, 0])
+                        e1 += w[i, m] * (xo[i, 1] - held_x[i, m, 1])
+                    elif initial:
+                        j = nb[i, m]
+                        e0 += w[i, m] * (xo[i, 0] - xo_init[j, 0])
+                        e1 += w[i, m] * (xo[i, 1] - xo_init[j, 1])
+                    else:
+                        e0 += w[i, m] * xo[i, 0]
+                        e1 += w[i, m] * xo[i, 1]
+                    continue
                 st = kk - d[i, m]
                 if st >= 0:
                     r_ = st % L
@@ -141,6 +168,14 @@ if AVAILABLE:
                 theta_rate[i, 0] = theta_rate[i, 0] + (-par[15]) * kl * (theta_hat[i, 0] - theta0[i, 0])
                 theta_rate[i, 1] = theta_rate[i, 1] + (-par[16]) * kl * (theta_hat[i, 1] - theta0[i, 1])
         # pass 3: servo (eq. 12-13 or the PI servo) and integration
+        if general and mode == 0:
+            for i in range(N):
+                for m in range(Kn):
+                    if fresh[i, m]:
+                        r_ = held[i, m] % L
+                        j = nb[i, m]
+                        held_rate[i, m, 0] = hist_rate[r_, j, 0]
+                        held_rate[i, m, 1] = hist_rate[r_, j, 1]
         for i in range(N):
             kk = k[i // n]
             qr0, qr1 = qr_dot[i, 0], qr_dot[i, 1]
@@ -150,6 +185,14 @@ if AVAILABLE:
                 de0 = 0.0
                 de1 = 0.0
                 for m in range(Kn):
+                    if general:
+                        if held[i, m] >= 0:
+                            de0 += w[i, m] * (xo_rate[i, 0] - held_rate[i, m, 0])
+                            de1 += w[i, m] * (xo_rate[i, 1] - held_rate[i, m, 1])
+                        else:
+                            de0 += w[i, m] * xo_rate[i, 0]
+                            de1 += w[i, m] * xo_rate[i, 1]
+                        continue
                     st = kk - d[i, m]
                     if st >= 0:
                         r_ = st % L

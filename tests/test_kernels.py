@@ -61,6 +61,37 @@ def test_numba_controller_matches_reference(mode, robust):
             assert bound, "the vartheta box never bound: the robust comparison would not test it"
 
 
+NETWORK_MODELS = {
+    "jitter_loss": lambda: ce.Network.preset("lossy"),
+    "walk_gilbert_elliott_initial": lambda: ce.Network.paper(
+        delay=ce.network.Jitter(0.05, 0.4, "walk", step=3), history="initial",
+        loss=ce.network.GilbertElliott(0.05, 0.2, loss_good=0.1)),
+    "switching_random_lossy": lambda: ce.network.SwitchingNetwork(
+        [(w, t) for w, t in zip(ce.network._paper_split(), (0.0, 0.1, 0.25))], 0.1, order="random",
+        max_dwell=0.3, loss=ce.network.Bernoulli(0.3)),
+}
+
+
+@needs_numba
+@pytest.mark.parametrize("model", list(NETWORK_MODELS))
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_numba_controller_matches_reference_on_network_models(mode, model):
+    """Jitter, loss, switching and the held history: the same held samples on both paths (the
+    link process runs once per period in each), and the same equations."""
+    worst = 0.0
+    fresh_seen = stale_seen = False
+    for ref, fast, t_np, t_fast, d_np, d_fast in _drive(mode, None, network=NETWORK_MODELS[model]()):
+        assert np.array_equal(fast.links.held, ref.links.held)
+        fresh_seen |= bool(fast.links.fresh.any())
+        stale_seen |= bool(np.any(~fast.links.fresh & (fast.links.held >= 0) & (fast.w > 0)))
+        worst = max(worst, np.abs(t_np - t_fast).max() / (1.0 + np.abs(t_np).max()))
+        for name in STATE + ("held_x",) + (("held_rate",) if mode == "dynamic" else ()):
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12,
+                                       err_msg=name)
+    assert worst < 1e-11
+    assert fresh_seen and stale_seen, "the run must use both new and held samples"
+
+
 @needs_numba
 def test_numba_read_matches_numpy():
     loop = ce.ClosedLoop(ce.paper_scenario(), seeds=[0, 1])

@@ -1,0 +1,268 @@
+"""The link process of a network model: which sample each receiver holds, period by period.
+
+:class:`LinkProcess` runs the semantics stated in :mod:`consensus_env.network` for ``copies``
+independent copies of a network (a vector env's worlds, arms indexed ``b * n + i``), on the
+padded neighbour tables of the controller: slot ``m`` of arm ``i`` is its ``m``-th in-edge of the
+union of the network's graphs.  Each period :meth:`LinkProcess.advance` (called by the
+controller before it reads any neighbour value) does, for each copy at its period ``k``:
+
+1. move the random processes on by one period (``k > 0``) or draw their initial state (``k = 0``):
+   the switching schedule, the random-walk delays, the Gilbert-Elliott states;
+2. send: every edge of the active graph sends the sample of period ``k`` unless it is lost, to
+   arrive at ``k + D`` (``D`` the edge's delay for this sample);
+3. receive: the newest sample arriving at ``k`` replaces the held one if it is newer.
+
+It leaves ``held`` (send period of the sample each slot uses, -1 before the first), ``fresh``
+(a new sample arrived this period: the controller copies its value and rate from its delay
+buffers) and ``w`` (the active graph's weights) for the controller.  Random numbers are drawn
+from one ``numpy.random.Generator`` per copy in a fixed order (walk steps, Gilbert-Elliott
+transitions, jitter delays, loss draws, each one ``(n, K)`` array; the switching schedule's
+draws at a switch), so a copy's realisation depends only on its generator.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from .network import Bernoulli, GilbertElliott, Network
+
+__all__ = ["LinkProcess", "mean_ages", "first_arrivals"]
+
+
+class LinkProcess:
+    """Held samples of every edge of ``copies`` copies of ``network`` (see the module doc)."""
+
+    def __init__(self, network: Network, copies: int = 1):
+        net = self.net = network
+        n, B = net.n, copies
+        self.n, self.B, self.N = n, B, n * B
+        members = net.members
+        union = np.any([W > 0 for W, _ in members], axis=0)
+        K = max(1, int(union.sum(axis=1).max()))
+        nb = np.tile(np.arange(n)[:, None], (1, K))
+        G = len(members)
+        Wg = np.zeros((G, n, K))
+        Dg = np.zeros((G, n, K), dtype=np.int64)
+        for i in range(n):
+            js = np.flatnonzero(union[i])
+            nb[i, : js.size] = js
+            for g, (W, steps) in enumerate(members):
+                Wg[g, i, : js.size] = W[i, js]
+                Dg[g, i, : js.size] = steps[i, js]
+        self.K, self.G = K, G
+        self.nb_local = nb
+        self.nb = (nb[None] + (np.arange(B) * n)[:, None, None]).reshape(self.N, K)
+        self.Wg, self.Dg = Wg, Dg
+        self.active = Wg > 0
+        self.R = net.max_delay_steps + 1
+        jit = net.jitter
+        self.jitter = jit
+        self.lo, self.hi = jit.bounds(net.dt) if jit is not None else (0, 0)
+        self.loss = net.loss
+        self.switching = net.switching
+        self.order = getattr(net, "order", "sequence")
+        self.dwell = getattr(net, "dwell_steps", (1,))
+        self.w = np.zeros((self.N, K))
+        self.held = np.full((self.N, K), -1, dtype=np.int64)
+        self.fresh = np.zeros((self.N, K), dtype=np.bool_)
+        self.arrive = np.full((self.R, self.N, K), -1, dtype=np.int64)
+        self.delay = np.zeros((self.N, K), dtype=np.int64)   # random-walk delays
+        self.bad = np.zeros((self.N, K), dtype=np.bool_)     # Gilbert-Elliott states
+        self.g = np.zeros(B, dtype=np.int64)                 # active graph
+        self.left = np.ones(B, dtype=np.int64)               # periods left in its dwell
+        self.rounds = np.tile(np.arange(G), (B, 1))          # random switching: this round's order
+        self.pos = np.zeros(B, dtype=np.int64)
+        self.rngs = [self._fresh_rng() for _ in range(B)]
+        for b in range(B):
+            self.w[b * n:(b + 1) * n] = Wg[0]
+
+    def _fresh_rng(self) -> np.random.Generator:
+        return np.random.default_rng(0 if self.net.seed is None else self.net.seed)
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def reset_copy(self, b: int) -> None:
+        """Copy ``b`` back to ``t = 0``: no sample held or in flight; with a network seed, the
+        generator restarts from it (else it is kept until :meth:`reseed`)."""
+        sl = slice(b * self.n, (b + 1) * self.n)
+        self.held[sl] = -1
+        self.fresh[sl] = False
+        self.arrive[:, sl] = -1
+        self.delay[sl] = 0
+        self.bad[sl] = False
+        self.g[b], self.left[b], self.pos[b] = 0, 1, 0
+        self.rounds[b] = np.arange(self.G)
+        self.w[sl] = self.Wg[0]
+        if self.net.seed is not None:
+            self.rngs[b] = self._fresh_rng()
+
+    def reseed(self, b: int, rng: np.random.Generator) -> None:
+        """Give copy ``b`` a generator spawned from ``rng`` (the closed-loop copy's own), unless the
+        network has a seed of its own.  Spawning does not draw from ``rng``, so its stream (the
+        measurement noise) is the same as without a random network."""
+        if self.net.seed is not None:
+            return
+        try:
+            self.rngs[b] = rng.spawn(1)[0]
+        except (TypeError, ValueError, AttributeError):  # a generator without a seed sequence
+            self.rngs[b] = np.random.default_rng(int(rng.integers(2**63 - 1)))
+
+    _STATE = ("held", "fresh", "delay", "bad", "w")
+
+    def snapshot(self, b: int) -> dict:
+        sl = slice(b * self.n, (b + 1) * self.n)
+        snap = {name: getattr(self, name)[sl].copy() for name in self._STATE}
+        snap["arrive"] = self.arrive[:, sl].copy()
+        snap["schedule"] = (int(self.g[b]), int(self.left[b]), int(self.pos[b]), self.rounds[b].copy())
+        snap["rng"] = copy.deepcopy(self.rngs[b])
+        return snap
+
+    def restore(self, b: int, snap: dict) -> None:
+        sl = slice(b * self.n, (b + 1) * self.n)
+        for name in self._STATE:
+            getattr(self, name)[sl] = snap[name]
+        self.arrive[:, sl] = snap["arrive"]
+        self.g[b], self.left[b], self.pos[b], rounds = snap["schedule"]
+        self.rounds[b] = rounds
+        self.rngs[b] = copy.deepcopy(snap["rng"])
+
+    # --- one period ------------------------------------------------------------------------------
+    def _next_graph(self, b: int, rng: np.random.Generator) -> None:
+        if self.order == "sequence":
+            self.g[b] = (self.g[b] + 1) % self.G
+            self.left[b] = self.dwell[self.g[b]]
+            return
+        self.pos[b] += 1
+        if self.pos[b] == self.G:
+            self.rounds[b] = rng.permutation(self.G)
+            self.pos[b] = 0
+        self.g[b] = self.rounds[b, self.pos[b]]
+        self.left[b] = rng.integers(self.dwell[0], self.dwell[1] + 1)
+
+    def _start_graph(self, b: int, rng: np.random.Generator) -> None:
+        if self.order == "sequence":
+            self.g[b], self.left[b] = 0, self.dwell[0]
+            return
+        self.rounds[b] = rng.permutation(self.G)
+        self.pos[b] = 0
+        self.g[b] = self.rounds[b, 0]
+        self.left[b] = rng.integers(self.dwell[0], self.dwell[1] + 1)
+
+    def advance(self, k: np.ndarray) -> None:
+        """Period ``k[b]`` of every copy ``b`` (see the module doc)."""
+        n, K = self.n, self.K
+        shape = (n, K)
+        jit, loss = self.jitter, self.loss
+        for b in range(self.B):
+            kb = int(k[b])
+            sl = slice(b * n, (b + 1) * n)
+            rng = self.rngs[b]
+            if kb == 0:
+                if self.switching:
+                    self._start_graph(b, rng)
+                if jit is not None and jit.process == "walk":
+                    self.delay[sl] = rng.integers(self.lo, self.hi + 1, shape)
+                if isinstance(loss, GilbertElliott):
+                    self.bad[sl] = rng.random(shape) < loss.p_bad
+            else:
+                if self.switching:
+                    self.left[b] -= 1
+                    if self.left[b] == 0:
+                        self._next_graph(b, rng)
+                if jit is not None and jit.process == "walk":
+                    d = self.delay[sl] + rng.integers(-jit.step, jit.step + 1, shape)
+                    d = np.where(d < self.lo, 2 * self.lo - d, d)
+                    d = np.where(d > self.hi, 2 * self.hi - d, d)
+                    self.delay[sl] = np.clip(d, self.lo, self.hi)
+                if isinstance(loss, GilbertElliott):
+                    u = rng.random(shape)
+                    self.bad[sl] = np.where(self.bad[sl], u >= loss.p_bg, u < loss.p_gb)
+            g = int(self.g[b])
+            if jit is None:
+                D = self.Dg[g]
+            elif jit.process == "iid":
+                D = rng.integers(self.lo, self.hi + 1, shape)
+            else:
+                D = self.delay[sl]
+            send = self.active[g]
+            if isinstance(loss, Bernoulli):
+                send = send & ~(rng.random(shape) < loss.p)
+            elif isinstance(loss, GilbertElliott):
+                p = np.where(self.bad[sl], loss.loss_bad, loss.loss_good)
+                send = send & ~(rng.random(shape) < p)
+            rows, cols = np.nonzero(send)
+            self.arrive[(kb + D[rows, cols]) % self.R, b * n + rows, cols] = kb
+            slot = kb % self.R
+            got = self.arrive[slot, sl]
+            new = got > self.held[sl]
+            self.fresh[sl] = new
+            self.held[sl] = np.where(new, got, self.held[sl])
+            self.arrive[slot, sl] = -1
+            self.w[sl] = self.Wg[g]
+
+
+def mean_ages(net: Network, periods: int = 20000, seed: int = 0) -> np.ndarray:
+    """Mean age (periods) of the sample in use on each edge while the edge is active, from a run
+    of the link process alone (see :meth:`consensus_env.network.Network.mean_ages`)."""
+    if not isinstance(periods, (int, np.integer)) or isinstance(periods, bool) or periods < 1:
+        raise ValueError(f"periods must be a positive integer, got {periods!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    lp = LinkProcess(net, 1)
+    lp.rngs[0] = np.random.default_rng(seed)
+    burn = lp.R
+    total = np.zeros((lp.n, lp.K))
+    count = np.zeros((lp.n, lp.K))
+    k = np.zeros(1, dtype=np.int64)
+    for step in range(burn + periods):
+        k[0] = step
+        lp.advance(k)
+        if step >= burn:
+            use = (lp.held >= 0) & (lp.w > 0)
+            total += np.where(use, step - lp.held, 0)
+            count += use
+    out = np.zeros((lp.n, lp.n))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / count
+    for i in range(lp.n):
+        for m in range(lp.K):
+            if count[i, m] > 0:
+                out[i, lp.nb_local[i, m]] = mean[i, m]
+    return out
+
+
+def first_arrivals(net: Network, runs: int = 200, seed: int = 0, limit: int = 100_000) -> np.ndarray:
+    """Mean period (``(n, n)``, 0 where there is no edge) at which each edge's first sample
+    arrives, over ``runs`` independent starts of the link process (generators spawned from
+    ``seed``); a run stops when every edge has a sample, or after ``limit`` periods (then the
+    edges still waiting count as ``limit``)."""
+    for name, v in (("runs", runs), ("limit", limit)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    lp = LinkProcess(net, 1)
+    edge = np.zeros((lp.n, lp.K), dtype=bool)
+    for i in range(lp.n):
+        for m in range(lp.K):
+            edge[i, m] = lp.Wg[:, i, m].max() > 0
+    total = np.zeros((lp.n, lp.K))
+    k = np.zeros(1, dtype=np.int64)
+    for rng in np.random.default_rng(seed).spawn(runs):
+        lp.reset_copy(0)
+        lp.rngs[0] = rng
+        first = np.full((lp.n, lp.K), limit, dtype=np.int64)
+        for step in range(limit):
+            k[0] = step
+            lp.advance(k)
+            first = np.where((first == limit) & (lp.held >= 0), step, first)
+            if np.all(first[edge] < limit):
+                break
+        total += first
+    out = np.zeros((lp.n, lp.n))
+    for i in range(lp.n):
+        for m in range(lp.K):
+            if edge[i, m]:
+                out[i, lp.nb_local[i, m]] = total[i, m] / runs
+    return out
