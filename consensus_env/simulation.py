@@ -134,7 +134,6 @@ class ClosedLoop:
         self.tau[sl] = 0.0
         self.controller.reset_copy(b, self.world.x[sl])
         self.controller.seed_links(b, self.rngs[b])  # a random network's draws: spawned, the noise stream is untouched
-        self.controller.seed_links(b, self.rngs[b])  # a random network's draws: spawned, the noise stream is untouched
         self.xo0[sl] = self.controller.xo[sl]
         self._det_sign[sl] = 0.0  # unknown until the first period
 
@@ -159,7 +158,6 @@ class ClosedLoop:
         self.world.restore(b, snap["world"])
         self.controller.restore(b, snap["controller"])
         self.rngs[b] = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        self.controller.seed_links(b, self.rngs[b])
         self.controller.seed_links(b, self.rngs[b])
         self.steps[b] = snap["steps"]
         self.status[b] = snap["status"]
