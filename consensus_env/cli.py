@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
     "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),
     "replay": ("consensus_env.recording", "re-simulate a recorded episode; --check compares it bit for bit"),
+    "networks": ("consensus_env.networks_report", "jitter, loss and switching networks on the paper's scenario"),
 }
 
 
