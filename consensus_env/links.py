@@ -150,56 +150,80 @@ class LinkProcess:
         self.left[b] = rng.integers(self.dwell[0], self.dwell[1] + 1)
 
     def advance(self, k: np.ndarray) -> None:
-        """Period ``k[b]`` of every copy ``b`` (see the module doc)."""
-        n, K = self.n, self.K
+        """Period ``k[b]`` of every copy ``b`` (see the module doc).  The draws are made copy by
+        copy, from each copy's generator; the rest is done for all copies at once."""
+        n, K, B, R = self.n, self.K, self.B, self.R
         shape = (n, K)
         jit, loss = self.jitter, self.loss
-        for b in range(self.B):
-            kb = int(k[b])
-            sl = slice(b * n, (b + 1) * n)
+        walk = jit is not None and jit.process == "walk"
+        iid = jit is not None and jit.process == "iid"
+        ge = isinstance(loss, GilbertElliott)
+        start = np.asarray(k) == 0
+        buf = self._buffers()
+        for b in range(B):
             rng = self.rngs[b]
-            if kb == 0:
+            sl = slice(b * n, (b + 1) * n)
+            if start[b]:
                 if self.switching:
                     self._start_graph(b, rng)
-                if jit is not None and jit.process == "walk":
+                if walk:
                     self.delay[sl] = rng.integers(self.lo, self.hi + 1, shape)
-                if isinstance(loss, GilbertElliott):
+                if ge:
                     self.bad[sl] = rng.random(shape) < loss.p_bad
             else:
                 if self.switching:
                     self.left[b] -= 1
                     if self.left[b] == 0:
                         self._next_graph(b, rng)
-                if jit is not None and jit.process == "walk":
-                    d = self.delay[sl] + rng.integers(-jit.step, jit.step + 1, shape)
-                    d = np.where(d < self.lo, 2 * self.lo - d, d)
-                    d = np.where(d > self.hi, 2 * self.hi - d, d)
-                    self.delay[sl] = np.clip(d, self.lo, self.hi)
-                if isinstance(loss, GilbertElliott):
-                    u = rng.random(shape)
-                    self.bad[sl] = np.where(self.bad[sl], u >= loss.p_bg, u < loss.p_gb)
-            g = int(self.g[b])
-            if jit is None:
-                D = self.Dg[g]
-            elif jit.process == "iid":
-                D = rng.integers(self.lo, self.hi + 1, shape)
-            else:
-                D = self.delay[sl]
-            send = self.active[g]
-            if isinstance(loss, Bernoulli):
-                send = send & ~(rng.random(shape) < loss.p)
-            elif isinstance(loss, GilbertElliott):
-                p = np.where(self.bad[sl], loss.loss_bad, loss.loss_good)
-                send = send & ~(rng.random(shape) < p)
-            rows, cols = np.nonzero(send)
-            self.arrive[(kb + D[rows, cols]) % self.R, b * n + rows, cols] = kb
-            slot = kb % self.R
-            got = self.arrive[slot, sl]
-            new = got > self.held[sl]
-            self.fresh[sl] = new
-            self.held[sl] = np.where(new, got, self.held[sl])
-            self.arrive[slot, sl] = -1
-            self.w[sl] = self.Wg[g]
+                if walk:
+                    buf["walk"][b] = rng.integers(-jit.step, jit.step + 1, shape)
+                if ge:
+                    buf["ge"][b] = rng.random(shape)
+            if iid:
+                buf["delay"][b] = rng.integers(self.lo, self.hi + 1, shape)
+            if loss is not None:
+                buf["loss"][b] = rng.random(shape)
+        delay, bad = self.delay.reshape(B, n, K), self.bad.reshape(B, n, K)
+        go = ~start
+        if walk and go.any():
+            d = delay[go] + buf["walk"][go]
+            d = np.where(d < self.lo, 2 * self.lo - d, d)
+            d = np.where(d > self.hi, 2 * self.hi - d, d)
+            delay[go] = np.clip(d, self.lo, self.hi)
+        if ge and go.any():
+            u = buf["ge"][go]
+            bad[go] = np.where(bad[go], u >= loss.p_bg, u < loss.p_gb)
+        g = self.g
+        if jit is None:
+            D = self.Dg[g]
+        elif iid:
+            D = buf["delay"]
+        else:
+            D = delay
+        send = self.active[g]
+        if isinstance(loss, Bernoulli):
+            send = send & ~(buf["loss"] < loss.p)
+        elif ge:
+            send = send & ~(buf["loss"] < np.where(bad, loss.loss_bad, loss.loss_good))
+        bb, rr, cc = np.nonzero(send)
+        kk = np.asarray(k, dtype=np.int64)
+        self.arrive[(kk[bb] + D[bb, rr, cc]) % R, bb * n + rr, cc] = kk[bb]
+        arrive = self.arrive.reshape(R, B, n, K)
+        slot, copies = kk % R, np.arange(B)
+        got = arrive[slot, copies]
+        held = self.held.reshape(B, n, K)
+        new = got > held
+        self.fresh.reshape(B, n, K)[:] = new
+        held[:] = np.where(new, got, held)
+        arrive[slot, copies] = -1
+        self.w.reshape(B, n, K)[:] = self.Wg[g]
+
+    def _buffers(self) -> dict:
+        if not hasattr(self, "_buf"):
+            shape = (self.B, self.n, self.K)
+            self._buf = {"walk": np.zeros(shape, dtype=np.int64), "ge": np.zeros(shape),
+                         "delay": np.zeros(shape, dtype=np.int64), "loss": np.zeros(shape)}
+        return self._buf
 
 
 def mean_ages(net: Network, periods: int = 20000, seed: int = 0) -> np.ndarray:

@@ -492,10 +492,11 @@ def test_envs_take_network_models():
 
 
 # --- what must be shown ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_alpha0_jitter_and_loss_still_reach_and_keep_manipulable_consensus():
     """alpha = 0, jitter 0.3-0.7 s and 20 % loss: consensus, and the PD operator moves it to
     within 1 cm of where it moves it with the paper's constant delays."""
-    base = ce.paper_scenario(alpha=0.0, plant="analytic")
+    base = ce.paper_scenario(alpha=0.0)
     lossy = base.replace(network=Network.preset("lossy"))
     free = ce.simulate(lossy, 60.0, record_every=100)
     assert free.status == "ok" and spread(free.x[-1]) < 1e-3
@@ -509,7 +510,7 @@ def test_alpha0_jitter_and_loss_still_reach_and_keep_manipulable_consensus():
 
 
 def test_alpha10_jitter_moves_the_final_value_and_mean_age_predicts_most_of_it():
-    base = ce.paper_scenario(plant="analytic")
+    base = ce.paper_scenario()
     devs, errs = [], []
     for half in (0.1, 0.3):
         net = Network.paper(delay=Jitter(0.5 - half, 0.5 + half))
@@ -526,7 +527,7 @@ def test_alpha10_jitter_moves_the_final_value_and_mean_age_predicts_most_of_it()
 def test_switching_graphs_reach_consensus_at_alpha0():
     """Three graphs, none with a spanning tree, 1 s each in turn: consensus at alpha = 0 (the
     spread shrinks below 1 mm); any one of them alone does not."""
-    base = ce.paper_scenario(alpha=0.0, plant="analytic")
+    base = ce.paper_scenario(alpha=0.0)
     traj = ce.simulate(base.replace(network=Network.preset("switching")), 100.0, record_every=200)
     assert traj.status == "ok"
     s = spread(traj.x)
@@ -550,3 +551,19 @@ def test_presets(name):
     assert isinstance(net, Network) and net.n == 6
     assert net == Network.preset(name)
     ce.Scenario(network=net)  # every preset is a scenario's network
+
+
+def test_networks_command_writes_its_figures(tmp_path):
+    pytest.importorskip("matplotlib")
+    import argparse
+
+    from consensus_env import cli, networks_report
+
+    assert cli.SUBCOMMANDS["networks"][0] == "consensus_env.networks_report"
+    parser = argparse.ArgumentParser()
+    networks_report.add_arguments(parser)
+    args = parser.parse_args(["--quick", "--plant", "analytic", "--study", "switching", "--study", "alpha10",
+                              "--out", str(tmp_path)])
+    assert networks_report.run(args) == 0
+    for name in ("networks_switching.png", "networks_alpha10.png"):
+        assert (tmp_path / name).stat().st_size > 1000
