@@ -578,7 +578,7 @@ class Network:
     # --- builders ------------------------------------------------------------------------------
     @classmethod
     def from_edges(cls, n: int, edges: Iterable[Sequence], weight: float = 0.5, delay: float = 0.5,
-                   *, dt: float = 0.005, **options) -> "Network":
+                   *, dt: float = 0.005, **options) -> Network:
         """Build from 0-based ``(i, j)`` pairs (arm i receives from arm j), or ``(i, j, w)`` or
         ``(i, j, w, T)`` tuples overriding the default weight and delay of that edge.
         ``options`` (``history``, ``loss``, ``seed``) go to :class:`Network`; ``delay`` may be a
@@ -601,27 +601,27 @@ class Network:
         return cls(W, jitter if jitter is not None else T, dt=dt, **options)
 
     @classmethod
-    def paper(cls, *, dt: float = 0.005, delay=0.5, **options) -> "Network":
+    def paper(cls, *, dt: float = 0.005, delay=0.5, **options) -> Network:
         """The default six-arm graph (reconstruction of Fig. 1; see :data:`PAPER_EDGES`),
         every weight 0.5 and every delay 0.5 s as in Sec. V-A.  ``delay`` (seconds or a
         :class:`Jitter`) and ``options`` (``history``, ``loss``, ``seed``) give its variants."""
         return cls.from_edges(6, [(i - 1, j - 1) for i, j in PAPER_EDGES], 0.5, delay, dt=dt, **options)
 
     @classmethod
-    def preset(cls, name: str) -> "Network":
+    def preset(cls, name: str) -> Network:
         """A named network of :data:`PRESETS` (all on the paper's six-arm graph, w = 0.5)."""
         if name not in PRESETS:
             raise ValueError(f"unknown network preset {name!r}; choose from {list(PRESETS)}")
         return PRESETS[name][0]()
 
     @classmethod
-    def ring(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> "Network":
+    def ring(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> Network:
         """Directed ring: arm i receives from arm i-1 (mod n).  ``options`` as for :meth:`from_edges`."""
         n = _check_n(n, minimum=2)
         return cls.from_edges(n, [(i, (i - 1) % n) for i in range(n)], weight, delay, dt=dt, **options)
 
     @classmethod
-    def chain(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> "Network":
+    def chain(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> Network:
         """Directed chain rooted at arm 0: arm i receives from arm i-1.  ``options`` as for
         :meth:`from_edges`."""
         n = _check_n(n)
@@ -629,7 +629,7 @@ class Network:
 
     @classmethod
     def star(cls, n: int, weight: float = 0.5, delay=0.5, *, hub: int = 0, dt: float = 0.005,
-             **options) -> "Network":
+             **options) -> Network:
         """Star: every arm receives from the hub.  ``options`` as for :meth:`from_edges`."""
         n = _check_n(n)
         if not isinstance(hub, (int, np.integer)) or not 0 <= hub < n:
@@ -637,7 +637,7 @@ class Network:
         return cls.from_edges(n, [(i, hub) for i in range(n) if i != hub], weight, delay, dt=dt, **options)
 
     @classmethod
-    def complete(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> "Network":
+    def complete(cls, n: int, weight: float = 0.5, delay=0.5, *, dt: float = 0.005, **options) -> Network:
         """Complete digraph: every arm receives from every other arm.  ``options`` as for
         :meth:`from_edges`."""
         n = _check_n(n)
@@ -646,7 +646,7 @@ class Network:
 
     @classmethod
     def random(cls, n: int, seed, *, p: float = 0.3, weight_range=(0.2, 1.0), delay_steps_range=(0, 100),
-               dt: float = 0.005, **options) -> "Network":
+               dt: float = 0.005, **options) -> Network:
         """Seeded random digraph that contains a directed spanning tree.
 
         A random spanning tree (random root, each other arm receiving from an earlier arm in a

@@ -80,7 +80,7 @@ def test_numba_controller_matches_reference_on_network_models(mode, model):
     link process runs once per period in each), and the same equations."""
     worst = 0.0
     fresh_seen = stale_seen = False
-    for ref, fast, t_np, t_fast, d_np, d_fast in _drive(mode, None, network=NETWORK_MODELS[model]()):
+    for ref, fast, t_np, t_fast, _, _ in _drive(mode, None, network=NETWORK_MODELS[model]()):
         assert np.array_equal(fast.links.held, ref.links.held)
         fresh_seen |= bool(fast.links.fresh.any())
         stale_seen |= bool(np.any(~fast.links.fresh & (fast.links.held >= 0) & (fast.w > 0)))

@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 import pytest
+from graph_reference import roots_by_search
 from numpy.testing import assert_allclose
 
 import consensus_env as ce
@@ -19,9 +20,7 @@ from consensus_env import _kernels
 from consensus_env.control import Controller
 from consensus_env.envs import core
 from consensus_env.links import LinkProcess
-from consensus_env.network import (PRESETS, Bernoulli, GilbertElliott, Jitter, Network, SwitchingNetwork,
-                                   _paper_split)
-from graph_reference import roots_by_search
+from consensus_env.network import PRESETS, Bernoulli, GilbertElliott, Jitter, Network, SwitchingNetwork, _paper_split
 
 TOL = 5e-3
 PAPER_W = Network.paper().weights
@@ -90,7 +89,7 @@ def test_what_theory_returns_for_each_model():
     for net in (Network.preset("jitter"), Network.preset("lossy"), Network.preset("switching")):
         assert_allclose(net.gamma @ net.laplacian, 0.0, atol=1e-12)
         with pytest.raises(ValueError, match="delay_scale"):
-            net.delay_scale
+            _ = net.delay_scale
         with pytest.raises(ValueError, match="predicted_consensus"):
             net.predicted_consensus(xo0)
     with pytest.raises(ValueError, match="switching network"):
