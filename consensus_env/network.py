@@ -652,8 +652,9 @@ class Network:
         A random spanning tree (random root, each other arm receiving from an earlier arm in a
         random order) is drawn first, then every other ordered pair is added with probability
         ``p``.  Weights are uniform in ``weight_range``; delays uniform whole periods in
-        ``delay_steps_range`` (inclusive).  ``options`` (``history``, ``loss``, ``seed``) go to
-        :class:`Network` (its ``seed`` is the link realisation's, not this graph's).
+        ``delay_steps_range`` (inclusive).  ``options`` (``history``, ``loss``) go to
+        :class:`Network`; ``seed`` here is the graph's (for a link seed, rebuild:
+        ``Network(net.weights, net.delays, seed=...)``).
         """
         n = _check_n(n)
         if not 0.0 <= p <= 1.0:
@@ -681,7 +682,7 @@ class Network:
         extra = "".join(f", {k}={v!r}" for k, v in (("history", self._history), ("jitter", self._jitter),
                                                     ("loss", self._loss), ("seed", self._seed))
                         if v is not None and not (k == "history" and v == "zero"))
-        return f"Network(n={self.n}, edges={len(self.edges)}, max_delay={self._T.max():g} s{extra})"
+        return f"Network(n={self.n}, edges={len(self.edges)}, max_delay={self.max_delay_steps * self._dt:g} s{extra})"
 
     def _options(self) -> dict:
         return dict(history=self._history, loss=self._loss, seed=self._seed)

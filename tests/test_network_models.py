@@ -566,3 +566,16 @@ def test_networks_command_writes_its_figures(tmp_path):
     assert networks_report.run(args) == 0
     for name in ("networks_switching.png", "networks_alpha10.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_frozen_copy_keeps_its_link_process():
+    """A copy left out of ``active`` neither moves nor draws: it continues like a loop of its own."""
+    sc = ce.paper_scenario(plant="analytic", network=Network.preset("lossy"))
+    vec = ce.ClosedLoop(sc, seeds=[1, 2])
+    solo = ce.ClosedLoop(sc, seed=2)
+    for k in range(300):
+        vec.step(active=np.array([True, k % 3 == 0]))
+        if k % 3 == 0:
+            solo.step()
+    assert np.array_equal(vec.x[6:], solo.x)
+    assert np.array_equal(vec.controller.links.held[6:], solo.controller.links.held)
