@@ -17,8 +17,22 @@ import numpy as np
 
 from consensus_env.envs.core import PAPER_TARGET as _PAPER_TARGET
 
-__all__ = ["PAPER_TARGET", "is_int", "is_real", "check_int", "check_number", "check_target", "check_scenario_field",
-           "check_env_option", "jsonable", "arg_int", "arg_float", "arg_target", "arg_int_list", "arg_float_pair"]
+__all__ = [
+    "PAPER_TARGET",
+    "is_int",
+    "is_real",
+    "check_int",
+    "check_number",
+    "check_target",
+    "check_scenario_field",
+    "check_env_option",
+    "jsonable",
+    "arg_int",
+    "arg_float",
+    "arg_target",
+    "arg_int_list",
+    "arg_float_pair",
+]
 
 #: The paper's operator target x_h (Sec. V-B), m: the env's, defined once there.
 PAPER_TARGET = _PAPER_TARGET
@@ -42,8 +56,9 @@ def check_int(name: str, value, minimum: int) -> int:
     return int(value)
 
 
-def check_number(name: str, value, *, minimum: float | None = None, positive: bool = False,
-                 maximum: float | None = None) -> float:
+def check_number(
+    name: str, value, *, minimum: float | None = None, positive: bool = False, maximum: float | None = None
+) -> float:
     """``value`` as a float if it is a finite number, >= ``minimum``, > 0 if ``positive`` and
     <= ``maximum`` (each when given)."""
     if not is_real(value) or not math.isfinite(value):
@@ -124,6 +139,7 @@ def _typed(flag: str, parse: Callable[[str], object], what: str, check: Callable
             except ValueError as exc:
                 raise argparse.ArgumentTypeError(f"{flag}: {exc}") from None
         return value
+
     convert.__name__ = flag  # argparse names the type in its messages
     return convert
 
@@ -152,10 +168,16 @@ def arg_float_pair(flag: str, check: Callable | None = None):
 
 def arg_target(flag: str = "--target", words=("random", "paper")):
     """argparse type: one of ``words`` or ``X,Y`` in metres; then :func:`check_target`."""
+
     def parse(text: str):
         return text if text in words else _pair(text)
-    return _typed(flag, parse, f"{' or '.join(repr(w) for w in words)} or X,Y in metres",
-                  lambda v: v if isinstance(v, str) else check_target(v))
+
+    return _typed(
+        flag,
+        parse,
+        f"{' or '.join(repr(w) for w in words)} or X,Y in metres",
+        lambda v: v if isinstance(v, str) else check_target(v),
+    )
 
 
 def arg_int_list(flag: str):

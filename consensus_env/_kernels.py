@@ -29,10 +29,13 @@ try:
     if _choice == "numpy":
         raise ImportError
     import numba
+
     AVAILABLE = True
 except ImportError:
     if _choice == "numba":
-        raise ImportError("CONSENSUS_ENV_KERNELS=numba but numba is not installed: pip install 'consensus_env[fast]'")
+        raise ImportError(
+            "CONSENSUS_ENV_KERNELS=numba but numba is not installed: pip install 'consensus_env[fast]'"
+        ) from None
     AVAILABLE = False
 
 
@@ -42,9 +45,35 @@ def backend() -> str:
 
 
 #: Layout of the parameter vector of :func:`controller_kernel` (see :func:`controller_parameters`).
-PARAMETERS = ("alpha", "beta", "lam", "dt", "det_min", "theta_lo", "theta_hi", "sigma", "e_mod", "torque_limit",
-              "K0", "K1", "Gamma0", "Gamma1", "Gamma2", "Lambda0", "Lambda1", "KP0", "KP1", "KI0", "KI1",
-              "vartheta_lo0", "vartheta_lo1", "vartheta_lo2", "vartheta_hi0", "vartheta_hi1", "vartheta_hi2")
+PARAMETERS = (
+    "alpha",
+    "beta",
+    "lam",
+    "dt",
+    "det_min",
+    "theta_lo",
+    "theta_hi",
+    "sigma",
+    "e_mod",
+    "torque_limit",
+    "K0",
+    "K1",
+    "Gamma0",
+    "Gamma1",
+    "Gamma2",
+    "Lambda0",
+    "Lambda1",
+    "KP0",
+    "KP1",
+    "KI0",
+    "KI1",
+    "vartheta_lo0",
+    "vartheta_lo1",
+    "vartheta_lo2",
+    "vartheta_hi0",
+    "vartheta_hi1",
+    "vartheta_hi2",
+)
 
 
 def controller_parameters(ctl) -> np.ndarray:
@@ -53,10 +82,25 @@ def controller_parameters(ctl) -> np.ndarray:
     diag = lambda g, m: list(np.broadcast_to(np.asarray(g, float), (m,)))  # noqa: E731
     vb = ctl.vartheta_bounds if ctl.vartheta_bounds is not None else (-np.inf, np.inf)
     vlo, vhi = (list(np.broadcast_to(np.asarray(b, float), (3,))) for b in vb)
-    values = [ctl.alpha, ctl.beta, ctl.lam, ctl.dt, ctl.det_min, ctl.theta_bounds[0], ctl.theta_bounds[1],
-              ctl.sigma, ctl.e_mod, np.inf if ctl.torque_limit is None else ctl.torque_limit,
-              *diag(ctl.K, 2), *diag(ctl.Gamma, 3), *diag(ctl.Lambda, 2), *diag(ctl.KP, 2), *diag(ctl.KI, 2),
-              *vlo, *vhi]
+    values = [
+        ctl.alpha,
+        ctl.beta,
+        ctl.lam,
+        ctl.dt,
+        ctl.det_min,
+        ctl.theta_bounds[0],
+        ctl.theta_bounds[1],
+        ctl.sigma,
+        ctl.e_mod,
+        np.inf if ctl.torque_limit is None else ctl.torque_limit,
+        *diag(ctl.K, 2),
+        *diag(ctl.Gamma, 3),
+        *diag(ctl.Lambda, 2),
+        *diag(ctl.KP, 2),
+        *diag(ctl.KI, 2),
+        *vlo,
+        *vhi,
+    ]
     assert len(values) == len(PARAMETERS)
     return np.array(values, dtype=np.float64)
 
@@ -65,9 +109,40 @@ if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
     @_jit
-    def controller_kernel(q, dq, x, k, n, L, mode, nb, w, d, par, theta0, vartheta0, xo, int_s, int_dxo, int_sq,
-                          theta_hat, vartheta_hat, hist, hist_rate, xo_rate, qr_dot, tau, det,
-                          general, initial, held, fresh, held_x, held_rate, xo_init):  # pragma: no cover
+    def controller_kernel(
+        q,
+        dq,
+        x,
+        k,
+        n,
+        L,
+        mode,
+        nb,
+        w,
+        d,
+        par,
+        theta0,
+        vartheta0,
+        xo,
+        int_s,
+        int_dxo,
+        int_sq,
+        theta_hat,
+        vartheta_hat,
+        hist,
+        hist_rate,
+        xo_rate,
+        qr_dot,
+        tau,
+        det,
+        general,
+        initial,
+        held,
+        fresh,
+        held_x,
+        held_rate,
+        xo_init,
+    ):  # pragma: no cover
         """One control period for all arms; the equations of Controller.step_reference.
         ``mode`` 0: adaptive torque servo (eq. 12-13), 1: PI velocity servo; ``par``: PARAMETERS.
 
@@ -228,17 +303,18 @@ if AVAILABLE:
                 t1 = sv1 * (-par[11]) + (y22 * th2 + y23 * th3)
                 tau[i, 0] = min(max(t0, -tlim), tlim)
                 tau[i, 1] = min(max(t1, -tlim), tlim)
-                g0 = (dz1 * sv0) * (-par[12])
-                g1 = (y12 * sv0 + y22 * sv1) * (-par[13])
-                g2 = (dz2 * sv0 + y23 * sv1) * (-par[14])
+                # dt * eq. 13 (the increments), in the kernel's historical order of operations
+                g0 = (dz1 * sv0) * (-dt * par[12])
+                g1 = (y12 * sv0 + y22 * sv1) * (-dt * par[13])
+                g2 = (dz2 * sv0 + y23 * sv1) * (-dt * par[14])
                 if robust:
                     kl = sigma + e_mod * np.sqrt(sv0 * sv0 + sv1 * sv1)
-                    g0 = g0 + (-par[12]) * kl * (th1 - vartheta0[i, 0])
-                    g1 = g1 + (-par[13]) * kl * (th2 - vartheta0[i, 1])
-                    g2 = g2 + (-par[14]) * kl * (th3 - vartheta0[i, 2])
-                vartheta_hat[i, 0] = min(max(th1 + dt * g0, par[21]), par[24])
-                vartheta_hat[i, 1] = min(max(th2 + dt * g1, par[22]), par[25])
-                vartheta_hat[i, 2] = min(max(th3 + dt * g2, par[23]), par[26])
+                    g0 = g0 + (-dt * par[12]) * kl * (th1 - vartheta0[i, 0])
+                    g1 = g1 + (-dt * par[13]) * kl * (th2 - vartheta0[i, 1])
+                    g2 = g2 + (-dt * par[14]) * kl * (th3 - vartheta0[i, 2])
+                vartheta_hat[i, 0] = min(max(th1 + g0, par[21]), par[24])
+                vartheta_hat[i, 1] = min(max(th2 + g1, par[22]), par[25])
+                vartheta_hat[i, 2] = min(max(th3 + g2, par[23]), par[26])
             else:
                 t0 = -par[17] * sv0 - par[19] * int_sq[i, 0]
                 t1 = -par[18] * sv1 - par[20] * int_sq[i, 1]
@@ -258,7 +334,9 @@ if AVAILABLE:
                 theta_hat[i, c] = min(max(t_, lo), hi)
 
     @_jit
-    def read_kernel(raw, ca, cw, cp, cv, n, tip, back1, back2, fwd1, base, q, dq, x, dx, r_ee, gap, speed):  # pragma: no cover
+    def read_kernel(
+        raw, ca, cw, cp, cv, n, tip, back1, back2, fwd1, base, q, dq, x, dx, r_ee, gap, speed
+    ):  # pragma: no cover
         """Joint and end-effector state, pivot gaps and the largest joint speed (NaN if any velocity
         is NaN) of each group, from the stacked raw body records."""
         N = q.shape[0]

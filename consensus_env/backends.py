@@ -17,9 +17,21 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 
-__all__ = ["BACKENDS", "MAX_WORKERS", "RAY_LOCAL_CPUS", "check_options", "check_workers", "default_workers",
-           "import_ray", "run_tasks", "check_output_dir", "prepare_output_dir", "check_output_file",
-           "prepare_output_file", "remove_stale_temporaries"]
+__all__ = [
+    "BACKENDS",
+    "MAX_WORKERS",
+    "RAY_LOCAL_CPUS",
+    "check_options",
+    "check_workers",
+    "default_workers",
+    "import_ray",
+    "run_tasks",
+    "check_output_dir",
+    "prepare_output_dir",
+    "check_output_file",
+    "prepare_output_file",
+    "remove_stale_temporaries",
+]
 
 BACKENDS = ("local", "ray")
 #: Default (and suggested maximum) number of local worker processes.
@@ -49,13 +61,22 @@ def check_options(backend, workers, address) -> None:
         if backend != "ray":
             raise ValueError(f"address applies only to backend='ray', got address={address!r} with backend={backend!r}")
         if not isinstance(address, str) or not address:
-            raise ValueError(f"address must be a non-empty string such as 'auto' or 'ray://host:10001', got {address!r}")
+            raise ValueError(
+                f"address must be a non-empty string such as 'auto' or 'ray://host:10001', got {address!r}"
+            )
     if workers is not None and backend == "ray":
         raise ValueError("workers applies only to backend='local' (Ray schedules by the CPUs of its cluster)")
 
 
-def run_tasks(fn: Callable, tasks: Sequence, on_done: Callable, *, backend: str = "local",
-              workers: int | None = None, address: str | None = None) -> None:
+def run_tasks(
+    fn: Callable,
+    tasks: Sequence,
+    on_done: Callable,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+) -> None:
     """Run ``fn(task)`` for each task on ``backend``; call ``on_done(task, result)`` for each.
 
     ``local``: a process pool of ``workers`` processes (default :func:`default_workers`;
@@ -98,8 +119,9 @@ def import_ray():
     try:
         import ray
     except ImportError as exc:
-        raise ImportError("the ray backend needs Ray: pip install 'consensus_env[distributed]' "
-                          f"(or use --backend local): {exc}") from exc
+        raise ImportError(
+            f"the ray backend needs Ray: pip install 'consensus_env[distributed]' (or use --backend local): {exc}"
+        ) from exc
     return ray
 
 
@@ -134,6 +156,7 @@ def _run_ray(fn, tasks, on_done, address) -> None:
 # Results are written atomically (consensus_env.files: a hidden temporary ``.<name>.<random>.tmp``
 # beside the target, then a rename).  A killed run leaves such temporaries behind; every writer
 # removes them from its output directory when it starts.
+
 
 def _check_ancestors(p: Path, name: str) -> None:
     for parent in p.parents:

@@ -15,7 +15,10 @@ SUBCOMMANDS = {
     "reproduce": ("consensus_env.reproduce", "run the paper's Sec. V simulations, write figures and a table"),
     "speed": ("consensus_env.speed", "benchmark every layer against the bare pymunk world"),
     "evaluate": ("baselines.experiments.evaluate", "evaluate an operator policy on the Gymnasium env"),
-    "benchmark": ("baselines.experiments.benchmark", "sweep alpha and KI for several operators (the manipulability benchmark)"),
+    "benchmark": (
+        "baselines.experiments.benchmark",
+        "sweep alpha and KI for several operators (the manipulability benchmark)",
+    ),
     "train": ("baselines.training.cli", "train an operator with stable-baselines3"),
     "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
     "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
@@ -42,8 +45,11 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "_missing", None):
-        parser.exit(2, f"consensus-env {args.command}: a dependency is missing ({args._missing}); "
-                       f"install the matching extra, e.g. pip install 'consensus_env[all]'\n")
+        parser.exit(
+            2,
+            f"consensus-env {args.command}: a dependency is missing ({args._missing}); "
+            f"install the matching extra, e.g. pip install 'consensus_env[all]'\n",
+        )
     return int(importlib.import_module(args._module).run(args) or 0)
 
 

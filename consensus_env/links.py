@@ -68,15 +68,15 @@ class LinkProcess:
         self.held = np.full((self.N, K), -1, dtype=np.int64)
         self.fresh = np.zeros((self.N, K), dtype=np.bool_)
         self.arrive = np.full((self.R, self.N, K), -1, dtype=np.int64)
-        self.delay = np.zeros((self.N, K), dtype=np.int64)   # random-walk delays
-        self.bad = np.zeros((self.N, K), dtype=np.bool_)     # Gilbert-Elliott states
-        self.g = np.zeros(B, dtype=np.int64)                 # active graph
-        self.left = np.ones(B, dtype=np.int64)               # periods left in its dwell
-        self.rounds = np.tile(np.arange(G), (B, 1))          # random switching: this round's order
+        self.delay = np.zeros((self.N, K), dtype=np.int64)  # random-walk delays
+        self.bad = np.zeros((self.N, K), dtype=np.bool_)  # Gilbert-Elliott states
+        self.g = np.zeros(B, dtype=np.int64)  # active graph
+        self.left = np.ones(B, dtype=np.int64)  # periods left in its dwell
+        self.rounds = np.tile(np.arange(G), (B, 1))  # random switching: this round's order
         self.pos = np.zeros(B, dtype=np.int64)
         self.rngs = [self._fresh_rng() for _ in range(B)]
         for b in range(B):
-            self.w[b * n:(b + 1) * n] = Wg[0]
+            self.w[b * n : (b + 1) * n] = Wg[0]
 
     def _fresh_rng(self) -> np.random.Generator:
         return np.random.default_rng(0 if self.net.seed is None else self.net.seed)
@@ -221,8 +221,12 @@ class LinkProcess:
     def _buffers(self) -> dict:
         if not hasattr(self, "_buf"):
             shape = (self.B, self.n, self.K)
-            self._buf = {"walk": np.zeros(shape, dtype=np.int64), "ge": np.zeros(shape),
-                         "delay": np.zeros(shape, dtype=np.int64), "loss": np.zeros(shape)}
+            self._buf = {
+                "walk": np.zeros(shape, dtype=np.int64),
+                "ge": np.zeros(shape),
+                "delay": np.zeros(shape, dtype=np.int64),
+                "loss": np.zeros(shape),
+            }
         return self._buf
 
 

@@ -100,9 +100,7 @@ PAPER_ARMS: tuple[ArmParams, ...] = (
 )
 
 #: Initial kinematic estimates theta_hat_i(0) of Sec. V-A, rows = robots 1..6, columns (l1, l2).
-PAPER_THETA_HAT0: np.ndarray = np.array(
-    [[1.5, 2.5], [3.2, 3.2], [2.6, 2.8], [3.2, 2.7], [3.5, 2.9], [1.3, 2.8]]
-)
+PAPER_THETA_HAT0: np.ndarray = np.array([[1.5, 2.5], [3.2, 3.2], [2.6, 2.8], [3.2, 2.7], [3.5, 2.9], [1.3, 2.8]])
 PAPER_THETA_HAT0.setflags(write=False)
 
 

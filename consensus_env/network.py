@@ -49,8 +49,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Network", "SwitchingNetwork", "Jitter", "Bernoulli", "GilbertElliott", "PAPER_EDGES", "HISTORIES",
-           "PRESETS"]
+__all__ = [
+    "Network",
+    "SwitchingNetwork",
+    "Jitter",
+    "Bernoulli",
+    "GilbertElliott",
+    "PAPER_EDGES",
+    "HISTORIES",
+    "PRESETS",
+]
 
 #: The default graph, a documented reconstruction of the paper's Fig. 1 (which is not in the
 #: text). 1-based pairs ``(i, j)`` meaning "robot i receives from robot j": a directed ring
@@ -89,7 +97,7 @@ def _real(name: str, value, lo: float = -np.inf, hi: float = np.inf, *, lo_open=
     if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     v = float(value)
-    bad = (not np.isfinite(v) or v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi))
+    bad = not np.isfinite(v) or v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi)
     if bad:
         lb, hb = ("(" if lo_open else "["), (")" if hi_open else "]")
         raise ValueError(f"{name} must be a finite number in {lb}{lo:g}, {hi:g}{hb}, got {value!r}")
@@ -99,8 +107,9 @@ def _real(name: str, value, lo: float = -np.inf, hi: float = np.inf, *, lo_open=
 def _whole_periods(name: str, seconds: float, dt: float) -> int:
     steps = round(seconds / dt)
     if abs(steps * dt - seconds) > _DELAY_TOL:
-        raise ValueError(f"{name}={seconds!r} s must be a whole number of control periods dt={dt} "
-                         f"(it is {seconds / dt:.6g} periods)")
+        raise ValueError(
+            f"{name}={seconds!r} s must be a whole number of control periods dt={dt} (it is {seconds / dt:.6g} periods)"
+        )
     return int(steps)
 
 
@@ -170,10 +179,10 @@ class GilbertElliott:
 
     def __post_init__(self) -> None:
         for name, lo_open in (("p_gb", False), ("p_bg", True)):
-            object.__setattr__(self, name, _real(f"GilbertElliott {name}", getattr(self, name), 0.0, 1.0,
-                                                 lo_open=lo_open))
-        object.__setattr__(self, "loss_good", _real("GilbertElliott loss_good", self.loss_good, 0.0, 1.0,
-                                                    hi_open=True))
+            object.__setattr__(
+                self, name, _real(f"GilbertElliott {name}", getattr(self, name), 0.0, 1.0, lo_open=lo_open)
+            )
+        object.__setattr__(self, "loss_good", _real("GilbertElliott loss_good", self.loss_good, 0.0, 1.0, hi_open=True))
         object.__setattr__(self, "loss_bad", _real("GilbertElliott loss_bad", self.loss_bad, 0.0, 1.0))
 
     @property
@@ -220,8 +229,9 @@ def _graph(W_in, T_in, dt: float, name: str = "weights", n: int | None = None) -
     if np.any(T < 0):
         raise ValueError(f"delays must be non-negative, got min {T.min()}")
     if np.any((W > 0) & (T > MAX_DELAY)):
-        raise ValueError(f"delays must be at most {MAX_DELAY:g} s (the delay buffers grow with the delay), "
-                         f"got {T[W > 0].max()!r} s")
+        raise ValueError(
+            f"delays must be at most {MAX_DELAY:g} s (the delay buffers grow with the delay), got {T[W > 0].max()!r} s"
+        )
     T = np.where(W > 0, T, 0.0)
     steps = np.rint(T / dt)
     off = np.abs(steps * dt - T)
@@ -235,8 +245,12 @@ def _graph(W_in, T_in, dt: float, name: str = "weights", n: int | None = None) -
 
 
 def _check_dt(dt) -> float:
-    if (not isinstance(dt, (int, float, np.floating, np.integer)) or isinstance(dt, bool)
-            or not np.isfinite(dt) or dt < MIN_DT):
+    if (
+        not isinstance(dt, (int, float, np.floating, np.integer))
+        or isinstance(dt, bool)
+        or not np.isfinite(dt)
+        or dt < MIN_DT
+    ):
         raise ValueError(f"dt must be a finite number of seconds >= {MIN_DT:g}, got {dt!r}")
     return float(dt)
 
@@ -297,8 +311,9 @@ class Network:
         no directed spanning tree, or an option is not one of the above.
     """
 
-    def __init__(self, weights, delays=0.0, *, dt: float = 0.005, history: str = "zero", loss=None,
-                 seed: int | None = None):
+    def __init__(
+        self, weights, delays=0.0, *, dt: float = 0.005, history: str = "zero", loss=None, seed: int | None = None
+    ):
         dt = _check_dt(dt)
         _check_options(history, loss, seed)
         jitter = delays if isinstance(delays, Jitter) else None
@@ -312,8 +327,12 @@ class Network:
         self._W = W
         self._steps = steps
         self._dt = dt
-        self._history, self._jitter, self._loss, self._seed = history, jitter, loss, (None if seed is None
-                                                                                    else int(seed))
+        self._history, self._jitter, self._loss, self._seed = (
+            history,
+            jitter,
+            loss,
+            (None if seed is None else int(seed)),
+        )
         self._members = ((W, steps),)
         self._W.setflags(write=False)
         self._T.setflags(write=False)
@@ -451,12 +470,16 @@ class Network:
 
     def _constant_only(self, what: str) -> None:
         if self.switching:
-            raise ValueError(f"{what} is not defined for a switching network: gamma changes at every switch, so the "
-                             f"invariant behind Theorem 1 is not conserved and no closed form is known")
+            raise ValueError(
+                f"{what} is not defined for a switching network: gamma changes at every switch, so the "
+                f"invariant behind Theorem 1 is not conserved and no closed form is known"
+            )
         if self._jitter is not None or self._loss is not None:
-            raise ValueError(f"{what} is Theorem 1's and needs constant, lossless delays; this network has "
-                             f"{'jitter' if self._jitter is not None else 'loss'}: use mean_age_consensus(xo0) "
-                             f"(Theorem 1 with the mean age of the samples in use, a heuristic)")
+            raise ValueError(
+                f"{what} is Theorem 1's and needs constant, lossless delays; this network has "
+                f"{'jitter' if self._jitter is not None else 'loss'}: use mean_age_consensus(xo0) "
+                f"(Theorem 1 with the mean age of the samples in use, a heuristic)"
+            )
 
     @property
     def delay_scale(self) -> float:
@@ -532,8 +555,9 @@ class Network:
 
         return first_arrivals(self, runs, seed)
 
-    def mean_age_consensus(self, xo0, ages=None, first=None, *, periods: int = 20000, runs: int = 200,
-                           seed: int = 0) -> np.ndarray:
+    def mean_age_consensus(
+        self, xo0, ages=None, first=None, *, periods: int = 20000, runs: int = 200, seed: int = 0
+    ) -> np.ndarray:
         """Theorem 1's invariant with time-varying ages: a heuristic final value for ``alpha > 0``.
 
         ``ages`` (``(n, n)``, periods; default :meth:`mean_ages`) is the mean age ``A_kl`` of the
@@ -557,8 +581,10 @@ class Network:
             self._constant_only("mean_age_consensus")
         xo0 = self._check_xo0(xo0)
         arrays = []
-        for name, value, make in (("ages", ages, lambda: self.mean_ages(periods, seed)),
-                                  ("first", first, lambda: self.first_arrivals(runs, seed))):
+        for name, value, make in (
+            ("ages", ages, lambda: self.mean_ages(periods, seed)),
+            ("first", first, lambda: self.first_arrivals(runs, seed)),
+        ):
             if name == "first" and self._history == "initial":
                 arrays.append(None)
                 continue
@@ -577,8 +603,9 @@ class Network:
 
     # --- builders ------------------------------------------------------------------------------
     @classmethod
-    def from_edges(cls, n: int, edges: Iterable[Sequence], weight: float = 0.5, delay: float = 0.5,
-                   *, dt: float = 0.005, **options) -> Network:
+    def from_edges(
+        cls, n: int, edges: Iterable[Sequence], weight: float = 0.5, delay: float = 0.5, *, dt: float = 0.005, **options
+    ) -> Network:
         """Build from 0-based ``(i, j)`` pairs (arm i receives from arm j), or ``(i, j, w)`` or
         ``(i, j, w, T)`` tuples overriding the default weight and delay of that edge.
         ``options`` (``history``, ``loss``, ``seed``) go to :class:`Network`; ``delay`` may be a
@@ -628,8 +655,7 @@ class Network:
         return cls.from_edges(n, [(i, i - 1) for i in range(1, n)], weight, delay, dt=dt, **options)
 
     @classmethod
-    def star(cls, n: int, weight: float = 0.5, delay=0.5, *, hub: int = 0, dt: float = 0.005,
-             **options) -> Network:
+    def star(cls, n: int, weight: float = 0.5, delay=0.5, *, hub: int = 0, dt: float = 0.005, **options) -> Network:
         """Star: every arm receives from the hub.  ``options`` as for :meth:`from_edges`."""
         n = _check_n(n)
         if not isinstance(hub, (int, np.integer)) or not 0 <= hub < n:
@@ -641,12 +667,22 @@ class Network:
         """Complete digraph: every arm receives from every other arm.  ``options`` as for
         :meth:`from_edges`."""
         n = _check_n(n)
-        return cls.from_edges(n, [(i, j) for i in range(n) for j in range(n) if i != j], weight, delay, dt=dt,
-                              **options)
+        return cls.from_edges(
+            n, [(i, j) for i in range(n) for j in range(n) if i != j], weight, delay, dt=dt, **options
+        )
 
     @classmethod
-    def random(cls, n: int, seed, *, p: float = 0.3, weight_range=(0.2, 1.0), delay_steps_range=(0, 100),
-               dt: float = 0.005, **options) -> Network:
+    def random(
+        cls,
+        n: int,
+        seed,
+        *,
+        p: float = 0.3,
+        weight_range=(0.2, 1.0),
+        delay_steps_range=(0, 100),
+        dt: float = 0.005,
+        **options,
+    ) -> Network:
         """Seeded random digraph that contains a directed spanning tree.
 
         A random spanning tree (random root, each other arm receiving from an earlier arm in a
@@ -679,9 +715,16 @@ class Network:
 
     # --- misc ----------------------------------------------------------------------------------
     def __repr__(self) -> str:
-        extra = "".join(f", {k}={v!r}" for k, v in (("history", self._history), ("jitter", self._jitter),
-                                                    ("loss", self._loss), ("seed", self._seed))
-                        if v is not None and not (k == "history" and v == "zero"))
+        extra = "".join(
+            f", {k}={v!r}"
+            for k, v in (
+                ("history", self._history),
+                ("jitter", self._jitter),
+                ("loss", self._loss),
+                ("seed", self._seed),
+            )
+            if v is not None and not (k == "history" and v == "zero")
+        )
         return f"Network(n={self.n}, edges={len(self.edges)}, max_delay={self.max_delay_steps * self._dt:g} s{extra})"
 
     def _options(self) -> dict:
@@ -753,8 +796,19 @@ class SwitchingNetwork(Network):
 
     ORDERS = ("sequence", "random")
 
-    def __init__(self, graphs, dwell, *, order: str = "sequence", max_dwell=None, window=None, dt: float = 0.005,
-                 history: str = "zero", loss=None, seed: int | None = None):
+    def __init__(
+        self,
+        graphs,
+        dwell,
+        *,
+        order: str = "sequence",
+        max_dwell=None,
+        window=None,
+        dt: float = 0.005,
+        history: str = "zero",
+        loss=None,
+        seed: int | None = None,
+    ):
         dt = _check_dt(dt)
         _check_options(history, loss, seed)
         if order not in self.ORDERS:
@@ -769,8 +823,10 @@ class SwitchingNetwork(Network):
         for g, item in enumerate(graphs):
             if isinstance(item, Network):
                 if item.switching or item.jitter is not None or item.loss is not None:
-                    raise ValueError(f"graphs[{g}] must be a fixed graph with constant lossless delays (the "
-                                     f"switching network's history, loss and seed apply to it), got {item!r}")
+                    raise ValueError(
+                        f"graphs[{g}] must be a fixed graph with constant lossless delays (the "
+                        f"switching network's history, loss and seed apply to it), got {item!r}"
+                    )
                 if abs(item.dt - dt) > 1e-12:
                     raise ValueError(f"graphs[{g}].dt={item.dt} differs from dt={dt}")
                 Wg, Tg = item.weights, item.delays
@@ -803,8 +859,10 @@ class SwitchingNetwork(Network):
         self._members = tuple(members)
         union = np.any([W > 0 for W, _ in members], axis=0)
         if not _spanning(union.astype(float)):
-            raise ValueError("the union of the graphs has no directed spanning tree: some arm never hears, even "
-                             "indirectly, from any arm every other arm hears from; no consensus is possible")
+            raise ValueError(
+                "the union of the graphs has no directed spanning tree: some arm never hears, even "
+                "indirectly, from any arm every other arm hears from; no consensus is possible"
+            )
         share = np.array(dw, dtype=float) / sum(dw) if order == "sequence" else np.full(G, 1.0 / G)
         self._W = np.einsum("g,gij->ij", share, np.array([W for W, _ in members]))
         self._steps = np.max([np.where(W > 0, s, 0) for W, s in members], axis=0).astype(np.int64)
@@ -822,7 +880,10 @@ class SwitchingNetwork(Network):
                     f"the union of the graphs active over some interval of length window={window:g} s has no "
                     f"directed spanning tree (every interval of {self._joint * dt:g} s has one): the graphs are "
                     f"not uniformly jointly connected at this length, and no consensus result for switching graphs "
-                    f"applies", UserWarning, stacklevel=2)
+                    f"applies",
+                    UserWarning,
+                    stacklevel=2,
+                )
 
     # --- the model -----------------------------------------------------------------------------------
     @property
@@ -875,8 +936,10 @@ class SwitchingNetwork(Network):
         return worst
 
     def __repr__(self) -> str:
-        return (f"SwitchingNetwork(n={self.n}, graphs={len(self._members)}, order={self._order!r}, "
-                f"dwell_steps={self._dwell}, history={self._history!r}, loss={self._loss!r}, seed={self._seed!r})")
+        return (
+            f"SwitchingNetwork(n={self.n}, graphs={len(self._members)}, order={self._order!r}, "
+            f"dwell_steps={self._dwell}, history={self._history!r}, loss={self._loss!r}, seed={self._seed!r})"
+        )
 
     def _key(self) -> tuple:
         return super()._key() + (self._order, self._dwell, self._window)
@@ -914,13 +977,18 @@ def _paper_split() -> list[np.ndarray]:
 #: Named networks (builder, description), all on the paper's six-arm graph with w = 0.5.
 PRESETS: dict = {
     "paper": (lambda: Network.paper(), "the paper's Sec. V-A network: constant 0.5 s delays, no loss"),
-    "jitter": (lambda: Network.paper(delay=Jitter(0.3, 0.7)),
-               "every sample's delay uniform in 0.3-0.7 s, independently (samples overtake each other)"),
-    "lossy": (lambda: Network.paper(delay=Jitter(0.3, 0.7), loss=Bernoulli(0.2)),
-              "delays jittering in 0.3-0.7 s and 20 % of the packets lost (Bernoulli)"),
-    "switching": (lambda: SwitchingNetwork([(W, 0.5) for W in _paper_split()], 1.0),
-                  "the paper's edges split into three graphs (none with a spanning tree), 1 s each in turn, "
-                  "0.5 s delays"),
+    "jitter": (
+        lambda: Network.paper(delay=Jitter(0.3, 0.7)),
+        "every sample's delay uniform in 0.3-0.7 s, independently (samples overtake each other)",
+    ),
+    "lossy": (
+        lambda: Network.paper(delay=Jitter(0.3, 0.7), loss=Bernoulli(0.2)),
+        "delays jittering in 0.3-0.7 s and 20 % of the packets lost (Bernoulli)",
+    ),
+    "switching": (
+        lambda: SwitchingNetwork([(W, 0.5) for W in _paper_split()], 1.0),
+        "the paper's edges split into three graphs (none with a spanning tree), 1 s each in turn, 0.5 s delays",
+    ),
 }
 
 

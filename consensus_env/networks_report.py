@@ -59,38 +59,59 @@ def alpha0_study(plant: str = "pymunk", duration: float = 60.0) -> dict:
         sc = base.replace(network=net)
         for op_label, op in (("free", None), ("PD operator", PDOperator())):
             tr = simulate(sc, duration, operator=op, record_every=20)
-            out["runs"][(label, op_label)] = dict(t=tr.t, spread=_spread(tr.x), mean=tr.x.mean(axis=1),
-                                                  status=tr.status, final=tr.final_mean,
-                                                  final_spread=float(_spread(tr.x[-1])))
+            out["runs"][(label, op_label)] = dict(
+                t=tr.t,
+                spread=_spread(tr.x),
+                mean=tr.x.mean(axis=1),
+                status=tr.status,
+                final=tr.final_mean,
+                final_spread=float(_spread(tr.x[-1])),
+            )
     r = out["runs"]
     lossy, const = "jitter 0.3-0.7 s, 20 % loss", "constant 0.5 s"
-    out["operator_difference"] = float(np.linalg.norm(r[(lossy, "PD operator")]["final"]
-                                                      - r[(const, "PD operator")]["final"]))
+    out["operator_difference"] = float(
+        np.linalg.norm(r[(lossy, "PD operator")]["final"] - r[(const, "PD operator")]["final"])
+    )
     return out
 
 
-def alpha10_study(plant: str = "pymunk", duration: float = 40.0, halves=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
-                  losses=(0.0, 0.1, 0.2, 0.3, 0.5, 0.7), histories=("zero", "initial"), periods: int = 20000,
-                  runs: int = 200) -> dict:
+def alpha10_study(
+    plant: str = "pymunk",
+    duration: float = 40.0,
+    halves=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
+    losses=(0.0, 0.1, 0.2, 0.3, 0.5, 0.7),
+    histories=("zero", "initial"),
+    periods: int = 20000,
+    runs: int = 200,
+) -> dict:
     """alpha = 10, no input: rows of (history, kind, value, deviation from Theorem 1 with the
     constant 0.5 s delay, error of the mean-age heuristic, mean age in periods, final spread)."""
     base = paper_scenario(plant=plant)
     rows = []
     for history in histories:
         const = Network.paper(history=history)
-        cases = [("jitter", h, Network.paper(delay=Jitter(0.5 - h, 0.5 + h) if h > 0 else 0.5, history=history))
-                 for h in halves]
+        cases = [
+            ("jitter", h, Network.paper(delay=Jitter(0.5 - h, 0.5 + h) if h > 0 else 0.5, history=history))
+            for h in halves
+        ]
         cases += [("loss", p, Network.paper(loss=Bernoulli(p) if p > 0 else None, history=history)) for p in losses]
         for kind, value, net in cases:
             tr = simulate(base.replace(network=net), duration, record_every=200)
             c = tr.x[-1].mean(axis=0)
             ages = net.mean_ages(periods)
             heuristic = net.mean_age_consensus(tr.xo0, ages, periods=periods, runs=runs)
-            rows.append(dict(history=history, kind=kind, value=value, status=tr.status,
-                             deviation=float(np.linalg.norm(c - const.predicted_consensus(tr.xo0))),
-                             heuristic_error=float(np.linalg.norm(c - heuristic)),
-                             mean_age=float(ages[net.weights > 0].mean()),
-                             spread=float(_spread(tr.x[-1]))))
+            rows.append(
+                dict(
+                    history=history,
+                    kind=kind,
+                    value=value,
+                    status=tr.status,
+                    deviation=float(np.linalg.norm(c - const.predicted_consensus(tr.xo0))),
+                    heuristic_error=float(np.linalg.norm(c - heuristic)),
+                    mean_age=float(ages[net.weights > 0].mean()),
+                    spread=float(_spread(tr.x[-1])),
+                )
+            )
     return {"duration": duration, "plant": plant, "rows": rows}
 
 
@@ -98,16 +119,20 @@ def switching_study(plant: str = "pymunk", duration: float = 120.0) -> dict:
     """alpha = 0 on the ``"switching"`` preset (1 s each in turn) and on random rounds (stays of
     0.5-1.5 s), with the paper's fixed graph for comparison."""
     base = paper_scenario(alpha=0.0, plant=plant)
-    nets = {"fixed paper graph": Network.paper(),
-            "switching, 1 s each in turn": Network.preset("switching"),
-            "switching, random rounds 0.5-1.5 s": SwitchingNetwork([(W, 0.5) for W in _paper_split()], 0.5,
-                                                                   order="random", max_dwell=1.5)}
+    nets = {
+        "fixed paper graph": Network.paper(),
+        "switching, 1 s each in turn": Network.preset("switching"),
+        "switching, random rounds 0.5-1.5 s": SwitchingNetwork(
+            [(W, 0.5) for W in _paper_split()], 0.5, order="random", max_dwell=1.5
+        ),
+    }
     out: dict = {"duration": duration, "plant": plant, "runs": {}}
     for label, net in nets.items():
         tr = simulate(base.replace(network=net), duration, record_every=20)
         s = _spread(tr.x)
-        out["runs"][label] = dict(t=tr.t, spread=s, status=tr.status, final_spread=float(s[-1]),
-                                  time_below_1mm=_settled(tr.t, s, 1e-3))
+        out["runs"][label] = dict(
+            t=tr.t, spread=s, status=tr.status, final_spread=float(s[-1]), time_below_1mm=_settled(tr.t, s, 1e-3)
+        )
     out["joint_window"] = nets["switching, 1 s each in turn"].joint_window
     return out
 
@@ -141,8 +166,9 @@ def plot_alpha0(res: dict, path: Path) -> Path:
         ax1.legend(fontsize=6)
         ax2.set_xlabel("t (s)")
         ax2.set_ylabel("mean end-effector position (m)")
-        ax2.set_title(f"PD operator from 10 s: final positions {res['operator_difference'] * 1000:.2f} mm apart",
-                      fontsize=9)
+        ax2.set_title(
+            f"PD operator from 10 s: final positions {res['operator_difference'] * 1000:.2f} mm apart", fontsize=9
+        )
         ax2.legend(fontsize=6)
         for ax in (ax1, ax2):
             ax.grid(True, alpha=0.3)
@@ -155,17 +181,29 @@ def plot_alpha10(res: dict, path: Path) -> Path:
 
     def draw(fig):
         axes = fig.subplots(1, 2)
-        for ax, kind, xlabel in ((axes[0], "jitter", "jitter half-width h (s): delays in [0.5 - h, 0.5 + h]"),
-                                 (axes[1], "loss", "Bernoulli loss rate p (constant 0.5 s delay)")):
+        for ax, kind, xlabel in (
+            (axes[0], "jitter", "jitter half-width h (s): delays in [0.5 - h, 0.5 + h]"),
+            (axes[1], "loss", "Bernoulli loss rate p (constant 0.5 s delay)"),
+        ):
             for history, colour in (("zero", "C0"), ("initial", "C1")):
                 sel = [r for r in rows if r["kind"] == kind and r["history"] == history]
                 if not sel:
                     continue
                 v = [r["value"] for r in sel]
-                ax.semilogy(v, [max(r["deviation"], 1e-6) * 1000 for r in sel], "o-", color=colour,
-                            label=f"{history} history: vs Theorem 1 (T = 0.5 s)")
-                ax.semilogy(v, [max(r["heuristic_error"], 1e-6) * 1000 for r in sel], "s--", color=colour,
-                            label=f"{history} history: vs mean-age Theorem 1")
+                ax.semilogy(
+                    v,
+                    [max(r["deviation"], 1e-6) * 1000 for r in sel],
+                    "o-",
+                    color=colour,
+                    label=f"{history} history: vs Theorem 1 (T = 0.5 s)",
+                )
+                ax.semilogy(
+                    v,
+                    [max(r["heuristic_error"], 1e-6) * 1000 for r in sel],
+                    "s--",
+                    color=colour,
+                    label=f"{history} history: vs mean-age Theorem 1",
+                )
             ax.axhline(5.0, color="0.5", lw=0.8, ls=":")
             ax.set_xlabel(xlabel, fontsize=8)
             ax.set_ylabel("|final value - prediction| (mm)")
@@ -196,19 +234,26 @@ def plot_switching(res: dict, path: Path) -> Path:
 def table_alpha0(res: dict) -> str:
     lines = ["| network | operator | status | final spread (mm) | final mean (m) |", "|---|---|---|---|---|"]
     for (label, op), r in res["runs"].items():
-        lines.append(f"| {label} | {op} | {r['status']} | {r['final_spread'] * 1000:.4f} | "
-                     f"({r['final'][0]:.4f}, {r['final'][1]:.4f}) |")
+        lines.append(
+            f"| {label} | {op} | {r['status']} | {r['final_spread'] * 1000:.4f} | "
+            f"({r['final'][0]:.4f}, {r['final'][1]:.4f}) |"
+        )
     lines.append(f"\nwith the operator the two final means are {res['operator_difference'] * 1000:.2f} mm apart")
     return "\n".join(lines)
 
 
 def table_alpha10(res: dict) -> str:
-    lines = ["| history | model | value | status | mean age (periods) | vs Theorem 1, T = 0.5 s (mm) | "
-             "vs mean-age Theorem 1 (mm) | spread (mm) |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| history | model | value | status | mean age (periods) | vs Theorem 1, T = 0.5 s (mm) | "
+        "vs mean-age Theorem 1 (mm) | spread (mm) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in res["rows"]:
         v = f"h = {r['value']:g} s" if r["kind"] == "jitter" else f"p = {r['value']:g}"
-        lines.append(f"| {r['history']} | {r['kind']} | {v} | {r['status']} | {r['mean_age']:.1f} | "
-                     f"{r['deviation'] * 1000:.2f} | {r['heuristic_error'] * 1000:.2f} | {r['spread'] * 1000:.4f} |")
+        lines.append(
+            f"| {r['history']} | {r['kind']} | {v} | {r['status']} | {r['mean_age']:.1f} | "
+            f"{r['deviation'] * 1000:.2f} | {r['heuristic_error'] * 1000:.2f} | {r['spread'] * 1000:.4f} |"
+        )
     return "\n".join(lines)
 
 
@@ -226,8 +271,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", action="append", choices=STUDIES, help="run only this study (repeatable)")
     parser.add_argument("--plant", choices=PLANTS, default="pymunk", help="the plant (default: pymunk, the paper's)")
     parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"figure directory (default: {DEFAULT_OUT})")
-    parser.add_argument("--quick", action="store_true",
-                        help="short runs and a coarse sweep (a smoke test, not the documented numbers)")
+    parser.add_argument(
+        "--quick", action="store_true", help="short runs and a coarse sweep (a smoke test, not the documented numbers)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -240,8 +286,11 @@ def run(args: argparse.Namespace) -> int:
             res = alpha0_study(args.plant, 60.0 * scale)
             table, path = table_alpha0(res), plot_alpha0(res, out / "networks_alpha0.png")
         elif name == "alpha10":
-            kw = dict(halves=(0.0, 0.3), losses=(0.0, 0.3), histories=("zero",), periods=1000, runs=5) \
-                if args.quick else {}
+            kw = (
+                dict(halves=(0.0, 0.3), losses=(0.0, 0.3), histories=("zero",), periods=1000, runs=5)
+                if args.quick
+                else {}
+            )
             res = alpha10_study(args.plant, 40.0 * scale, **kw)
             table, path = table_alpha10(res), plot_alpha10(res, out / "networks_alpha10.png")
         else:

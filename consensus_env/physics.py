@@ -74,8 +74,16 @@ class World:
     each group's largest pivot gap now (m) and ``max_gap`` the largest seen since its rebuild.
     """
 
-    def __init__(self, arms, q0, *, dt: float = 0.005, substeps: int = DEFAULT_SUBSTEPS,
-                 iterations: int = DEFAULT_ITERATIONS, elbow_limits: tuple | None = None):
+    def __init__(
+        self,
+        arms,
+        q0,
+        *,
+        dt: float = 0.005,
+        substeps: int = DEFAULT_SUBSTEPS,
+        iterations: int = DEFAULT_ITERATIONS,
+        elbow_limits: tuple | None = None,
+    ):
         arms = tuple(arms)
         p = stack_arms(arms)
         n = len(arms)
@@ -180,8 +188,8 @@ class World:
         self.spaces[b] = space
         self._loads[b] = load
         tc, fc = self._tcol, self._fcol
-        self._lt[b] = load[: len(bodies), tc].reshape(self.n, 2)        # (link-1, link-2) torques
-        self._lf[b] = load[1:len(bodies):2, fc:fc + 2]                  # force on link 2
+        self._lt[b] = load[: len(bodies), tc].reshape(self.n, 2)  # (link-1, link-2) torques
+        self._lf[b] = load[1 : len(bodies) : 2, fc : fc + 2]  # force on link 2
         assert np.shares_memory(self._lt[b], load) and np.shares_memory(self._lf[b], load)
         self._forced[b] = False
         self._load_bufs[b] = load_buf
@@ -200,7 +208,7 @@ class World:
     def snapshot(self, b: int) -> np.ndarray:
         """Body states of group ``b`` (position, angle, velocity, angular velocity per body)."""
         n2 = 2 * self.n
-        return self._raw[b * n2:(b + 1) * n2].copy()
+        return self._raw[b * n2 : (b + 1) * n2].copy()
 
     def restore(self, b: int, state: np.ndarray) -> None:
         """Rebuild group ``b`` as a fresh space whose bodies carry ``state`` (from :meth:`snapshot`).
@@ -226,9 +234,9 @@ class World:
         raw, n2 = self._raw, 2 * self.n
         self._ang = raw[:, self._ca]
         self._w = raw[:, self._cw]
-        self._pos = raw[:, self._cp:self._cp + 2]
-        self._vel2 = raw[1::2, self._cv:self._cv + 2]
-        self._raw_groups = [raw[b * n2:(b + 1) * n2] for b in range(self.B)]
+        self._pos = raw[:, self._cp : self._cp + 2]
+        self._vel2 = raw[1::2, self._cv : self._cv + 2]
+        self._raw_groups = [raw[b * n2 : (b + 1) * n2] for b in range(self.B)]
 
     def read(self) -> None:
         """Read every body of every space and derive q, q', x, x' and the pivot gaps."""
@@ -243,11 +251,34 @@ class World:
             if not hasattr(self, "_kgeom"):
                 p, B = self._p, self.B
                 c = lambda a: np.ascontiguousarray(np.tile(a, B))  # noqa: E731
-                self._kgeom = (c(p["l2"] - p["lc2"]), c(p["lc1"]), c(p["lc2"]), c(p["l1"] - p["lc1"]),
-                               np.ascontiguousarray(self.base))
+                self._kgeom = (
+                    c(p["l2"] - p["lc2"]),
+                    c(p["lc1"]),
+                    c(p["lc2"]),
+                    c(p["l1"] - p["lc1"]),
+                    np.ascontiguousarray(self.base),
+                )
             tip, back1, back2, fwd1, base = self._kgeom
-            _kernels.read_kernel(self._raw, self._ca, self._cw, self._cp, self._cv, self.n, tip, back1, back2, fwd1,
-                                 base, self.q, self.dq, self.x, self.dx, self._r_ee, self.gap, self.speed)
+            _kernels.read_kernel(
+                self._raw,
+                self._ca,
+                self._cw,
+                self._cp,
+                self._cv,
+                self.n,
+                tip,
+                back1,
+                back2,
+                fwd1,
+                base,
+                self.q,
+                self.dq,
+                self.x,
+                self.dx,
+                self._r_ee,
+                self.gap,
+                self.speed,
+            )
             np.fmax(self.max_gap, self.gap, out=self.max_gap)
             return
         self._read_numpy()
@@ -274,17 +305,17 @@ class World:
         dx += self._vel2
         # pivot gaps: each pivot's two anchor points, from the bodies on either side
         g = self._g
-        np.multiply(u, self._back, out=g)            # CoM -> proximal joint, per body
-        np.subtract(pos, g, out=g)                   # proximal joint as seen by each body
-        g[0::2] -= self._bases                       # joint 1 against the base
-        g[1::2] -= pos[0::2]                         # joint 2 against link 1's distal end
+        np.multiply(u, self._back, out=g)  # CoM -> proximal joint, per body
+        np.subtract(pos, g, out=g)  # proximal joint as seen by each body
+        g[0::2] -= self._bases  # joint 1 against the base
+        g[1::2] -= pos[0::2]  # joint 2 against link 1's distal end
         g[1::2] -= u[0::2] * self._fwd1
         g *= g
         gsq = g.sum(axis=1).reshape(self.B, 2 * self.n).max(axis=1)
-        np.sqrt(gsq, out=self.gap)                   # largest pivot gap of each group now (m)
+        np.sqrt(gsq, out=self.gap)  # largest pivot gap of each group now (m)
         spd = np.abs(dq).reshape(self.B, -1).max(axis=1)
         spd[~np.isfinite(dx).reshape(self.B, -1).all(axis=1)] = np.nan
-        self.speed[:] = spd                          # largest joint speed of each group (rad/s)
+        self.speed[:] = spd  # largest joint speed of each group (rad/s)
         np.fmax(self.max_gap, self.gap, out=self.max_gap)
 
     def healthy(self, gap_limit: float, speed_limit: float) -> np.ndarray:
@@ -319,9 +350,9 @@ class World:
             if active is not None and not active[b]:
                 continue
             lt, lf = self._lt[b], self._lf[b]
-            lt[:] = tt[b * n:(b + 1) * n]
+            lt[:] = tt[b * n : (b + 1) * n]
             if force is not None:
-                lf[:] = force[b * n:(b + 1) * n]
+                lf[:] = force[b * n : (b + 1) * n]
             elif self._forced[b]:
                 lf[:] = 0.0
             self._forced[b] = force is not None

@@ -73,7 +73,7 @@ class PlaySession:
     frames: list = field(default_factory=list)
     episodes: list = field(default_factory=list)
     record_dir: str | None = None
-    last_frame: np.ndarray | None = None   #: the last frame drawn, (H, W, 3) uint8
+    last_frame: np.ndarray | None = None  #: the last frame drawn, (H, W, 3) uint8
 
 
 def parse_target(text):
@@ -119,18 +119,40 @@ def _default_events(frame: int):
 
 
 def _check_number(name, value, *, positive=False):
-    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool) or not np.isfinite(value):
+    if (
+        not isinstance(value, (int, float, np.integer, np.floating))
+        or isinstance(value, bool)
+        or not np.isfinite(value)
+    ):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
     return float(value)
 
 
-def play(*, robot: int = 0, alpha: float | None = None, controller: str | None = None, KI: float | None = None,
-         target="paper", seed: int = 0, device: str = "mouse", slowmo: float = 1.0, virtual_clock: bool = False,
-         record=None, env_kwargs: dict | None = None, events=None, joystick=None, max_frames: int | None = None,
-         stiffness: float = DEFAULT_STIFFNESS, damping: float = DEFAULT_DAMPING, fraction: float = 0.5,
-         window: bool = True, before_step=None, env_id: str | None = None) -> PlaySession:
+def play(
+    *,
+    robot: int = 0,
+    alpha: float | None = None,
+    controller: str | None = None,
+    KI: float | None = None,
+    target="paper",
+    seed: int = 0,
+    device: str = "mouse",
+    slowmo: float = 1.0,
+    virtual_clock: bool = False,
+    record=None,
+    env_kwargs: dict | None = None,
+    events=None,
+    joystick=None,
+    max_frames: int | None = None,
+    stiffness: float = DEFAULT_STIFFNESS,
+    damping: float = DEFAULT_DAMPING,
+    fraction: float = 0.5,
+    window: bool = True,
+    before_step=None,
+    env_id: str | None = None,
+) -> PlaySession:
     """Play the operator task (see the module doc); returns the :class:`PlaySession`.
 
     ``robot``: the operated arm; ``alpha``, ``controller``, ``KI`` (kinematic only), ``target``
@@ -179,17 +201,52 @@ def play(*, robot: int = 0, alpha: float | None = None, controller: str | None =
         env = Recorder(env, record, operator=f"human:{device}")
     session = PlaySession(record_dir=None if record is None else str(record))
     try:
-        _loop(env, session, robot=robot, seed=int(seed), device=device, slowmo=slowmo, virtual_clock=virtual_clock,
-              events=events or _default_events, joystick=joystick, max_frames=max_frames, stiffness=stiffness,
-              damping=damping, fraction=fraction, window=window, before_step=before_step,
-              Renderer=Renderer, scene_from_task=scene_from_task, pygame=pygame)
+        _loop(
+            env,
+            session,
+            robot=robot,
+            seed=int(seed),
+            device=device,
+            slowmo=slowmo,
+            virtual_clock=virtual_clock,
+            events=events or _default_events,
+            joystick=joystick,
+            max_frames=max_frames,
+            stiffness=stiffness,
+            damping=damping,
+            fraction=fraction,
+            window=window,
+            before_step=before_step,
+            Renderer=Renderer,
+            scene_from_task=scene_from_task,
+            pygame=pygame,
+        )
     finally:
         env.close()
     return session
 
 
-def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, joystick, max_frames, stiffness,
-          damping, fraction, window, before_step, Renderer, scene_from_task, pygame):
+def _loop(
+    env,
+    session,
+    *,
+    robot,
+    seed,
+    device,
+    slowmo,
+    virtual_clock,
+    events,
+    joystick,
+    max_frames,
+    stiffness,
+    damping,
+    fraction,
+    window,
+    before_step,
+    Renderer,
+    scene_from_task,
+    pygame,
+):
     task_env = env.unwrapped
     cfg = task_env.config
     renderer = Renderer(cfg.scenario.arms, 1.0 / cfg.action_period)
@@ -197,9 +254,16 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
     if window:
         renderer.open_window(f"consensus_env play: robot {robot + 1}, {device}")
     view = renderer.view_px
-    dev = make_device(device, cfg.max_force, to_task=renderer.pixel_to_task, joystick=joystick,
-                      inside=lambda p: 0 <= p[0] < view and 0 <= p[1] < view, k=stiffness, d=damping,
-                      fraction=fraction)
+    dev = make_device(
+        device,
+        cfg.max_force,
+        to_task=renderer.pixel_to_task,
+        joystick=joystick,
+        inside=lambda p: 0 <= p[0] < view and 0 <= p[1] < view,
+        k=stiffness,
+        d=damping,
+        fraction=fraction,
+    )
     agent = cfg.agents[0]
     period = slowmo * cfg.action_period
 
@@ -213,8 +277,16 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
     frame = 0
 
     def summary(ended_by):
-        session.episodes.append({"episode": episode, "seed": cur_seed, "steps": steps, "return": ret,
-                                 "status": info.get("status"), "ended_by": ended_by})
+        session.episodes.append(
+            {
+                "episode": episode,
+                "seed": cur_seed,
+                "steps": steps,
+                "return": ret,
+                "status": info.get("status"),
+                "ended_by": ended_by,
+            }
+        )
 
     running = True
     while running:
@@ -264,15 +336,34 @@ def _loop(env, session, *, robot, seed, device, slowmo, virtual_clock, events, j
         if done:
             notes.append(f"episode over ({info.get('status')}): R new, Q quit")
         notes.append("space pause, R restart, Esc/Q quit")
-        session.last_frame = renderer.draw(scene_from_task(task_env.task, 0, returns={agent: ret}, cursor=cursor, notes=notes,
-                                      extra={"lag": lag, "paused": paused, "seed": cur_seed, "episode": episode}))
+        session.last_frame = renderer.draw(
+            scene_from_task(
+                task_env.task,
+                0,
+                returns={agent: ret},
+                cursor=cursor,
+                notes=notes,
+                extra={"lag": lag, "paused": paused, "seed": cur_seed, "episode": episode},
+            )
+        )
         if window:
             renderer.present()
-        session.frames.append(FrameLog(
-            frame=frame, episode=episode, seed=cur_seed, step=steps, action=action, reward=reward,
-            force=None if action is None else np.array(info["force"]),
-            cursor=None if cursor is None else np.array(cursor), hud=dict(renderer.last_hud), info=dict(info),
-            paused=paused, lag=lag))
+        session.frames.append(
+            FrameLog(
+                frame=frame,
+                episode=episode,
+                seed=cur_seed,
+                step=steps,
+                action=action,
+                reward=reward,
+                force=None if action is None else np.array(info["force"]),
+                cursor=None if cursor is None else np.array(cursor),
+                hud=dict(renderer.last_hud),
+                info=dict(info),
+                paused=paused,
+                lag=lag,
+            )
+        )
         frame += 1
         if not virtual_clock:
             slots += 1
@@ -297,6 +388,7 @@ def _positive_float(name):
         if not np.isfinite(v) or v <= 0:
             raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
         return v
+
     return parse
 
 
@@ -308,27 +400,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", default="paper", help="'paper' (2.6, 0.9), 'random' or X,Y in metres")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode; R uses the next ones")
     parser.add_argument("--device", choices=DEVICES, default="mouse")
-    parser.add_argument("--slowmo", type=_positive_float("--slowmo"), default=1.0,
-                        help="wall seconds per simulated second (2 = half speed)")
+    parser.add_argument(
+        "--slowmo",
+        type=_positive_float("--slowmo"),
+        default=1.0,
+        help="wall seconds per simulated second (2 = half speed)",
+    )
     parser.add_argument("--virtual-clock", action="store_true", help="step as fast as it runs (no pacing)")
     parser.add_argument("--record", metavar="DIR", default=None, help="record every episode in DIR")
-    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                        help="any env or Scenario keyword, VALUE a Python literal (repeatable)")
-    parser.add_argument("--stiffness", type=_positive_float("--stiffness"), default=DEFAULT_STIFFNESS,
-                        help="mouse coupling stiffness k, N/m")
+    parser.add_argument(
+        "--set",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="any env or Scenario keyword, VALUE a Python literal (repeatable)",
+    )
+    parser.add_argument(
+        "--stiffness",
+        type=_positive_float("--stiffness"),
+        default=DEFAULT_STIFFNESS,
+        help="mouse coupling stiffness k, N/m",
+    )
     parser.add_argument("--damping", type=float, default=DEFAULT_DAMPING, help="mouse coupling damping d, N s/m")
-    parser.add_argument("--fraction", type=_positive_float("--fraction"), default=0.5,
-                        help="keyboard force as a fraction of max_force (Shift: full)")
+    parser.add_argument(
+        "--fraction",
+        type=_positive_float("--fraction"),
+        default=0.5,
+        help="keyboard force as a fraction of max_force (Shift: full)",
+    )
     parser.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        session = play(robot=args.robot, alpha=args.alpha, controller=args.controller, KI=args.KI,
-                       target=args.target, seed=args.seed, device=args.device, slowmo=args.slowmo,
-                       virtual_clock=args.virtual_clock, record=args.record, env_kwargs=parse_set(args.set),
-                       stiffness=args.stiffness, damping=args.damping, fraction=args.fraction,
-                       max_frames=args.max_frames)
+        session = play(
+            robot=args.robot,
+            alpha=args.alpha,
+            controller=args.controller,
+            KI=args.KI,
+            target=args.target,
+            seed=args.seed,
+            device=args.device,
+            slowmo=args.slowmo,
+            virtual_clock=args.virtual_clock,
+            record=args.record,
+            env_kwargs=parse_set(args.set),
+            stiffness=args.stiffness,
+            damping=args.damping,
+            fraction=args.fraction,
+            max_frames=args.max_frames,
+        )
     except ValueError as exc:
         print(f"consensus-env play: {exc}", file=sys.stderr)
         return 2
@@ -337,12 +458,17 @@ def run(args: argparse.Namespace) -> int:
 
         if not isinstance(exc, pygame.error):
             raise
-        print(f"consensus-env play: pygame cannot open a window ({exc}); without a display use "
-              f"SDL_VIDEODRIVER=dummy and --virtual-clock", file=sys.stderr)
+        print(
+            f"consensus-env play: pygame cannot open a window ({exc}); without a display use "
+            f"SDL_VIDEODRIVER=dummy and --virtual-clock",
+            file=sys.stderr,
+        )
         return 2
     for ep in session.episodes:
-        print(f"episode {ep['episode']} (seed {ep['seed']}): {ep['steps']} steps, return {ep['return']:.4f}, "
-              f"status {ep['status']}, ended by {ep['ended_by']}")
+        print(
+            f"episode {ep['episode']} (seed {ep['seed']}): {ep['steps']} steps, return {ep['return']:.4f}, "
+            f"status {ep['status']}, ended by {ep['ended_by']}"
+        )
     if session.record_dir:
         from .recording import SIDECAR
 

@@ -55,10 +55,29 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "DATASET_ID", "SIDECAR", "Recorder", "ParallelRecorder", "Recording",
-           "EpisodeRecord", "RecordedPolicy", "record_episodes", "record_parallel_episodes", "load_recording",
-           "replay", "ReplayResult", "write_video", "record_video", "encode", "decode", "versions",
-           "add_arguments", "run"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "DATASET_ID",
+    "SIDECAR",
+    "Recorder",
+    "ParallelRecorder",
+    "Recording",
+    "EpisodeRecord",
+    "RecordedPolicy",
+    "record_episodes",
+    "record_parallel_episodes",
+    "load_recording",
+    "replay",
+    "ReplayResult",
+    "write_video",
+    "record_video",
+    "encode",
+    "decode",
+    "versions",
+    "add_arguments",
+    "run",
+]
 
 FORMAT = "consensus_env.recording"
 FORMAT_VERSION = 1
@@ -94,15 +113,24 @@ def encode(value, name: str = "value"):
             raise ValueError(f"{name} must have string keys to be recorded, got {list(value)!r}")
         return {k: encode(v, f"{name}[{k!r}]") for k, v in value.items()}
     if isinstance(value, Network):
-        return {"__Network__": {"weights": encode(np.asarray(value.weights)), "delays": encode(np.asarray(value.delays)),
-                                "dt": value.dt}}
+        return {
+            "__Network__": {
+                "weights": encode(np.asarray(value.weights)),
+                "delays": encode(np.asarray(value.delays)),
+                "dt": value.dt,
+            }
+        }
     if isinstance(value, ArmParams):
         return {"__ArmParams__": {f.name: encode(getattr(value, f.name)) for f in dataclasses.fields(value)}}
     if isinstance(value, Scenario):
-        return {"__Scenario__": {f.name: encode(getattr(value, f.name), f"{name}.{f.name}")
-                                 for f in dataclasses.fields(value)}}
-    raise ValueError(f"{name}={value!r} cannot be recorded: not a number, string, sequence, mapping, "
-                     f"Network, ArmParams or Scenario")
+        return {
+            "__Scenario__": {
+                f.name: encode(getattr(value, f.name), f"{name}.{f.name}") for f in dataclasses.fields(value)
+            }
+        }
+    raise ValueError(
+        f"{name}={value!r} cannot be recorded: not a number, string, sequence, mapping, Network, ArmParams or Scenario"
+    )
 
 
 def decode(data):
@@ -173,14 +201,14 @@ class EpisodeRecord:
     """One recorded episode.  For kind ``parallel`` every array field is a dict agent -> array."""
 
     seed: int | None
-    observations: object            # (T + 1, D) float32
-    actions: object                 # (T, 2) float32
-    rewards: object                 # (T,) float64
-    terminations: object            # (T,) bool
-    truncations: object             # (T,) bool
-    infos: dict                     # numeric infos: key -> (T + 1, ...) (parallel: agent -> key -> array)
-    strings: dict                   # string infos: key -> [T + 1 str] (parallel: agent -> key -> list)
-    ended_by: str                   # "env" or "user"
+    observations: object  # (T + 1, D) float32
+    actions: object  # (T, 2) float32
+    rewards: object  # (T,) float64
+    terminations: object  # (T,) bool
+    truncations: object  # (T,) bool
+    infos: dict  # numeric infos: key -> (T + 1, ...) (parallel: agent -> key -> array)
+    strings: dict  # string infos: key -> [T + 1 str] (parallel: agent -> key -> list)
+    ended_by: str  # "env" or "user"
     options: dict | None = None
 
     @property
@@ -224,8 +252,10 @@ class Recording:
         import consensus_env  # noqa: F401 - registers the env ids
 
         if self.env_id not in gym.registry:
-            raise ValueError(f"the recording's env id {self.env_id!r} is not registered in this version "
-                             f"({self.version_note() or 'same versions'})")
+            raise ValueError(
+                f"the recording's env id {self.env_id!r} is not registered in this version "
+                f"({self.version_note() or 'same versions'})"
+            )
         return gym.make(self.env_id, render_mode=render_mode, **kwargs)
 
     def version_note(self) -> str:
@@ -235,9 +265,11 @@ class Recording:
         if not diff:
             return ""
         parts = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in sorted(diff.items()))
-        return (f"recorded with other package versions: {parts}; pymunk and numpy can change the physics' "
-                f"last bits, consensus_env the env's semantics (observations, rewards, episode end), so a "
-                f"replay may differ from the recording")
+        return (
+            f"recorded with other package versions: {parts}; pymunk and numpy can change the physics' "
+            f"last bits, consensus_env the env's semantics (observations, rewards, episode end), so a "
+            f"replay may differ from the recording"
+        )
 
 
 # --- recording a Gymnasium env -----------------------------------------------------------------------
@@ -344,16 +376,24 @@ class Recorder(gym.Wrapper):
         if self._current is not None:
             if self._current.ended_by is None:
                 self._current.ended_by = reason
-            if not self._current.actions:   # an episode without a step holds nothing to replay
+            if not self._current.actions:  # an episode without a step holds nothing to replay
                 self.episodes.remove(self._current)
         self._current = None
 
     def _sidecar(self, kind: str, episodes_meta: list) -> dict:
-        return {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "env_id": self.env_id,
-                "env_kwargs": self._encoded_kwargs, "config": _config_data(self.config), "operator": self.operator,
-                "versions": versions(), "dataset_id": DATASET_ID if kind == "gymnasium" else None,
-                "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                "episodes": episodes_meta}
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "kind": kind,
+            "env_id": self.env_id,
+            "env_kwargs": self._encoded_kwargs,
+            "config": _config_data(self.config),
+            "operator": self.operator,
+            "versions": versions(),
+            "dataset_id": DATASET_ID if kind == "gymnasium" else None,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "episodes": episodes_meta,
+        }
 
     def close(self) -> Path:
         """Write the recording (if any episode has a step) and close the env; returns ``out_dir``."""
@@ -378,21 +418,42 @@ class Recorder(gym.Wrapper):
             terms, truncs = list(ep.terms), list(ep.truncs)
             if not (terms[-1] or truncs[-1]):
                 truncs[-1] = True  # Minari's convention for an episode cut short; ended_by says so
-            buffers.append(EpisodeBuffer(
-                id=i, seed=ep.seed, observations=np.stack(ep.obs), actions=np.stack(ep.actions),
-                rewards=np.asarray(ep.rewards, dtype=np.float64), terminations=np.asarray(terms),
-                truncations=np.asarray(truncs), infos={k: np.stack(v) for k, v in ep.nums.items()}))
-            meta.append({"seed": ep.seed, "options": encode(ep.options, "options"), "steps": len(ep.actions),
-                         "ended_by": ep.ended_by, "strings": ep.strs})
+            buffers.append(
+                EpisodeBuffer(
+                    id=i,
+                    seed=ep.seed,
+                    observations=np.stack(ep.obs),
+                    actions=np.stack(ep.actions),
+                    rewards=np.asarray(ep.rewards, dtype=np.float64),
+                    terminations=np.asarray(terms),
+                    truncations=np.asarray(truncs),
+                    infos={k: np.stack(v) for k, v in ep.nums.items()},
+                )
+            )
+            meta.append(
+                {
+                    "seed": ep.seed,
+                    "options": encode(ep.options, "options"),
+                    "steps": len(ep.actions),
+                    "ended_by": ep.ended_by,
+                    "strings": ep.strs,
+                }
+            )
         spec = self._inner_spec
         if spec is not None:
             spec = dataclasses.replace(spec, kwargs=_jsonable_kwargs(self.env_kwargs))
         with _datasets_path(self.out_dir / "minari"), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # Minari's reminders about authors and permalinks
             create_dataset_from_buffers(
-                DATASET_ID, buffers, env=spec, action_space=self.env.action_space,
-                observation_space=self.env.observation_space, algorithm_name=self.operator or "unknown",
-                author="consensus_env", description=f"consensus_env operator episodes; settings in {SIDECAR}")
+                DATASET_ID,
+                buffers,
+                env=spec,
+                action_space=self.env.action_space,
+                observation_space=self.env.observation_space,
+                algorithm_name=self.operator or "unknown",
+                author="consensus_env",
+                description=f"consensus_env operator episodes; settings in {SIDECAR}",
+            )
         (self.out_dir / SIDECAR).write_text(json.dumps(self._sidecar("gymnasium", meta), indent=1))
 
     def __enter__(self):
@@ -425,8 +486,9 @@ def _check_seeds(seeds) -> list:
     return [int(s) for s in seeds]
 
 
-def record_episodes(policy, seeds, out_dir, *, operator: str | None = None, env_id: str | None = None,
-                    **env_kwargs) -> Path:
+def record_episodes(
+    policy, seeds, out_dir, *, operator: str | None = None, env_id: str | None = None, **env_kwargs
+) -> Path:
     """Run one episode per seed of ``policy`` (obs -> action) on the Gymnasium env
     ``env_id`` (default ``consensus_env.envs.GYM_ID``) made with ``env_kwargs``, and record them
     in ``out_dir``.  Returns ``out_dir``."""
@@ -468,7 +530,7 @@ class ParallelRecorder:
         self.env_kwargs = {k: v for k, v in dict(env_kwargs).items() if k != "render_mode"}
         self._encoded_kwargs = encode(self.env_kwargs, "env_kwargs")
         self.operator = operator
-        self.env_id = None   # a ParallelEnv is made by consensus_env.parallel_env, not by an id
+        self.env_id = None  # a ParallelEnv is made by consensus_env.parallel_env, not by an id
         self.agents = list(env.possible_agents)
         self.episodes: list[dict] = []
         self._current = None
@@ -532,8 +594,16 @@ class ParallelRecorder:
                 for k, v in ep.nums.items():
                     arrays[p + "info." + k] = np.stack(v)
             first = next(iter(eps.values()))
-            meta.append({"seed": first.seed, "options": encode(first.options, "options"), "steps": len(first.actions),
-                         "ended_by": first.ended_by, "agents": list(eps), "strings": {a: ep.strs for a, ep in eps.items()}})
+            meta.append(
+                {
+                    "seed": first.seed,
+                    "options": encode(first.options, "options"),
+                    "steps": len(first.actions),
+                    "ended_by": first.ended_by,
+                    "agents": list(eps),
+                    "strings": {a: ep.strs for a, ep in eps.items()},
+                }
+            )
         np.savez(self.out_dir / NPZ, **arrays)
         side = Recorder._sidecar(self, "parallel", meta)
         (self.out_dir / SIDECAR).write_text(json.dumps(side, indent=1))
@@ -576,8 +646,10 @@ def load_recording(path) -> Recording:
     if side.get("format") != FORMAT:
         raise ValueError(f"path={str(path)!r}: {SIDECAR} is not a {FORMAT} file")
     if side.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"path={str(path)!r}: recording format version {side.get('format_version')!r}, this "
-                         f"version reads {FORMAT_VERSION}")
+        raise ValueError(
+            f"path={str(path)!r}: recording format version {side.get('format_version')!r}, this "
+            f"version reads {FORMAT_VERSION}"
+        )
     kind = side["kind"]
     episodes = []
     if kind == "gymnasium":
@@ -588,14 +660,24 @@ def load_recording(path) -> Recording:
             ds = MinariDataset(data)
             eps = list(ds.storage.get_episodes(range(ds.total_episodes)))
         if len(eps) != len(side["episodes"]):
-            raise ValueError(f"path={str(path)!r}: the dataset has {len(eps)} episodes, {SIDECAR} lists "
-                             f"{len(side['episodes'])}")
+            raise ValueError(
+                f"path={str(path)!r}: the dataset has {len(eps)} episodes, {SIDECAR} lists {len(side['episodes'])}"
+            )
         for ep, meta in zip(eps, side["episodes"]):
-            episodes.append(EpisodeRecord(
-                seed=meta["seed"], observations=np.asarray(ep["observations"]), actions=np.asarray(ep["actions"]),
-                rewards=np.asarray(ep["rewards"]), terminations=np.asarray(ep["terminations"]),
-                truncations=np.asarray(ep["truncations"]), infos=dict(ep["infos"] or {}),
-                strings=meta["strings"], ended_by=meta["ended_by"], options=decode(meta["options"])))
+            episodes.append(
+                EpisodeRecord(
+                    seed=meta["seed"],
+                    observations=np.asarray(ep["observations"]),
+                    actions=np.asarray(ep["actions"]),
+                    rewards=np.asarray(ep["rewards"]),
+                    terminations=np.asarray(ep["terminations"]),
+                    truncations=np.asarray(ep["truncations"]),
+                    infos=dict(ep["infos"] or {}),
+                    strings=meta["strings"],
+                    ended_by=meta["ended_by"],
+                    options=decode(meta["options"]),
+                )
+            )
     elif kind == "parallel":
         with np.load(path / NPZ) as z:
             arrays = {k: z[k] for k in z.files}
@@ -606,14 +688,31 @@ def load_recording(path) -> Recording:
                 p = f"ep{e}.{a}."
                 for f in per:
                     per[f][a] = arrays[p + f]
-                infos[a] = {k[len(p) + 5:]: v for k, v in arrays.items() if k.startswith(p + "info.")}
-            episodes.append(EpisodeRecord(seed=meta["seed"], infos=infos, strings=meta["strings"],
-                                          ended_by=meta["ended_by"], options=decode(meta["options"]), **per))
+                infos[a] = {k[len(p) + 5 :]: v for k, v in arrays.items() if k.startswith(p + "info.")}
+            episodes.append(
+                EpisodeRecord(
+                    seed=meta["seed"],
+                    infos=infos,
+                    strings=meta["strings"],
+                    ended_by=meta["ended_by"],
+                    options=decode(meta["options"]),
+                    **per,
+                )
+            )
     else:
         raise ValueError(f"path={str(path)!r}: unknown recording kind {kind!r}")
-    return Recording(path=path, kind=kind, format_version=side["format_version"], env_id=side.get("env_id"),
-                     env_kwargs=decode(side["env_kwargs"]), config=side["config"], operator=side.get("operator"),
-                     versions=side.get("versions", {}), episodes=episodes, created=side.get("created"))
+    return Recording(
+        path=path,
+        kind=kind,
+        format_version=side["format_version"],
+        env_id=side.get("env_id"),
+        env_kwargs=decode(side["env_kwargs"]),
+        config=side["config"],
+        operator=side.get("operator"),
+        versions=side.get("versions", {}),
+        episodes=episodes,
+        created=side.get("created"),
+    )
 
 
 def _as_recording(recording) -> Recording:
@@ -645,8 +744,9 @@ class RecordedPolicy:
     def __init__(self, recording, env=None, *, check_observations: bool = True):
         self.recording = _as_recording(recording)
         if self.recording.kind != "gymnasium":
-            raise ValueError(f"RecordedPolicy replays single-operator (gymnasium) recordings, got kind "
-                             f"{self.recording.kind!r}")
+            raise ValueError(
+                f"RecordedPolicy replays single-operator (gymnasium) recordings, got kind {self.recording.kind!r}"
+            )
         self.check_observations = bool(check_observations)
         self._worlds: list | None = None
         if env is not None:
@@ -661,8 +761,10 @@ class RecordedPolicy:
         """ValueError unless ``env`` has exactly the recorded settings."""
         diff = _settings_differ(self.recording.config, env)
         if diff:
-            raise ValueError(f"env settings differ from the recording's in {diff}: replaying recorded actions "
-                             f"under other settings is an open-loop replay, not the recorded operator")
+            raise ValueError(
+                f"env settings differ from the recording's in {diff}: replaying recorded actions "
+                f"under other settings is an open-loop replay, not the recorded operator"
+            )
 
     def reset(self, seeds) -> None:
         """Start the recorded episode(s) of ``seeds`` (an int, or one per world)."""
@@ -673,8 +775,10 @@ class RecordedPolicy:
         for s in seeds:
             match = [e for e, ep in enumerate(self.recording.episodes) if ep.seed == s and e not in used]
             if not match:
-                raise ValueError(f"seed={s!r} is not a recorded seed (recorded: {self.seeds}): the recorded "
-                                 f"actions would be replayed open loop from another start")
+                raise ValueError(
+                    f"seed={s!r} is not a recorded seed (recorded: {self.seeds}): the recorded "
+                    f"actions would be replayed open loop from another start"
+                )
             used.add(match[0])
             worlds.append([match[0], 0])
         self._worlds = worlds
@@ -694,9 +798,11 @@ class RecordedPolicy:
                 continue
             rec = ep.observations[t]
             if self.check_observations and not _same_bits(batch[w].astype(rec.dtype, copy=False), rec):
-                raise ValueError(f"observation at step {t} of episode {e} (seed {ep.seed}) differs from the recording: "
-                                 f"the env is not the recorded one (settings, seed or package versions), so its "
-                                 f"actions would be an open-loop replay")
+                raise ValueError(
+                    f"observation at step {t} of episode {e} (seed {ep.seed}) differs from the recording: "
+                    f"the env is not the recorded one (settings, seed or package versions), so its "
+                    f"actions would be an open-loop replay"
+                )
             out[w] = ep.actions[t]
             self._worlds[w][1] = t + 1
         return out if self._batched else out[0]
@@ -705,8 +811,11 @@ class RecordedPolicy:
 # --- replay and check ---------------------------------------------------------------------------------
 def _same_bits(a, b) -> bool:
     a, b = np.asarray(a), np.asarray(b)
-    return a.dtype == b.dtype and a.shape == b.shape and np.ascontiguousarray(a).tobytes() == \
-        np.ascontiguousarray(b).tobytes()
+    return (
+        a.dtype == b.dtype
+        and a.shape == b.shape
+        and np.ascontiguousarray(a).tobytes() == np.ascontiguousarray(b).tobytes()
+    )
 
 
 @dataclass
@@ -750,8 +859,12 @@ def _step_diffs(ep_obs, ep_infos, ep_strings, t: int, obs, info, where):
     nums, strs = _split_info(info)
     for k in sorted(set(ep_infos) | set(nums)):
         if k not in ep_infos or k not in nums:
-            yield dict(where, field=f"info[{k!r}]", recorded="<absent>" if k not in ep_infos else "<present>",
-                       replayed="<absent>" if k not in nums else "<present>")
+            yield dict(
+                where,
+                field=f"info[{k!r}]",
+                recorded="<absent>" if k not in ep_infos else "<present>",
+                replayed="<absent>" if k not in nums else "<present>",
+            )
             continue
         yield _compare(ep_infos[k][t], nums[k], where, f"info[{k!r}]")
     for k in sorted(set(ep_strings) | set(strs)):
@@ -770,8 +883,15 @@ def replay(path, *, check: bool = False, render: bool = False) -> ReplayResult:
         for e, ep in enumerate(rec.episodes):
             if rec.kind == "gymnasium":
                 obs, info = env.reset(seed=ep.seed, options=ep.options)
-                diff = _first(_step_diffs(ep.observations, ep.infos, ep.strings, 0, obs, info,
-                                          dict(episode=e, step=0, agent=None))) if check else None
+                diff = (
+                    _first(
+                        _step_diffs(
+                            ep.observations, ep.infos, ep.strings, 0, obs, info, dict(episode=e, step=0, agent=None)
+                        )
+                    )
+                    if check
+                    else None
+                )
                 if diff:
                     return ReplayResult(False, e + 1, steps, diff, note)
                 for t in range(ep.steps):
@@ -783,22 +903,44 @@ def replay(path, *, check: bool = False, render: bool = False) -> ReplayResult:
                     cands = [_compare(ep.rewards[t], np.float64(r), where, "reward")]
                     last_cut = t == ep.steps - 1 and ep.ended_by != "env"
                     if not last_cut:
-                        cands += [_compare(ep.terminations[t], np.bool_(term), where, "terminated"),
-                                  _compare(ep.truncations[t], np.bool_(trunc), where, "truncated")]
-                    diff = _first(_step_diffs(ep.observations, ep.infos, ep.strings, t + 1, obs, info, where)) \
-                        or _first(iter(cands))
+                        cands += [
+                            _compare(ep.terminations[t], np.bool_(term), where, "terminated"),
+                            _compare(ep.truncations[t], np.bool_(trunc), where, "truncated"),
+                        ]
+                    diff = _first(
+                        _step_diffs(ep.observations, ep.infos, ep.strings, t + 1, obs, info, where)
+                    ) or _first(iter(cands))
                     if diff:
                         return ReplayResult(False, e + 1, steps, diff, note)
                     if (term or trunc) and t < ep.steps - 1:
-                        return ReplayResult(False, e + 1, steps, dict(where, field="episode end",
-                                            recorded=f"{ep.steps} steps", replayed=f"ended after {t + 1}"), note)
+                        return ReplayResult(
+                            False,
+                            e + 1,
+                            steps,
+                            dict(
+                                where,
+                                field="episode end",
+                                recorded=f"{ep.steps} steps",
+                                replayed=f"ended after {t + 1}",
+                            ),
+                            note,
+                        )
             else:
                 obs, infos = env.reset(seed=ep.seed, options=ep.options)
                 agents = list(ep.actions)
                 if check:
                     for a in agents:
-                        diff = _first(_step_diffs(ep.observations[a], ep.infos[a], ep.strings[a], 0, obs[a], infos[a],
-                                                  dict(episode=e, step=0, agent=a)))
+                        diff = _first(
+                            _step_diffs(
+                                ep.observations[a],
+                                ep.infos[a],
+                                ep.strings[a],
+                                0,
+                                obs[a],
+                                infos[a],
+                                dict(episode=e, step=0, agent=a),
+                            )
+                        )
                         if diff:
                             return ReplayResult(False, e + 1, steps, diff, note)
                 for t in range(ep.steps):
@@ -811,16 +953,30 @@ def replay(path, *, check: bool = False, render: bool = False) -> ReplayResult:
                         where = dict(episode=e, step=t + 1, agent=a)
                         cands = [_compare(ep.rewards[a][t], np.float64(rew[a]), where, "reward")]
                         if not last_cut:
-                            cands += [_compare(ep.terminations[a][t], np.bool_(terms[a]), where, "terminated"),
-                                      _compare(ep.truncations[a][t], np.bool_(truncs[a]), where, "truncated")]
-                        diff = _first(_step_diffs(ep.observations[a], ep.infos[a], ep.strings[a], t + 1, obs[a],
-                                                  infos[a], where)) or _first(iter(cands))
+                            cands += [
+                                _compare(ep.terminations[a][t], np.bool_(terms[a]), where, "terminated"),
+                                _compare(ep.truncations[a][t], np.bool_(truncs[a]), where, "truncated"),
+                            ]
+                        diff = _first(
+                            _step_diffs(ep.observations[a], ep.infos[a], ep.strings[a], t + 1, obs[a], infos[a], where)
+                        ) or _first(iter(cands))
                         if diff:
                             return ReplayResult(False, e + 1, steps, diff, note)
                     if not env.agents and t < ep.steps - 1:
-                        return ReplayResult(False, e + 1, steps, dict(episode=e, step=t + 1, agent=None,
-                                            field="episode end", recorded=f"{ep.steps} steps",
-                                            replayed=f"ended after {t + 1}"), note)
+                        return ReplayResult(
+                            False,
+                            e + 1,
+                            steps,
+                            dict(
+                                episode=e,
+                                step=t + 1,
+                                agent=None,
+                                field="episode end",
+                                recorded=f"{ep.steps} steps",
+                                replayed=f"ended after {t + 1}",
+                            ),
+                            note,
+                        )
     finally:
         env.close()
     return ReplayResult(True, len(rec.episodes), steps, None, note)
@@ -851,23 +1007,25 @@ def write_video(frames, path, fps: float) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".mp4":
         h, w = frames[0].shape[:2]
-        pad = ((0, h % 2), (0, w % 2), (0, 0))   # H.264 4:2:0 needs even sizes
+        pad = ((0, h % 2), (0, w % 2), (0, 0))  # H.264 4:2:0 needs even sizes
         try:
-            with imageio.get_writer(path, format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
-                                    macro_block_size=2, quality=7) as writer:
+            with imageio.get_writer(
+                path, format="FFMPEG", mode="I", fps=float(fps), codec="libx264", macro_block_size=2, quality=7
+            ) as writer:
                 for f in frames:
                     writer.append_data(np.pad(f, pad, mode="edge"))
             return path
         except Exception as exc:  # noqa: BLE001 - no ffmpeg binary or codec: fall back to GIF
-            warnings.warn(f"MP4 writing failed ({exc}); writing a GIF instead")
+            warnings.warn(f"MP4 writing failed ({exc}); writing a GIF instead", stacklevel=2)
             path.unlink(missing_ok=True)
             path = path.with_suffix(".gif")
     imageio.mimwrite(path, frames, format="GIF", duration=1000.0 / float(fps), loop=0)
     return path
 
 
-def record_video(policy, path, *, seed: int = 0, fps: float | None = None, env_id: str | None = None,
-                 **env_kwargs) -> Path:
+def record_video(
+    policy, path, *, seed: int = 0, fps: float | None = None, env_id: str | None = None, **env_kwargs
+) -> Path:
     """Run one episode of ``policy`` (obs -> action) on the Gymnasium env in ``rgb_array`` mode
     and write its frames (the reset frame and one per step, exactly ``env.render()``'s) with
     :func:`write_video` at ``fps`` (default: the env's ``render_fps``).  Returns the path written."""
@@ -895,8 +1053,11 @@ def record_video(policy, path, *, seed: int = 0, fps: float | None = None, env_i
 # --- the replay command ------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dir", help="a recording directory (consensus-env play --record DIR, record_episodes)")
-    parser.add_argument("--check", action="store_true",
-                        help="exit 0 only if every observation, reward and info equals the recording bit for bit")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 0 only if every observation, reward and info equals the recording bit for bit",
+    )
     parser.add_argument("--render", action="store_true", help="show the replay in a window")
 
 
@@ -918,6 +1079,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     d = result.first_difference
     agent = f", agent {d['agent']}" if d.get("agent") else ""
-    print(f"check FAILED: first difference at episode {d['episode']}, step {d['step']}{agent}, field {d['field']}: "
-          f"recorded {d['recorded']!r}, replayed {d['replayed']!r}", file=sys.stderr)
+    print(
+        f"check FAILED: first difference at episode {d['episode']}, step {d['step']}{agent}, field {d['field']}: "
+        f"recorded {d['recorded']!r}, replayed {d['replayed']!r}",
+        file=sys.stderr,
+    )
     return 1

@@ -44,8 +44,20 @@ from .files import atomic_write, atomic_write_text
 from .scenarios import PLANTS, PRESETS, preset
 from .simulation import PDOperator, simulate
 
-__all__ = ["reproduce", "format_markdown", "add_arguments", "run", "COLUMNS", "NOTE",
-           "SEED", "RECORD_EVERY", "QUICK_SCALE", "DEFAULT_OUT", "MAX_WORKERS", "slug"]
+__all__ = [
+    "reproduce",
+    "format_markdown",
+    "add_arguments",
+    "run",
+    "COLUMNS",
+    "NOTE",
+    "SEED",
+    "RECORD_EVERY",
+    "QUICK_SCALE",
+    "DEFAULT_OUT",
+    "MAX_WORKERS",
+    "slug",
+]
 
 #: Seed of every run (only the noisy V-D run draws random numbers).
 SEED = 0
@@ -58,31 +70,33 @@ DEFAULT_OUT = "reproduce_out"
 #: Default (and suggested maximum) number of worker processes.
 MAX_WORKERS = backends.MAX_WORKERS
 
-NOTE = ("The interaction graph (the paper's Fig. 1) and the initial joint angles q0 are not in the "
-        "paper's text: these runs use a documented reconstruction (consensus_env.network.PAPER_EDGES, "
-        "consensus_env.scenarios.PAPER_Q0), so agreement with the paper's values tests that "
-        "reconstruction as much as the controller.")
+NOTE = (
+    "The interaction graph (the paper's Fig. 1) and the initial joint angles q0 are not in the "
+    "paper's text: these runs use a documented reconstruction (consensus_env.network.PAPER_EDGES, "
+    "consensus_env.scenarios.PAPER_Q0), so agreement with the paper's values tests that "
+    "reconstruction as much as the controller."
+)
 
 #: Row fields, in table order, with units (None: no unit).
 COLUMNS: dict[str, str | None] = {
-    "name": None,            # preset name (key of PRESETS)
-    "controller": None,      # "dynamic" or "kinematic"
-    "plant": None,           # "pymunk" (the reference) or "analytic"
-    "alpha": None,           # integral gain of eq. (6)
-    "KI": None,              # PI-servo integral gain (kinematic mode only; None for dynamic)
-    "operator": None,        # True if the paper's PD operator acts on robot 1
-    "duration": "s",         # simulated duration asked for
-    "t_end": "s",            # time of the last sample (< duration if the run ended early)
-    "final_x": "m",          # mean over the arms of X at the last sample
+    "name": None,  # preset name (key of PRESETS)
+    "controller": None,  # "dynamic" or "kinematic"
+    "plant": None,  # "pymunk" (the reference) or "analytic"
+    "alpha": None,  # integral gain of eq. (6)
+    "KI": None,  # PI-servo integral gain (kinematic mode only; None for dynamic)
+    "operator": None,  # True if the paper's PD operator acts on robot 1
+    "duration": "s",  # simulated duration asked for
+    "t_end": "s",  # time of the last sample (< duration if the run ended early)
+    "final_x": "m",  # mean over the arms of X at the last sample
     "final_y": "m",
-    "paper_x": "m",          # the paper's reported final value (None where it reports none)
+    "paper_x": "m",  # the paper's reported final value (None where it reports none)
     "paper_y": "m",
-    "diff_x": "m",           # final - paper
+    "diff_x": "m",  # final - paper
     "diff_y": "m",
-    "theorem1_x": "m",       # Theorem 1's prediction (alpha > 0, no operator), else None
+    "theorem1_x": "m",  # Theorem 1's prediction (alpha > 0, no operator), else None
     "theorem1_y": "m",
-    "status": None,          # "ok", "diverged" or "singular"
-    "max_gap": "m",          # largest pivot gap of the run (pymunk joints are soft)
+    "status": None,  # "ok", "diverged" or "singular"
+    "max_gap": "m",  # largest pivot gap of the run (pymunk joints are soft)
 }
 
 # The paper's figure numbers (X, Y) of each preset; the paper plots Y only for Sec. V-A.
@@ -102,8 +116,9 @@ def _check_presets(presets) -> list[str]:
     if presets is None:
         return list(PRESETS)
     if isinstance(presets, str):
-        raise ValueError(f"presets must be a sequence of preset names, not the string {presets!r} "
-                         f"(write [{presets!r}])")
+        raise ValueError(
+            f"presets must be a sequence of preset names, not the string {presets!r} (write [{presets!r}])"
+        )
     try:
         names = list(presets)
     except TypeError:
@@ -120,8 +135,12 @@ def _check_presets(presets) -> list[str]:
 
 
 def _check_scale(duration_scale) -> float:
-    if (not isinstance(duration_scale, (int, float, np.integer, np.floating)) or isinstance(duration_scale, bool)
-            or not math.isfinite(duration_scale) or duration_scale <= 0):
+    if (
+        not isinstance(duration_scale, (int, float, np.integer, np.floating))
+        or isinstance(duration_scale, bool)
+        or not math.isfinite(duration_scale)
+        or duration_scale <= 0
+    ):
         raise ValueError(f"duration_scale must be a finite number > 0, got {duration_scale!r}")
     return float(duration_scale)
 
@@ -152,18 +171,27 @@ def _run_preset(task: tuple) -> dict:
     operator = PDOperator() if spec["operator"] else None
     start = time.perf_counter()
     traj = simulate(scenario, duration, operator, seed=SEED, record_every=RECORD_EVERY)
-    return dict(name=name, t=traj.t, x=traj.x, xo0=traj.xo0, status=traj.status,
-                max_gap=float(traj.max_gap), wall_time=time.perf_counter() - start)
+    return dict(
+        name=name,
+        t=traj.t,
+        x=traj.x,
+        xo0=traj.xo0,
+        status=traj.status,
+        max_gap=float(traj.max_gap),
+        wall_time=time.perf_counter() - start,
+    )
 
 
-def _simulate_all(names: list[str], scale: float, workers: int, progress: bool, plant: str | None = None
-                  ) -> dict[str, dict]:
+def _simulate_all(
+    names: list[str], scale: float, workers: int, progress: bool, plant: str | None = None
+) -> dict[str, dict]:
     from tqdm.auto import tqdm
 
     # longest runs first, so that two workers finish together
     tasks = sorted(((name, PRESETS[name]["duration"] * scale, plant) for name in names), key=lambda t: -t[1])
     results: dict[str, dict] = {}
     with tqdm(total=len(names), desc="reproduce", unit="run", disable=not progress) as bar:
+
         def on_done(task, result):
             results[task[0]] = result
             bar.set_postfix_str(task[0])
@@ -199,13 +227,24 @@ def _row(name: str, res: dict, duration: float, plant: str | None = None) -> dic
     fx, fy = _num(final[0]), _num(final[1])
     diff = [None if (f is None or p is None) else f - p for f, p in zip((fx, fy), paper)]
     return dict(
-        name=name, controller=scenario.controller, plant=scenario.plant, alpha=scenario.alpha,
+        name=name,
+        controller=scenario.controller,
+        plant=scenario.plant,
+        alpha=scenario.alpha,
         KI=_gain_value(scenario.KI) if scenario.controller == "kinematic" else None,
-        operator=bool(spec["operator"]), duration=float(duration), t_end=_num(res["t"][-1]),
-        final_x=fx, final_y=fy, paper_x=_num(paper[0]), paper_y=_num(paper[1]),
-        diff_x=_num(diff[0]), diff_y=_num(diff[1]),
-        theorem1_x=_num(theorem1[0]), theorem1_y=_num(theorem1[1]),
-        status=res["status"], max_gap=_num(res["max_gap"]),
+        operator=bool(spec["operator"]),
+        duration=float(duration),
+        t_end=_num(res["t"][-1]),
+        final_x=fx,
+        final_y=fy,
+        paper_x=_num(paper[0]),
+        paper_y=_num(paper[1]),
+        diff_x=_num(diff[0]),
+        diff_y=_num(diff[1]),
+        theorem1_x=_num(theorem1[0]),
+        theorem1_y=_num(theorem1[1]),
+        status=res["status"],
+        max_gap=_num(res["max_gap"]),
     )
 
 
@@ -223,16 +262,42 @@ def _fmt(v, digits: int = 4) -> str:
 
 def format_markdown(rows: list[dict], duration_scale: float = 1.0) -> str:
     """The rows as a Markdown table, followed by the reconstruction note."""
-    head = ["run", "controller", "alpha", "KI", "operator", "final X (m)", "final Y (m)", "paper X (m)",
-            "paper Y (m)", "X - paper (m)", "Y - paper (m)", "Thm 1 X (m)", "Thm 1 Y (m)", "status",
-            "max gap (mm)"]
+    head = [
+        "run",
+        "controller",
+        "alpha",
+        "KI",
+        "operator",
+        "final X (m)",
+        "final Y (m)",
+        "paper X (m)",
+        "paper Y (m)",
+        "X - paper (m)",
+        "Y - paper (m)",
+        "Thm 1 X (m)",
+        "Thm 1 Y (m)",
+        "status",
+        "max gap (mm)",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        cells = [r["name"], r["controller"], _fmt(r["alpha"], 0), _fmt(r["KI"], 0), _fmt(r["operator"]),
-                 _fmt(r["final_x"]), _fmt(r["final_y"]), _fmt(r["paper_x"]), _fmt(r["paper_y"]),
-                 _fmt(r["diff_x"]), _fmt(r["diff_y"]), _fmt(r["theorem1_x"]), _fmt(r["theorem1_y"]),
-                 r["status"] if r["t_end"] is None or r["status"] == "ok" else f"{r['status']} at t={r['t_end']:g} s",
-                 _fmt(None if r["max_gap"] is None else 1e3 * r["max_gap"], 3)]
+        cells = [
+            r["name"],
+            r["controller"],
+            _fmt(r["alpha"], 0),
+            _fmt(r["KI"], 0),
+            _fmt(r["operator"]),
+            _fmt(r["final_x"]),
+            _fmt(r["final_y"]),
+            _fmt(r["paper_x"]),
+            _fmt(r["paper_y"]),
+            _fmt(r["diff_x"]),
+            _fmt(r["diff_y"]),
+            _fmt(r["theorem1_x"]),
+            _fmt(r["theorem1_y"]),
+            r["status"] if r["t_end"] is None or r["status"] == "ok" else f"{r['status']} at t={r['t_end']:g} s",
+            _fmt(None if r["max_gap"] is None else 1e3 * r["max_gap"], 3),
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     notes = [
         "",
@@ -244,8 +309,11 @@ def format_markdown(rows: list[dict], duration_scale: float = 1.0) -> str:
         f"only). Seed {SEED}; operator: the paper's PD human on robot 1 from t = 10 s, x_h = (2.6, 0.9).",
     ]
     if duration_scale != 1.0:
-        notes += ["", f"Durations scaled by {duration_scale:g}: the runs have not reached the paper's final "
-                      "values, so the differences are not a comparison with the paper."]
+        notes += [
+            "",
+            f"Durations scaled by {duration_scale:g}: the runs have not reached the paper's final "
+            "values, so the differences are not a comparison with the paper.",
+        ]
     return "\n".join(lines + notes) + "\n"
 
 
@@ -259,8 +327,9 @@ def _csv_text(rows: list[dict]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(list(COLUMNS))
     for r in rows:
-        w.writerow(["" if r[k] is None else (";".join(map(str, r[k])) if isinstance(r[k], list) else r[k])
-                    for k in COLUMNS])
+        w.writerow(
+            ["" if r[k] is None else (";".join(map(str, r[k])) if isinstance(r[k], list) else r[k]) for k in COLUMNS]
+        )
     return buf.getvalue()
 
 
@@ -269,8 +338,9 @@ def _require_matplotlib() -> None:
     try:
         import matplotlib  # noqa: F401
     except ImportError as exc:
-        raise ImportError("the figures need matplotlib: pip install 'consensus_env[plot]' "
-                          "(or pass figures=False / --no-figures)") from exc
+        raise ImportError(
+            "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
+        ) from exc
 
 
 def slug(name: str) -> str:
@@ -312,8 +382,15 @@ def _plot(path: Path, name: str, t: np.ndarray, values: np.ndarray, axis: str, r
     ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncols=2, loc="best")
-    fig.text(0.995, 0.005, "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
-             ha="right", va="bottom", fontsize=6, color="0.4")
+    fig.text(
+        0.995,
+        0.005,
+        "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
+        ha="right",
+        va="bottom",
+        fontsize=6,
+        color="0.4",
+    )
     _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120))
 
 
@@ -339,13 +416,27 @@ def _figures(fig_dir: Path, row: dict, res: dict) -> list[Path]:
 
 def _operator_settings() -> dict:
     op = PDOperator()
-    return dict(robot=op.robot + 1, robot_numbering="1-based, as in the paper", target=list(op.target),
-                kd=op.kd, kp=op.kp, start=op.start)
+    return dict(
+        robot=op.robot + 1,
+        robot_numbering="1-based, as in the paper",
+        target=list(op.target),
+        kd=op.kd,
+        kp=op.kp,
+        start=op.start,
+    )
 
 
 # --- the whole reproduction ---------------------------------------------------------------------------
-def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: bool = True,
-              workers: int | None = None, figures: bool = True, plant: str | None = None) -> list[dict]:
+def reproduce(
+    out_dir,
+    *,
+    presets=None,
+    duration_scale: float = 1.0,
+    progress: bool = True,
+    workers: int | None = None,
+    figures: bool = True,
+    plant: str | None = None,
+) -> list[dict]:
     """Run the Sec. V presets, write figures and the table into ``out_dir``, return the rows.
 
     ``presets``: preset names (default: all of :data:`PRESETS`, in order); ``duration_scale``
@@ -379,13 +470,21 @@ def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: b
     fig_paths: dict[str, list[str]] = {}
     if figures:
         for row in rows:
-            fig_paths[row["name"]] = [p.relative_to(out).as_posix() for p in _figures(fig_dir, row, results[row["name"]])]
+            fig_paths[row["name"]] = [
+                p.relative_to(out).as_posix() for p in _figures(fig_dir, row, results[row["name"]])
+            ]
 
     payload = dict(
-        note=NOTE, seed=SEED, record_every=RECORD_EVERY, duration_scale=scale, workers=n_workers, plant=plant,
+        note=NOTE,
+        seed=SEED,
+        record_every=RECORD_EVERY,
+        duration_scale=scale,
+        workers=n_workers,
+        plant=plant,
         operator=_operator_settings(),
         units={k: u for k, u in COLUMNS.items() if u},
-        rows=rows, figures=fig_paths,
+        rows=rows,
+        figures=fig_paths,
         wall_time={"simulation_total": sim_time, **{n: results[n]["wall_time"] for n in names}},
     )
     _atomic_write_text(out / "reproduce.json", json.dumps(payload, indent=2, allow_nan=False) + "\n")
@@ -397,16 +496,28 @@ def reproduce(out_dir, *, presets=None, duration_scale: float = 1.0, progress: b
 # --- command line -------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env reproduce``."""
-    parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
-                        help=f"output directory (default: {DEFAULT_OUT})")
-    parser.add_argument("--quick", action="store_true",
-                        help=f"scale every duration by {QUICK_SCALE:g} (a smoke test, not the paper's values)")
-    parser.add_argument("--preset", action="append", metavar="NAME", choices=list(PRESETS),
-                        help="run only this preset (repeatable); one of: " + ", ".join(repr(p) for p in PRESETS))
-    parser.add_argument("--plant", choices=PLANTS, default=None,
-                        help="the arms' plant for every run (default: the presets' own, pymunk)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help=f"worker processes (default: min({MAX_WORKERS}, CPU count))")
+    parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"output directory (default: {DEFAULT_OUT})")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"scale every duration by {QUICK_SCALE:g} (a smoke test, not the paper's values)",
+    )
+    parser.add_argument(
+        "--preset",
+        action="append",
+        metavar="NAME",
+        choices=list(PRESETS),
+        help="run only this preset (repeatable); one of: " + ", ".join(repr(p) for p in PRESETS),
+    )
+    parser.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default=None,
+        help="the arms' plant for every run (default: the presets' own, pymunk)",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help=f"worker processes (default: min({MAX_WORKERS}, CPU count))"
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip the PNGs (no matplotlib needed)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -417,15 +528,24 @@ def run(args: argparse.Namespace) -> int:
     scale = QUICK_SCALE if args.quick else 1.0
     start = time.perf_counter()
     try:
-        rows = reproduce(args.out, presets=args.preset, duration_scale=scale, progress=not args.no_progress,
-                         workers=args.workers, figures=not args.no_figures, plant=args.plant)
+        rows = reproduce(
+            args.out,
+            presets=args.preset,
+            duration_scale=scale,
+            progress=not args.no_progress,
+            workers=args.workers,
+            figures=not args.no_figures,
+            plant=args.plant,
+        )
     except (ImportError, ValueError) as exc:
         print(f"consensus-env reproduce: {exc}", file=sys.stderr)
         return 2
     print(format_markdown(rows, scale))
-    print(f"Wrote {Path(args.out) / 'reproduce.csv'}, reproduce.json, reproduce.md"
-          + ("" if args.no_figures else " and figures/*.png")
-          + f" in {time.perf_counter() - start:.1f} s.")
+    print(
+        f"Wrote {Path(args.out) / 'reproduce.csv'}, reproduce.json, reproduce.md"
+        + ("" if args.no_figures else " and figures/*.png")
+        + f" in {time.perf_counter() - start:.1f} s."
+    )
     bad = [r["name"] for r in rows if r["status"] != "ok"]
     if bad:
         print(f"consensus-env reproduce: runs that did not end 'ok': {bad}", file=sys.stderr)

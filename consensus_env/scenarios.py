@@ -18,14 +18,31 @@ from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import MIN_DT, Network
 from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
 
-__all__ = ["Scenario", "PAPER_Q0", "paper_scenario", "tiled_scenario", "PRESETS", "preset", "ROBUST",
-           "robust_scenario", "CONFIGURATIONS", "CONTROLLERS", "PLANTS"]
+__all__ = [
+    "Scenario",
+    "PAPER_Q0",
+    "paper_scenario",
+    "tiled_scenario",
+    "PRESETS",
+    "preset",
+    "ROBUST",
+    "robust_scenario",
+    "CONFIGURATIONS",
+    "CONTROLLERS",
+    "PLANTS",
+]
 
 #: Reconstructed initial joint angles (rad) of Sec. V, rows = robots 1..6, columns (q1, q2).
-PAPER_Q0: np.ndarray = np.array([
-    (-0.409410, 1.409442), (-0.631480, 1.620434), (-0.619061, 1.540896),
-    (-0.356190, 1.646558), (-0.437567, 1.501970), (-0.578501, 1.607171),
-])
+PAPER_Q0: np.ndarray = np.array(
+    [
+        (-0.409410, 1.409442),
+        (-0.631480, 1.620434),
+        (-0.619061, 1.540896),
+        (-0.356190, 1.646558),
+        (-0.437567, 1.501970),
+        (-0.578501, 1.607171),
+    ]
+)
 PAPER_Q0.setflags(write=False)
 
 #: Plants a scenario can run on: the pymunk reference, or the batched closed-form integrator.
@@ -137,9 +154,17 @@ class Scenario:
             set_("vartheta_hat0", _frozen_array("vartheta_hat0", self.vartheta_hat0, (n, 3)))
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
-        for name, positive in (("alpha", False), ("beta", True), ("lam", False), ("obs_offset", None),
-                               ("det_min", True), ("gap_limit", True), ("speed_limit", True), ("sigma", False),
-                               ("e_mod", False)):
+        for name, positive in (
+            ("alpha", False),
+            ("beta", True),
+            ("lam", False),
+            ("obs_offset", None),
+            ("det_min", True),
+            ("gap_limit", True),
+            ("speed_limit", True),
+            ("sigma", False),
+            ("e_mod", False),
+        ):
             v = getattr(self, name)
             if not _is_real(v) or not np.isfinite(v):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
@@ -174,14 +199,18 @@ class Scenario:
             raise ValueError(f"theta_bounds must satisfy 0 < low < high < inf, got {self.theta_bounds!r}")
         set_("theta_bounds", (lo, hi))
         if np.any(self.theta_hat0 < lo) or np.any(self.theta_hat0 > hi):
-            raise ValueError(f"theta_hat0 must lie inside theta_bounds={self.theta_bounds}, got {self.theta_hat0.tolist()}")
+            raise ValueError(
+                f"theta_hat0 must lie inside theta_bounds={self.theta_bounds}, got {self.theta_hat0.tolist()}"
+            )
         if self.plant not in PLANTS:
             raise ValueError(f"plant must be one of {PLANTS}, got {self.plant!r}")
         if self.elbow_limits is not None:
             try:
                 elo, ehi = (float(b) for b in self.elbow_limits)
             except (TypeError, ValueError):
-                raise ValueError(f"elbow_limits must be None or (low, high) in rad, got {self.elbow_limits!r}") from None
+                raise ValueError(
+                    f"elbow_limits must be None or (low, high) in rad, got {self.elbow_limits!r}"
+                ) from None
             if not (-np.pi <= elo < ehi <= np.pi):
                 raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {self.elbow_limits!r}")
             q2 = self.q0[:, 1]
@@ -192,13 +221,16 @@ class Scenario:
             try:
                 vlo, vhi = (_gain_bound("vartheta_bounds", b) for b in self.vartheta_bounds)
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"vartheta_bounds must be None or (low, high), each a number or 3 numbers, "
-                                 f"got {self.vartheta_bounds!r}") from exc
+                raise ValueError(
+                    f"vartheta_bounds must be None or (low, high), each a number or 3 numbers, "
+                    f"got {self.vartheta_bounds!r}"
+                ) from exc
             if not np.all(np.asarray(vlo) < np.asarray(vhi)):
                 raise ValueError(f"vartheta_bounds must have low < high in every entry, got {self.vartheta_bounds!r}")
             if np.any(self.vartheta_hat0 < np.asarray(vlo)) or np.any(self.vartheta_hat0 > np.asarray(vhi)):
-                raise ValueError(f"vartheta_hat0 must lie inside vartheta_bounds={(vlo, vhi)}, "
-                                 f"got {self.vartheta_hat0.tolist()}")
+                raise ValueError(
+                    f"vartheta_hat0 must lie inside vartheta_bounds={(vlo, vhi)}, got {self.vartheta_hat0.tolist()}"
+                )
             set_("vartheta_bounds", (vlo, vhi))
         if self.torque_limit is not None:
             v = self.torque_limit
@@ -211,7 +243,7 @@ class Scenario:
         """Number of arms."""
         return self.network.n
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         """A copy with some fields changed; unknown field names raise ValueError."""
         names = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - names)
@@ -316,8 +348,12 @@ def tiled_scenario(n: int, network: Network | None = None, **changes) -> Scenari
         raise ValueError(f"n must be a positive integer, got {n!r}")
     reps = -(-n // 6)
     net = network if network is not None else (Network.ring(n) if n > 1 else Network(np.zeros((1, 1))))
-    return Scenario(network=net, arms=(PAPER_ARMS * reps)[:n], q0=np.tile(PAPER_Q0, (reps, 1))[:n],
-                    theta_hat0=np.tile(PAPER_THETA_HAT0, (reps, 1))[:n]).replace(**changes)
+    return Scenario(
+        network=net,
+        arms=(PAPER_ARMS * reps)[:n],
+        q0=np.tile(PAPER_Q0, (reps, 1))[:n],
+        theta_hat0=np.tile(PAPER_THETA_HAT0, (reps, 1))[:n],
+    ).replace(**changes)
 
 
 #: Named presets for the paper's Sec. V runs: (scenario changes, operator?) pairs.
@@ -326,12 +362,18 @@ PRESETS: dict[str, dict] = {
     "V-B alpha=10": dict(changes=dict(alpha=10.0), operator=True, duration=60.0, paper_x=2.1111),
     "V-B alpha=0.05": dict(changes=dict(alpha=0.05), operator=True, duration=60.0, paper_x=2.5347),
     "V-B alpha=0": dict(changes=dict(alpha=0.0), operator=True, duration=60.0, paper_x=2.5979),
-    "V-C KI=10": dict(changes=dict(controller="kinematic", alpha=0.0, KI=10.0), operator=True, duration=60.0,
-                      paper_x=2.3762),
-    "V-C KI=0": dict(changes=dict(controller="kinematic", alpha=0.0, KI=0.0), operator=True, duration=60.0,
-                     paper_x=2.59),
-    "V-D noise": dict(changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=(0.002, 0.005, 0.01)),
-                      operator=True, duration=60.0, paper_x=None),
+    "V-C KI=10": dict(
+        changes=dict(controller="kinematic", alpha=0.0, KI=10.0), operator=True, duration=60.0, paper_x=2.3762
+    ),
+    "V-C KI=0": dict(
+        changes=dict(controller="kinematic", alpha=0.0, KI=0.0), operator=True, duration=60.0, paper_x=2.59
+    ),
+    "V-D noise": dict(
+        changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=(0.002, 0.005, 0.01)),
+        operator=True,
+        duration=60.0,
+        paper_x=None,
+    ),
 }
 
 

@@ -35,8 +35,7 @@ def make_world(scenario: Scenario, copies: int = 1):
         from .plants.analytic import AnalyticWorld
 
         return AnalyticWorld(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, elbow_limits=sc.elbow_limits)
-    return World(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, iterations=sc.iterations,
-                 elbow_limits=sc.elbow_limits)
+    return World(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, iterations=sc.iterations, elbow_limits=sc.elbow_limits)
 
 
 @dataclass(frozen=True)
@@ -146,9 +145,14 @@ class ClosedLoop:
     def snapshot(self, b: int = 0) -> dict:
         """Everything needed to continue copy ``b`` later (plant bodies, controller, clock).
         The noise generator is not included: a restored copy is given a new one."""
-        return {"world": self.world.snapshot(b), "controller": self.controller.snapshot(b),
-                "steps": int(self.steps[b]), "status": str(self.status[b]), "max_gap": float(self._max_gap[b]),
-                "xo0": self.xo0[b * self.n:(b + 1) * self.n].copy()}
+        return {
+            "world": self.world.snapshot(b),
+            "controller": self.controller.snapshot(b),
+            "steps": int(self.steps[b]),
+            "status": str(self.status[b]),
+            "max_gap": float(self._max_gap[b]),
+            "xo0": self.xo0[b * self.n : (b + 1) * self.n].copy(),
+        }
 
     def restore(self, b: int, snap: dict, seed) -> None:
         """Continue copy ``b`` from a :meth:`snapshot` in a fresh pymunk space, with a noise
@@ -246,8 +250,9 @@ class ClosedLoop:
         if active is not None:
             mask = np.asarray(active)
             if mask.shape != (self.B,) or mask.dtype != bool:
-                raise ValueError(f"active must be a boolean mask of shape ({self.B},), one entry per copy, "
-                                 f"got {active!r}")
+                raise ValueError(
+                    f"active must be a boolean mask of shape ({self.B},), one entry per copy, got {active!r}"
+                )
             running = running & mask
         active = running
         if not active.any():
@@ -267,8 +272,7 @@ class ClosedLoop:
         crossed = sign * self._det_sign < 0
         self._det_sign[:] = sign
         if B == 1:
-            fine = (bool(np.abs(det).min() >= sc.det_min) and not crossed.any(),
-                    bool(np.abs(tau).max() <= _TAU_LIMIT))
+            fine = (bool(np.abs(det).min() >= sc.det_min) and not crossed.any(), bool(np.abs(tau).max() <= _TAU_LIMIT))
             sing, runaway = np.array([not fine[0]]), np.array([fine[0] and not fine[1]])
         else:
             sing = ((np.abs(det) < sc.det_min) | crossed).reshape(B, n).any(axis=1)
@@ -342,16 +346,21 @@ class Trajectory:
         return self.x[-1].mean(axis=0)
 
 
-def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, record_every: int = 1,
-             progress: bool = False) -> Trajectory:
+def simulate(
+    scenario: Scenario, duration: float, operator=None, seed=0, *, record_every: int = 1, progress: bool = False
+) -> Trajectory:
     """Run ``scenario`` for ``duration`` seconds and return the sampled :class:`Trajectory`.
 
     ``operator`` is None, an object with ``force(t, x, dx) -> (n, 2)`` (such as
     :class:`PDOperator`), or a sequence of them (their forces add).  A run that goes bad stops
     early; its trajectory ends at the last finite sample and carries the status.
     """
-    if (not isinstance(duration, (int, float, np.integer, np.floating)) or isinstance(duration, bool)
-            or not np.isfinite(duration) or not 0 <= duration <= MAX_DURATION):
+    if (
+        not isinstance(duration, (int, float, np.integer, np.floating))
+        or isinstance(duration, bool)
+        or not np.isfinite(duration)
+        or not 0 <= duration <= MAX_DURATION
+    ):
         raise ValueError(f"duration must be a number of seconds in [0, {MAX_DURATION:g}], got {duration!r}")
     if not isinstance(record_every, (int, np.integer)) or isinstance(record_every, bool) or record_every < 1:
         raise ValueError(f"record_every must be a positive integer, got {record_every!r}")
@@ -359,8 +368,10 @@ def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, reco
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     samples = int(round(duration / scenario.dt)) // record_every + 1
     if samples * scenario.n > MAX_RECORDED:
-        raise ValueError(f"duration={duration!r} s with record_every={record_every} would record {samples} samples of "
-                         f"{scenario.n} arms (more than {MAX_RECORDED} values); raise record_every")
+        raise ValueError(
+            f"duration={duration!r} s with record_every={record_every} would record {samples} samples of "
+            f"{scenario.n} arms (more than {MAX_RECORDED} values); raise record_every"
+        )
     ops = [] if operator is None else (list(operator) if isinstance(operator, (list, tuple)) else [operator])
     for op in ops:
         if not callable(getattr(op, "force", None)):
@@ -383,6 +394,7 @@ def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, reco
     it = range(1, steps + 1)
     if progress:
         from tqdm.auto import tqdm
+
         it = tqdm(it, desc="simulate", unit="step", mininterval=0.5, leave=False)
     last = 0
     for k in it:
@@ -397,5 +409,11 @@ def simulate(scenario: Scenario, duration: float, operator=None, seed=0, *, reco
             last = k // record_every
             record(last)
     T_used = last + 1
-    return Trajectory(t=t[:T_used], xo0=loop.xo0.copy(), status=str(loop.status[0]), max_gap=loop.max_gap,
-                      scenario=scenario, **{k: v[:T_used] for k, v in rec.items()})
+    return Trajectory(
+        t=t[:T_used],
+        xo0=loop.xo0.copy(),
+        status=str(loop.status[0]),
+        max_gap=loop.max_gap,
+        scenario=scenario,
+        **{k: v[:T_used] for k, v in rec.items()},
+    )

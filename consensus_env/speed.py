@@ -51,8 +51,9 @@ def measure(fn, *, number: int, repeats: int = 5, warmup: int | None = None) -> 
 
 
 def _bare(scenario, number, repeats):
-    world = World(scenario.arms, scenario.q0, dt=scenario.dt, substeps=scenario.substeps,
-                  iterations=scenario.iterations)
+    world = World(
+        scenario.arms, scenario.q0, dt=scenario.dt, substeps=scenario.substeps, iterations=scenario.iterations
+    )
     tau = np.tile([[0.5, -0.2]], (scenario.n, 1))
     return measure(lambda: world.step_bare(tau), number=number, repeats=repeats)
 
@@ -77,8 +78,16 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
     rows: list[dict] = []
 
     def add(name, us, floor_name, floor_us, per=""):
-        rows.append({"name": name, "us": us, "floor": floor_name, "floor_us": floor_us,
-                     "ratio": us / floor_us if floor_us else None, "per": per})
+        rows.append(
+            {
+                "name": name,
+                "us": us,
+                "floor": floor_name,
+                "floor_us": floor_us,
+                "ratio": us / floor_us if floor_us else None,
+                "per": per,
+            }
+        )
         if progress:
             print(f"  {name:<52} {us:10.1f} us  x{us / floor_us:5.2f}", file=sys.stderr)
 
@@ -100,10 +109,16 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         if not penv.agents:
             penv.reset()
         penv.step(act)
+
     ka = max(20, k // 10)
     par = measure(pstep, number=ka, repeats=reps)
-    add(f"ParallelEnv.step ({periods} control periods)", par, f"{periods} x ClosedLoop.step", periods * dyn,
-        "agent step")
+    add(
+        f"ParallelEnv.step ({periods} control periods)",
+        par,
+        f"{periods} x ClosedLoop.step",
+        periods * dyn,
+        "agent step",
+    )
     genv = gym.make(GYM_ID)
     genv.reset(seed=0)
     a1 = np.array([0.3, 0.2], dtype=np.float32)
@@ -112,9 +127,15 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         _, _, term, trunc, _ = genv.step(a1)
         if term or trunc:
             genv.reset()
+
     gy = measure(gstep, number=ka, repeats=reps)
-    add(f"gymnasium.make({GYM_ID.split('/')[-1]}).step ({periods} periods)", gy, f"{periods} x ClosedLoop.step",
-        periods * dyn, "agent step")
+    add(
+        f"gymnasium.make({GYM_ID.split('/')[-1]}).step ({periods} periods)",
+        gy,
+        f"{periods} x ClosedLoop.step",
+        periods * dyn,
+        "agent step",
+    )
 
     # reset with the default warm-up (cached) against simulating that warm-up
     engage = genv.unwrapped.config.engage_steps
@@ -134,33 +155,53 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         venv.reset(seed=0)
         acts = np.tile(a1, (N, 1))
         kv = max(5, k // (10 * N) * 4) if not quick else 5
-        us = measure(lambda: venv.step(acts), number=kv, repeats=reps)
-        add(f"vector env N={N}, per world and control period", us / (N * periods), "bare world (n=6)", bare6,
-            "world x control period")
+        us = measure(lambda venv=venv, acts=acts: venv.step(acts), number=kv, repeats=reps)
+        add(
+            f"vector env N={N}, per world and control period",
+            us / (N * periods),
+            "bare world (n=6)",
+            bare6,
+            "world x control period",
+        )
         venv.close()
 
     # the analytic plant: bare batched world and vector env, per world and control period
     analytic = {}
     for N in ANALYTIC_SIZES:
         bare_us = _analytic_bare(sc, N, quick)
-        add(f"analytic bare world N={N}, per world and control period", bare_us, "bare world (n=6)", bare6,
-            "world x control period")
+        add(
+            f"analytic bare world N={N}, per world and control period",
+            bare_us,
+            "bare world (n=6)",
+            bare6,
+            "world x control period",
+        )
         venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point", plant="analytic")
         venv.reset(seed=0)
         acts = np.tile(a1, (N, 1))
         number, repeats = _vector_budget(N, quick)
-        us = measure(lambda: venv.step(acts), number=number, repeats=repeats, warmup=1) / (N * periods)
-        add(f"vector env N={N} (analytic plant), per world and control period", us,
-            f"analytic bare world N={N}, per world and control period", bare_us, "world x control period")
+        us = measure(lambda venv=venv, acts=acts: venv.step(acts), number=number, repeats=repeats, warmup=1) / (
+            N * periods
+        )
+        add(
+            f"vector env N={N} (analytic plant), per world and control period",
+            us,
+            f"analytic bare world N={N}, per world and control period",
+            bare_us,
+            "world x control period",
+        )
         analytic[N] = us
         venv.close()
     if _kernels.AVAILABLE:
         N = 1024
         threaded = _analytic_bare(sc, N, quick, parallel=True)
-        add(f"analytic bare world N={N} threaded (parallel=True), per world and control period", threaded,
+        add(
+            f"analytic bare world N={N} threaded (parallel=True), per world and control period",
+            threaded,
             f"analytic bare world N={N}, per world and control period",
             next(r["us"] for r in rows if r["name"] == f"analytic bare world N={N}, per world and control period"),
-            "world x control period")
+            "world x control period",
+        )
 
     # scaling with the number of arms (ring networks, Table I repeated)
     scaling = {}
@@ -184,6 +225,7 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
             _, _, term, trunc, _ = renv.step(ra)
             if term or trunc:
                 renv.reset()
+
         reacher = measure(rstep, number=k, repeats=reps)
         renv.close()
         add("gymnasium Reacher-v5 step (MuJoCo, 1 arm)", reacher, "Reacher-v5 step", reacher, "step")
@@ -197,22 +239,32 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
         {"target": "ClosedLoop.step (n=6, dynamic) <= 4x bare world", "value": dyn / bare6, "limit": 4.0},
         {"target": "n=48 ClosedLoop.step <= 2x its bare world", "value": c48 / b48, "limit": 2.0},
         {"target": "cost growth 6->48 arms <= bare world's growth", "value": (c48 / c6) / (b48 / b6), "limit": 1.0},
-        {"target": "vector env N=32 per world-period <= 2x bare world",
-         "value": next(r["ratio"] for r in rows if r["name"].startswith("vector env N=32")), "limit": 2.0},
+        {
+            "target": "vector env N=32 per world-period <= 2x bare world",
+            "value": next(r["ratio"] for r in rows if r["name"].startswith("vector env N=32")),
+            "limit": 2.0,
+        },
         {"target": "ParallelEnv agent step <= 1.2x its ClosedLoop.steps", "value": par / (periods * dyn), "limit": 1.2},
         {"target": "Gymnasium agent step <= 1.2x its ClosedLoop.steps", "value": gy / (periods * dyn), "limit": 1.2},
         {"target": "reset() <= 0.1x simulating the warm-up", "value": rs / warm_us, "limit": 0.1},
     ]
     pymunk32 = next(r["us"] for r in rows if r["name"].startswith("vector env N=32,"))
     targets += [
-        {"target": "analytic vector env N=1024: >= 100,000 world-periods/s (<= 10 us each)", "value": analytic[1024],
-         "limit": 10.0},
-        {"target": "analytic vector env N=1024 per world-period <= 0.1x pymunk vector env N=32",
-         "value": analytic[1024] / pymunk32, "limit": 0.1},
+        {
+            "target": "analytic vector env N=1024: >= 100,000 world-periods/s (<= 10 us each)",
+            "value": analytic[1024],
+            "limit": 10.0,
+        },
+        {
+            "target": "analytic vector env N=1024 per world-period <= 0.1x pymunk vector env N=32",
+            "value": analytic[1024] / pymunk32,
+            "limit": 0.1,
+        },
     ]
     if reacher is not None:
-        targets.append({"target": "per arm: our control period < one Reacher-v5 step", "value": (dyn / 6) / reacher,
-                        "limit": 1.0})
+        targets.append(
+            {"target": "per arm: our control period < one Reacher-v5 step", "value": (dyn / 6) / reacher, "limit": 1.0}
+        )
     for t in targets:
         t["met"] = bool(t["value"] <= t["limit"])
     return {"rows": rows, "targets": targets, "machine": machine_info(), "quick": quick}
@@ -220,8 +272,13 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
 
 def _analytic_bare(scenario, N: int, quick: bool, parallel: bool = False) -> float:
     """Microseconds per world and control period of ``AnalyticWorld.step_bare`` with ``N`` worlds."""
-    world = AnalyticWorld(scenario.arms, np.broadcast_to(scenario.q0, (N, scenario.n, 2)), dt=scenario.dt,
-                          substeps=scenario.substeps, parallel=parallel)
+    world = AnalyticWorld(
+        scenario.arms,
+        np.broadcast_to(scenario.q0, (N, scenario.n, 2)),
+        dt=scenario.dt,
+        substeps=scenario.substeps,
+        parallel=parallel,
+    )
     tau = np.tile([[0.5, -0.2]], (world.N, 1))
     number = max(3, (2000 if quick else 20000) // N)
     return measure(lambda: world.step_bare(tau), number=number, repeats=3 if quick else 5) / N
@@ -239,14 +296,24 @@ def machine_info() -> dict:
     import pettingzoo
     import pymunk
 
-    info = {"python": platform.python_version(), "platform": platform.platform(), "processor": platform.machine(),
-            "cpus": __import__("os").cpu_count(), "numpy": np.__version__, "pymunk": pymunk.version,
-            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__, "kernels": _kernels.backend()}
+    info = {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "processor": platform.machine(),
+        "cpus": __import__("os").cpu_count(),
+        "numpy": np.__version__,
+        "pymunk": pymunk.version,
+        "gymnasium": gymnasium.__version__,
+        "pettingzoo": pettingzoo.__version__,
+        "kernels": _kernels.backend(),
+    }
     if _kernels.AVAILABLE:
         import numba
+
         info["numba"] = numba.__version__
     try:
         import mujoco
+
         info["mujoco"] = mujoco.__version__
     except ImportError:
         pass
@@ -260,7 +327,9 @@ def format_table(result: dict) -> str:
     rates = [r for r in result["rows"] if r["per"] == "world x control period"]
     if rates:
         lines += ["", "| throughput | world-periods/s |", "|---|---:|"]
-        lines += [f"| {r['name'].replace(', per world and control period', '')} | {1e6 / r['us']:,.0f} |" for r in rates]
+        lines += [
+            f"| {r['name'].replace(', per world and control period', '')} | {1e6 / r['us']:,.0f} |" for r in rates
+        ]
     lines += ["", "| target | measured | limit | met |", "|---|---:|---:|---|"]
     for t in result["targets"]:
         lines.append(f"| {t['target']} | {t['value']:.3f} | {t['limit']:g} | {'yes' if t['met'] else 'NO'} |")
@@ -279,20 +348,27 @@ def training_rows(quick: bool = False) -> list[dict]:
 
 
 def format_training(rows: list[dict]) -> str:
-    lines = ["| PPO (n_envs, n_steps, batch) | operator env, analytic plant (agent steps/s) | zero-cost env (steps/s) "
-             "| ratio | target |", "|---|---:|---:|---:|---|"]
+    lines = [
+        "| PPO (n_envs, n_steps, batch) | operator env, analytic plant (agent steps/s) | zero-cost env (steps/s) "
+        "| ratio | target |",
+        "|---|---:|---:|---:|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['n_envs']}, {r['n_steps']}, {r['batch_size']} | {r['env_steps_per_s']:.0f} | "
-                     f"{r['zero_cost_steps_per_s']:.0f} | {r['ratio']:.2f} | >= 0.5: {'yes' if r['ratio'] >= 0.5 else 'NO'} |")
+        lines.append(
+            f"| {r['n_envs']}, {r['n_steps']}, {r['batch_size']} | {r['env_steps_per_s']:.0f} | "
+            f"{r['zero_cost_steps_per_s']:.0f} | {r['ratio']:.2f} | >= 0.5: {'yes' if r['ratio'] >= 0.5 else 'NO'} |"
+        )
     return "\n".join(lines)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--quick", action="store_true", help="fewer iterations (a smoke test; noisier ratios)")
-    parser.add_argument("--training", action="store_true",
-                        help="also measure PPO end to end on the analytic plant against a zero-cost env "
-                             "(needs the train extra)")
+    parser.add_argument(
+        "--training",
+        action="store_true",
+        help="also measure PPO end to end on the analytic plant against a zero-cost env (needs the train extra)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,6 +1,6 @@
 """Several operators on the PettingZoo ParallelEnv: cooperation (same target) and a tug of war.
 
-    python examples/multi_operator.py [--steps N]
+python examples/multi_operator.py [--steps N]
 """
 
 import argparse

@@ -1,12 +1,11 @@
 """A plain env.step loop on consensus_env/Operator-v1: the paper's PD human, then random actions.
 
-    python examples/step_loop.py [--steps N]
+python examples/step_loop.py [--steps N]
 """
 
 import argparse
 
 import gymnasium as gym
-import numpy as np
 
 import consensus_env  # noqa: F401  (registers consensus_env/Operator-v1)
 from baselines.policies.scripted import PDPolicy
@@ -24,8 +23,14 @@ def run(policy_name: str, steps: int, seed: int = 0) -> dict:
         if terminated or truncated:
             break
     env.close()
-    return {"policy": policy_name, "return": total, "distance": info["distance"],
-            "effort_l2": info["effort_l2"], "shift": info["shift_norm"], "status": info["status"]}
+    return {
+        "policy": policy_name,
+        "return": total,
+        "distance": info["distance"],
+        "effort_l2": info["effort_l2"],
+        "shift": info["shift_norm"],
+        "status": info["status"],
+    }
 
 
 def main(argv=None):
@@ -34,8 +39,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     for name in ("pd", "random"):
         r = run(name, args.steps)
-        print(f"{r['policy']:>6}: return {r['return']:8.3f}  consensus-target {r['distance']:.3f} m  "
-              f"effort {r['effort_l2']:9.1f} N^2 s  shift {r['shift']:.3f} m  status {r['status']}")
+        print(
+            f"{r['policy']:>6}: return {r['return']:8.3f}  consensus-target {r['distance']:.3f} m  "
+            f"effort {r['effort_l2']:9.1f} N^2 s  shift {r['shift']:.3f} m  status {r['status']}"
+        )
     return 0
 
 

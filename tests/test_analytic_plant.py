@@ -383,8 +383,15 @@ def test_theorem1_paper_scenario():
 def test_theorem1_random_digraphs(seed, controller):
     net = ce.Network.random(6, seed, delay_steps_range=(2, 60))
     q0 = Q0 + np.random.default_rng(100 + seed).uniform(-0.1, 0.1, (6, 2))
-    sc = ce.Scenario(network=net, arms=ARMS, q0=q0, theta_hat0=ce.PAPER_THETA_HAT0, alpha=10.0,
-                     controller=controller, plant="analytic")
+    sc = ce.Scenario(
+        network=net,
+        arms=ARMS,
+        q0=q0,
+        theta_hat0=ce.PAPER_THETA_HAT0,
+        alpha=10.0,
+        controller=controller,
+        plant="analytic",
+    )
     traj = ce.simulate(sc, 30.0, record_every=50)
     pred = net.predicted_consensus(traj.xo0)
     assert traj.status == "ok"
@@ -437,8 +444,7 @@ def test_gymnasium_env_passes_check_env(env_id):
 
 def test_vector_env_world_equals_single_env():
     N, seed = 3, 40
-    venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point",
-                        plant="analytic", engage_time=1.0)
+    venv = gym.make_vec(GYM_ID, num_envs=N, vectorization_mode="vector_entry_point", plant="analytic", engage_time=1.0)
     assert isinstance(venv.unwrapped.task.loop.world, AnalyticWorld)
     acts = np.random.default_rng(14).uniform(-1, 1, (6, N, 2)).astype(np.float32)
     vobs, _ = venv.reset(seed=seed)
@@ -459,21 +465,24 @@ def test_vector_env_world_equals_single_env():
 
 
 # --- validation ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(q0=np.zeros((5, 2))), "q0"),
-    (dict(q0=np.full((6, 2), np.nan)), "q0"),
-    (dict(q0=np.zeros((0, 6, 2))), "q0"),
-    (dict(substeps=0), "substeps"),
-    (dict(substeps=2.5), "substeps"),
-    (dict(iterations=0), "iterations"),
-    (dict(dt=0.0), "dt"),
-    (dict(dt=float("nan")), "dt"),
-    (dict(elbow_limits=(2.0, 1.0)), "elbow_limits"),
-    (dict(elbow_limits=(0.0, 4.0)), "elbow_limits"),
-    (dict(elbow_limits="wide"), "elbow_limits"),
-    (dict(backend="cuda"), "backend"),
-    (dict(parallel="yes"), "parallel"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(q0=np.zeros((5, 2))), "q0"),
+        (dict(q0=np.full((6, 2), np.nan)), "q0"),
+        (dict(q0=np.zeros((0, 6, 2))), "q0"),
+        (dict(substeps=0), "substeps"),
+        (dict(substeps=2.5), "substeps"),
+        (dict(iterations=0), "iterations"),
+        (dict(dt=0.0), "dt"),
+        (dict(dt=float("nan")), "dt"),
+        (dict(elbow_limits=(2.0, 1.0)), "elbow_limits"),
+        (dict(elbow_limits=(0.0, 4.0)), "elbow_limits"),
+        (dict(elbow_limits="wide"), "elbow_limits"),
+        (dict(backend="cuda"), "backend"),
+        (dict(parallel="yes"), "parallel"),
+    ],
+)
 def test_validation(kwargs, match):
     args = dict(q0=Q0)
     args.update(kwargs)

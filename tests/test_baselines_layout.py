@@ -31,7 +31,7 @@ def _imports(path: Path):
                 yield alias.name, []
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = package[:len(package) - node.level + 1]
+                base = package[: len(package) - node.level + 1]
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ""
@@ -58,14 +58,20 @@ def test_each_layer_imports_only_the_layers_below():
 
 
 def test_no_private_names_cross_modules():
-    paths = [*sorted((REPO / "baselines").rglob("*.py")), REPO / "consensus_env" / "reproduce.py",
-             REPO / "consensus_env" / "backends.py"]
+    paths = [
+        *sorted((REPO / "baselines").rglob("*.py")),
+        REPO / "consensus_env" / "reproduce.py",
+        REPO / "consensus_env" / "backends.py",
+    ]
     bad = []
     for path in paths:
         for module, names in _imports(path):
             if module.startswith(("baselines", "consensus_env")):
-                bad += [f"{path.relative_to(REPO)}: from {module} import {n}" for n in names
-                        if n.startswith("_") and not n.startswith("__")]
+                bad += [
+                    f"{path.relative_to(REPO)}: from {module} import {n}"
+                    for n in names
+                    if n.startswith("_") and not n.startswith("__")
+                ]
     assert not bad, "\n".join(bad)
 
 
@@ -75,13 +81,16 @@ def test_reproduce_and_backends_do_not_import_baselines():
         assert not [m for m in mods if m.startswith("baselines")], (name, mods)
 
 
-@pytest.mark.parametrize("old, new, names", [
-    ("baselines.evaluate", "baselines.experiments.evaluate", ["evaluate", "run_episodes", "format_summary", "run"]),
-    ("baselines.benchmark", "baselines.experiments.benchmark", ["benchmark", "grid", "run_cell", "ROW_COLUMNS"]),
-    ("baselines.optimal", "baselines.experiments.optimal", ["optimise", "phase_returns", "OpenLoopPolicy"]),
-    ("baselines.scripted", "baselines.policies.scripted", ["PDPolicy", "ZeroPolicy", "make_policy", "SCRIPTED"]),
-    ("baselines.backends", "consensus_env.backends", ["run_tasks", "check_options", "BACKENDS"]),
-])
+@pytest.mark.parametrize(
+    "old, new, names",
+    [
+        ("baselines.evaluate", "baselines.experiments.evaluate", ["evaluate", "run_episodes", "format_summary", "run"]),
+        ("baselines.benchmark", "baselines.experiments.benchmark", ["benchmark", "grid", "run_cell", "ROW_COLUMNS"]),
+        ("baselines.optimal", "baselines.experiments.optimal", ["optimise", "phase_returns", "OpenLoopPolicy"]),
+        ("baselines.scripted", "baselines.policies.scripted", ["PDPolicy", "ZeroPolicy", "make_policy", "SCRIPTED"]),
+        ("baselines.backends", "consensus_env.backends", ["run_tasks", "check_options", "BACKENDS"]),
+    ],
+)
 def test_documented_paths_re_export_the_new_homes(old, new, names):
     a, b = importlib.import_module(old), importlib.import_module(new)
     for n in names:
@@ -121,7 +130,9 @@ def test_the_command_line_parser_imports_neither_torch_nor_sb3():
     import subprocess
     import sys
 
-    code = ("import sys; from consensus_env.cli import build_parser; build_parser(); "
-            "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    code = (
+        "import sys; from consensus_env.cli import build_parser; build_parser(); "
+        "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

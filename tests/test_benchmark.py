@@ -98,8 +98,16 @@ def test_resume_recomputes_only_missing_or_stale_cells(tmp_path, monkeypatch):
 def test_local_and_ray_backends_give_identical_numbers(tmp_path):
     ray = pytest.importorskip("ray")
     assert not ray.is_initialized()
-    tiny = dict(alphas=(0.05,), KIs=(0.0,), operators=("pd",), episodes=2, duration=1.0, target="random",
-                progress=False, figures=False)
+    tiny = dict(
+        alphas=(0.05,),
+        KIs=(0.0,),
+        operators=("pd",),
+        episodes=2,
+        duration=1.0,
+        target="random",
+        progress=False,
+        figures=False,
+    )
     local = bm.benchmark(tmp_path / "local", backend="local", workers=2, **tiny)
     remote = bm.benchmark(tmp_path / "ray", backend="ray", **tiny)  # a local Ray instance, num_cpus=2
     assert not ray.is_initialized()  # the backend shut down the instance it started
@@ -147,22 +155,59 @@ def test_trained_cells_only_where_a_model_ships(monkeypatch):
 
 
 def _row(controller, alpha, KI, operator, shift, effort, status="ok"):
-    return dict(controller=controller, alpha=alpha, KI=KI, operator=operator, episodes=1, seed=0, duration=1.0,
-                engage_time=10.0, target=[2.6, 0.9], mean_return=-1.0, std_return=0.0, mean_effort_l2=effort,
-                std_effort_l2=0.0, mean_effort_l1=1.0, std_effort_l1=0.0, mean_final_distance=0.1, std_final_distance=0.0,
-                mean_shift=shift, std_shift=0.0, gain=shift / effort ** 0.5, std_gain=0.0, gain_episodes=1,
-                statuses=status, all_ok=status == "ok")
+    return dict(
+        controller=controller,
+        alpha=alpha,
+        KI=KI,
+        operator=operator,
+        episodes=1,
+        seed=0,
+        duration=1.0,
+        engage_time=10.0,
+        target=[2.6, 0.9],
+        mean_return=-1.0,
+        std_return=0.0,
+        mean_effort_l2=effort,
+        std_effort_l2=0.0,
+        mean_effort_l1=1.0,
+        std_effort_l1=0.0,
+        mean_final_distance=0.1,
+        std_final_distance=0.0,
+        mean_shift=shift,
+        std_shift=0.0,
+        gain=shift / effort**0.5,
+        std_gain=0.0,
+        gain_episodes=1,
+        statuses=status,
+        all_ok=status == "ok",
+    )
 
 
 def test_summary_says_when_the_numbers_contradict_the_theory():
-    good = [_row("dynamic", 10.0, None, "pd", 0.1, 100.0), _row("dynamic", 0.0, None, "pd", 0.5, 50.0),
-            _row("kinematic", 0.0, 10.0, "pd", 0.2, 80.0), _row("kinematic", 0.0, 0.0, "pd", 0.4, 60.0)]
+    good = [
+        _row("dynamic", 10.0, None, "pd", 0.1, 100.0),
+        _row("dynamic", 0.0, None, "pd", 0.5, 50.0),
+        _row("kinematic", 0.0, 10.0, "pd", 0.2, 80.0),
+        _row("kinematic", 0.0, 0.0, "pd", 0.4, 60.0),
+    ]
     s = bm.summarise(good)
-    assert all(s["checks"][k] for k in ("shift_grows_as_alpha_falls", "gain_grows_as_alpha_falls",
-                                         "gain_largest_at_alpha_0", "KI_lowers_shift", "KI_lowers_gain"))
+    assert all(
+        s["checks"][k]
+        for k in (
+            "shift_grows_as_alpha_falls",
+            "gain_grows_as_alpha_falls",
+            "gain_largest_at_alpha_0",
+            "KI_lowers_shift",
+            "KI_lowers_gain",
+        )
+    )
     assert "NOT" not in s["text"]
-    bad = [_row("dynamic", 10.0, None, "pd", 0.5, 100.0), _row("dynamic", 0.0, None, "pd", 0.1, 50.0, "diverged"),
-           _row("kinematic", 0.0, 10.0, "pd", 0.4, 80.0), _row("kinematic", 0.0, 0.0, "pd", 0.2, 60.0)]
+    bad = [
+        _row("dynamic", 10.0, None, "pd", 0.5, 100.0),
+        _row("dynamic", 0.0, None, "pd", 0.1, 50.0, "diverged"),
+        _row("kinematic", 0.0, 10.0, "pd", 0.4, 80.0),
+        _row("kinematic", 0.0, 0.0, "pd", 0.2, 60.0),
+    ]
     s = bm.summarise(bad)
     assert s["checks"]["shift_grows_as_alpha_falls"] is False and s["checks"]["KI_lowers_shift"] is False
     assert s["text"].count("NOT") >= 2 and "diverged" in s["text"]
@@ -170,23 +215,26 @@ def test_summary_says_when_the_numbers_contradict_the_theory():
     assert sum(line.startswith("| ") for line in table.splitlines()) == 1 + len(bad) and "∞" in table
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(backend="spark"), "backend"),
-    (dict(address="auto"), "address"),  # with the local backend
-    (dict(backend="ray", workers=2), "workers"),
-    (dict(workers=0), "workers"),
-    (dict(alphas=(-1.0,)), "alphas"),
-    (dict(alphas=(1.0, 1.0)), "alphas"),
-    (dict(alphas="10"), "alphas"),
-    (dict(KIs=(float("inf"),)), "KIs"),
-    (dict(alphas=(), KIs=()), "grid"),
-    (dict(operators=("pd", "human")), "operators"),
-    (dict(operators=()), "operators"),
-    (dict(episodes=0), "episodes"),
-    (dict(seed=-1), "seed"),
-    (dict(duration=0.0), "duration"),
-    (dict(target="moon"), "target"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(backend="spark"), "backend"),
+        (dict(address="auto"), "address"),  # with the local backend
+        (dict(backend="ray", workers=2), "workers"),
+        (dict(workers=0), "workers"),
+        (dict(alphas=(-1.0,)), "alphas"),
+        (dict(alphas=(1.0, 1.0)), "alphas"),
+        (dict(alphas="10"), "alphas"),
+        (dict(KIs=(float("inf"),)), "KIs"),
+        (dict(alphas=(), KIs=()), "grid"),
+        (dict(operators=("pd", "human")), "operators"),
+        (dict(operators=()), "operators"),
+        (dict(episodes=0), "episodes"),
+        (dict(seed=-1), "seed"),
+        (dict(duration=0.0), "duration"),
+        (dict(target="moon"), "target"),
+    ],
+)
 def test_invalid_arguments_raise_value_error_naming_them(tmp_path, kwargs, name):
     args = dict(TINY, progress=False, figures=False)
     args.update(kwargs)
@@ -195,14 +243,17 @@ def test_invalid_arguments_raise_value_error_naming_them(tmp_path, kwargs, name)
     assert not (tmp_path / "bench").exists()  # nothing is written before the arguments are checked
 
 
-@pytest.mark.parametrize("argv, name", [
-    (["--backend", "spark"], "--backend"),
-    (["--episodes", "0"], "--episodes"),
-    (["--seed", "x"], "--seed"),
-    (["--operators", "pd,human"], "--operators"),
-    (["--duration", "-1"], "--duration"),
-    (["--workers", "0"], "--workers"),
-])
+@pytest.mark.parametrize(
+    "argv, name",
+    [
+        (["--backend", "spark"], "--backend"),
+        (["--episodes", "0"], "--episodes"),
+        (["--seed", "x"], "--seed"),
+        (["--operators", "pd,human"], "--operators"),
+        (["--duration", "-1"], "--duration"),
+        (["--workers", "0"], "--workers"),
+    ],
+)
 def test_cli_rejects_bad_arguments(argv, name, capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["benchmark", "--out", str(tmp_path / "b")] + argv)
@@ -219,8 +270,17 @@ def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
 def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path):
     """Random targets: cells hold mean ± std [95% CI]; the CI is the evaluation's own.  A fixed
     target (every std 0) keeps the plain means, with no brackets."""
-    tiny = dict(alphas=(0.05,), KIs=(), operators=("pd",), episodes=3, duration=0.5, workers=1, progress=False, configs=("paper",),
-                figures=False)
+    tiny = dict(
+        alphas=(0.05,),
+        KIs=(),
+        operators=("pd",),
+        episodes=3,
+        duration=0.5,
+        workers=1,
+        progress=False,
+        configs=("paper",),
+        figures=False,
+    )
     rand = bm.benchmark(tmp_path / "rand", target="random", **tiny)
     (row,) = rand["rows"]
     lo, hi = row["ci95_return"]
@@ -239,8 +299,9 @@ def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path
 
 
 def test_plant_is_part_of_a_cell(tmp_path):
-    tiny = dict(alphas=(10.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, workers=1, progress=False,
-                figures=False)
+    tiny = dict(
+        alphas=(10.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, workers=1, progress=False, figures=False
+    )
     cells, _ = bm.grid(**{k: tiny[k] for k in ("alphas", "KIs", "operators", "episodes", "duration")}, plant="pymunk")
     assert cells[0]["plant"] == "pymunk"
     payload = bm.benchmark(tmp_path / "b", plant="pymunk", **tiny)
@@ -252,8 +313,25 @@ def test_plant_is_part_of_a_cell(tmp_path):
 
 def test_cli_analytic_plant(tmp_path, capsys):
     pytest.importorskip("consensus_env.plants.analytic")
-    rc = main(["benchmark", "--out", str(tmp_path / "b"), "--plant", "analytic", "--operators", "pd", "--episodes", "1",
-               "--duration", "0.25", "--no-figures", "--no-progress", "--workers", "1"])
+    rc = main(
+        [
+            "benchmark",
+            "--out",
+            str(tmp_path / "b"),
+            "--plant",
+            "analytic",
+            "--operators",
+            "pd",
+            "--episodes",
+            "1",
+            "--duration",
+            "0.25",
+            "--no-figures",
+            "--no-progress",
+            "--workers",
+            "1",
+        ]
+    )
     assert rc == 0
     rows = _rows(tmp_path / "b")
     assert {r["plant"] for r in rows} == {"analytic"}
@@ -265,8 +343,17 @@ def test_stale_temporaries_of_a_killed_sweep_are_removed(tmp_path):
     stale = [out / ".results.json.x1.tmp", out / "cells" / ".dynamic_alpha-10_zero.json.x2.tmp"]
     for p in stale:
         p.write_text("half")
-    bm.benchmark(out, alphas=(10.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, workers=1,
-                 progress=False, figures=False)
+    bm.benchmark(
+        out,
+        alphas=(10.0,),
+        KIs=(),
+        operators=("zero",),
+        episodes=1,
+        duration=0.25,
+        workers=1,
+        progress=False,
+        figures=False,
+    )
     assert not any(p.exists() for p in stale)
 
 
@@ -295,8 +382,17 @@ def test_both_configurations_are_reported(tmp_path):
     (consensus_env.ROBUST) for the zero and PD operators, in a table of its own."""
     import consensus_env as ce
 
-    payload = bm.benchmark(tmp_path / "b", alphas=(1.0,), KIs=(0.0,), operators=("zero", "pd", "proportional"),
-                           episodes=1, duration=0.5, workers=1, progress=False, figures=False)
+    payload = bm.benchmark(
+        tmp_path / "b",
+        alphas=(1.0,),
+        KIs=(0.0,),
+        operators=("zero", "pd", "proportional"),
+        episodes=1,
+        duration=0.5,
+        workers=1,
+        progress=False,
+        figures=False,
+    )
     configs = [(r["config"], r["operator"]) for r in payload["rows"]]
     assert configs.count(("paper", "proportional")) == 2 and ("robust", "proportional") not in configs
     assert configs.count(("robust", "pd")) == 2 and configs.count(("robust", "zero")) == 2

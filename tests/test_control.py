@@ -14,7 +14,7 @@ from numpy.testing import assert_allclose
 import consensus_env as ce
 from consensus_env import control as c
 from consensus_env.control import Controller
-from consensus_env.model import ArmParams, jacobian, kinematic_regressor, dynamic_regressor, theta_of, vartheta_of
+from consensus_env.model import ArmParams, dynamic_regressor, jacobian, kinematic_regressor, theta_of, vartheta_of
 
 N = 50
 
@@ -31,6 +31,7 @@ def well_conditioned(rng, k=N):
 
 
 # --- pure functions ---------------------------------------------------------------------------
+
 
 def test_consensus_error_against_sum(rng):
     xo = rng.normal(size=(4, 2))
@@ -91,8 +92,11 @@ def test_jacobian_rate_times_against_finite_difference(rng):
         assert_allclose(got, fd, atol=1e-6)
     # with theta_hat' = 0 only the q-part remains; with q' = 0 only Z(q, xi) theta_hat'
     t = 0.5
-    assert_allclose(c.jacobian_rate_times(q(t), np.zeros((N, 2)), th(t), dth(t), xi),
-                    mv(kinematic_regressor(q(t), xi), dth(t)), atol=1e-13)
+    assert_allclose(
+        c.jacobian_rate_times(q(t), np.zeros((N, 2)), th(t), dth(t), xi),
+        mv(kinematic_regressor(q(t), xi), dth(t)),
+        atol=1e-13,
+    )
 
 
 def test_reference_acceleration_is_derivative_of_eq6(rng):
@@ -207,8 +211,11 @@ def _run_and_check_a2(sc, steps, skip):
     assert worst < 1e-9
 
 
-@pytest.mark.parametrize("changes", [dict(), dict(alpha=0.05), dict(controller="kinematic", alpha=2.0)],
-                         ids=["dynamic_alpha10", "dynamic_alpha0.05", "kinematic_alpha2"])
+@pytest.mark.parametrize(
+    "changes",
+    [dict(), dict(alpha=0.05), dict(controller="kinematic", alpha=2.0)],
+    ids=["dynamic_alpha10", "dynamic_alpha0.05", "kinematic_alpha2"],
+)
 def test_observer_relation_a2_in_closed_loop(impl, changes):
     _run_and_check_a2(ce.paper_scenario(**changes), steps=260, skip=90)
 
@@ -326,8 +333,19 @@ def test_controller_output_independent_of_true_parameters(impl, mode):
     """Two controllers built from scenarios that differ only in the plant's arms (other lengths and
     masses) produce bit-identical torques for the same measurements."""
     sc_a = ce.paper_scenario(controller=mode)
-    other = tuple(ArmParams(m1=a.m1 * 1.7, m2=a.m2 * 0.6, I1=a.I1 * 2, I2=a.I2 * 0.5, l1=a.l1 * 0.8,
-                            l2=a.l2 * 1.25, lc1=a.lc1 * 0.5, lc2=a.lc2 * 0.9) for a in sc_a.arms)
+    other = tuple(
+        ArmParams(
+            m1=a.m1 * 1.7,
+            m2=a.m2 * 0.6,
+            I1=a.I1 * 2,
+            I2=a.I2 * 0.5,
+            l1=a.l1 * 0.8,
+            l2=a.l2 * 1.25,
+            lc1=a.lc1 * 0.5,
+            lc2=a.lc2 * 0.9,
+        )
+        for a in sc_a.arms
+    )
     sc_b = sc_a.replace(arms=other)
     # measurements from a real run of sc_a
     loop = ce.ClosedLoop(sc_a)
@@ -364,4 +382,4 @@ def test_controller_copies_are_independent(impl):
         tb, _ = big.step(q.reshape(18, 2), dq.reshape(18, 2), x.reshape(18, 2))
         for b in range(3):
             ts, _ = singles[b].step(q[b], dq[b], x[b])
-            assert np.array_equal(tb[6 * b:6 * b + 6], ts)
+            assert np.array_equal(tb[6 * b : 6 * b + 6], ts)

@@ -25,7 +25,7 @@ import textwrap
 
 import pytest
 
-PROBE = textwrap.dedent(r'''
+PROBE = textwrap.dedent(r"""
     import hashlib
     import numpy as np
     import gymnasium as gym
@@ -115,7 +115,7 @@ PROBE = textwrap.dedent(r'''
     def all_digests():
         return {"noisy_kinematic": noisy_kinematic(), "noisy_dynamic_random_graph": noisy_dynamic_random_graph(),
                 "parallel_episode": parallel_episode(), "gym_episode": gym_episode(), "vector_run": vector_run()}
-''')
+""")
 
 RUN = PROBE + "\nimport json\nprint('DIGESTS ' + json.dumps(all_digests(), sort_keys=True))\n"
 
@@ -125,7 +125,7 @@ def _fresh_process(hashseed: str) -> dict:
     res = subprocess.run([sys.executable, "-c", RUN], capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     line = next(ln for ln in res.stdout.splitlines() if ln.startswith("DIGESTS "))
-    return json.loads(line[len("DIGESTS "):])
+    return json.loads(line[len("DIGESTS ") :])
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +141,9 @@ def digests(probe):
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("what", ["noisy_kinematic", "noisy_dynamic_random_graph", "parallel_episode",
-                                  "gym_episode", "vector_run"])
+@pytest.mark.parametrize(
+    "what", ["noisy_kinematic", "noisy_dynamic_random_graph", "parallel_episode", "gym_episode", "vector_run"]
+)
 def test_bit_identical_across_processes(digests, what):
     here, a, b = digests["here"][what], digests["fresh 0"][what], digests["fresh 4242"][what]
     assert a == b, f"{what}: two fresh interpreters differ: {a} vs {b}"
@@ -187,6 +188,7 @@ def _check_reproduce_file(path, allow_old=True):
 
 def _reproduce_quick(out, **kw):
     from consensus_env.reproduce import reproduce
+
     return reproduce(out, presets=["V-A"], duration_scale=0.01, workers=1, figures=False, progress=False, **kw)
 
 
@@ -212,7 +214,7 @@ def test_reproduce_keeps_old_files_when_a_rename_fails(tmp_path, monkeypatch, fa
     states = [_check_reproduce_file(out / name) for name in REPRO_FILES]
     assert states.count("new") == failing_call, states
     assert sorted(p.name for p in out.iterdir()) == sorted(REPRO_FILES), "temporary files left behind"
-    _reproduce_quick(out)   # and a rerun completes
+    _reproduce_quick(out)  # and a rerun completes
     assert [_check_reproduce_file(out / name, allow_old=False) for name in REPRO_FILES] == ["new"] * 3
     assert sorted(p.name for p in out.iterdir()) == sorted(REPRO_FILES)
 
@@ -223,7 +225,7 @@ def test_reproduce_keeps_the_old_file_when_writing_fails_half_way(tmp_path, monk
     for name in REPRO_FILES:
         (out / name).write_text(OLD)
 
-    def fsync(fd):   # the data is in the temporary file; the disk "fails" before the rename
+    def fsync(fd):  # the data is in the temporary file; the disk "fails" before the rename
         raise OSError(5, "I/O error (simulated)")
 
     monkeypatch.setattr(os, "fsync", fsync)
@@ -248,8 +250,9 @@ def test_a_killed_reproduce_leaves_no_half_written_file_and_reruns(tmp_path):
     out.mkdir()
     for name in REPRO_FILES:
         (out / name).write_text(OLD)
-    res = subprocess.run([sys.executable, "-c", _KILLED_REPRODUCE, str(out)], capture_output=True, text=True,
-                         timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-c", _KILLED_REPRODUCE, str(out)], capture_output=True, text=True, timeout=300
+    )
     assert res.returncode == -9, (res.returncode, res.stderr[-2000:])
     assert [(out / name).read_text() for name in REPRO_FILES] == [OLD] * 3, "a killed write damaged a result file"
     finals = [p.name for p in out.iterdir() if not _is_temp(p.name)]
@@ -284,7 +287,7 @@ def _complete_json_files(directory):
             continue
         data = p.read_bytes()
         if p.suffix == ".json":
-            json.loads(data)   # raises on a half-written file
+            json.loads(data)  # raises on a half-written file
         files[p.name] = data
     return files
 
@@ -301,8 +304,13 @@ def test_a_killed_benchmark_leaves_no_half_written_file_and_resumes(tmp_path, ho
 
     out = tmp_path / "bench"
     env = dict(os.environ, MPLBACKEND="Agg", SDL_VIDEODRIVER="dummy")
-    proc = subprocess.Popen(_benchmark_cmd(out, kill_at_write=3 if how == "mid-write" else None),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=env)
+    proc = subprocess.Popen(
+        _benchmark_cmd(out, kill_at_write=3 if how == "mid-write" else None),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+        env=env,
+    )
     cells = out / "cells"
     deadline = time.monotonic() + 240
     try:
@@ -313,7 +321,7 @@ def test_a_killed_benchmark_leaves_no_half_written_file_and_resumes(tmp_path, ho
             time.sleep(0.05)
     finally:
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)   # the group we started: the command and any worker
+            os.killpg(proc.pid, signal.SIGKILL)  # the group we started: the command and any worker
         proc.communicate(timeout=60)
     if proc.returncode == 0:
         pytest.skip("the quick benchmark finished before it could be killed")

@@ -49,7 +49,7 @@ def environments_block() -> str:
 def _generated_part(page: str) -> str:
     start, end = page.find(BEGIN), page.find(END)
     assert start >= 0 and end > start, f"{ENV_PAGE} lost its generated block ({BEGIN!r} ... {END!r})"
-    return page[start:end + len(END)]
+    return page[start : end + len(END)]
 
 
 def write_environments_page() -> None:
@@ -117,7 +117,8 @@ def test_environments_page_carries_the_env_docstring():
     page = ENV_PAGE.read_text(encoding="utf-8")
     assert _generated_part(page) == environments_block(), (
         "docs/environments.md is out of date with consensus_env.envs.parallel.ENV_DOC: "
-        "run `python tests/test_docs.py` to regenerate it")
+        "run `python tests/test_docs.py` to regenerate it"
+    )
 
 
 def test_site_builds_in_strict_mode(tmp_path):
@@ -125,8 +126,25 @@ def test_site_builds_in_strict_mode(tmp_path):
         pytest.importorskip(module, reason=f"{module} is not installed (the 'docs' extra: pip install -e '.[docs]')")
     site = tmp_path / "site"
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
-    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "-f", str(ROOT / "mkdocs.yml"),
-                           "-d", str(site)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mkdocs",
+            "build",
+            "--strict",
+            "--quiet",
+            "-f",
+            str(ROOT / "mkdocs.yml"),
+            "-d",
+            str(site),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stdout}\n{proc.stderr}"
     assert (site / "index.html").is_file()
     api = (site / "api" / "index.html").read_text(encoding="utf-8")

@@ -17,7 +17,7 @@ import consensus_env as ce  # noqa: E402
 
 GYM_ID = "consensus_env/Operator-v1"
 NOISE = (0.002, 0.005, 0.01)
-SHORT = dict(engage_time=0.5, duration=1.0)   # 20 agent steps
+SHORT = dict(engage_time=0.5, duration=1.0)  # 20 agent steps
 
 
 # --- bit-level comparison -----------------------------------------------------------------------------
@@ -79,8 +79,13 @@ def record_gym(env, seed, actions_rng, steps=None):
 def test_same_seed_long_run_is_bit_identical():
     """Two envs, same seed, noise on, a random target and two operators: >= 1000 agent steps of
     bit-identical observations, rewards, truncations and infos."""
-    kwargs = dict(operators={"operator_0": 0, "operator_1": 3}, target={"operator_0": "random",
-                  "operator_1": (2.4, 0.7)}, noise=NOISE, duration=60.0, engage_time=2.0)
+    kwargs = dict(
+        operators={"operator_0": 0, "operator_1": 3},
+        target={"operator_0": "random", "operator_1": (2.4, 0.7)},
+        noise=NOISE,
+        duration=60.0,
+        engage_time=2.0,
+    )
     e1, e2 = ce.parallel_env(**kwargs), ce.parallel_env(**kwargs)
     r1, r2 = np.random.default_rng(2024), np.random.default_rng(2024)
     assert_identical(e1.reset(seed=123), e2.reset(seed=123))
@@ -107,8 +112,9 @@ def test_same_seed_gym_env_is_bit_identical():
 
 
 # --- different seeds differ where randomness is on ---------------------------------------------------
-@pytest.mark.parametrize("kwargs", [dict(SHORT, noise=NOISE), dict(SHORT, target="random")],
-                         ids=["noise", "random-target"])
+@pytest.mark.parametrize(
+    "kwargs", [dict(SHORT, noise=NOISE), dict(SHORT, target="random")], ids=["noise", "random-target"]
+)
 def test_different_seeds_differ(kwargs):
     env = ce.parallel_env(**kwargs)
     a, _ = record_parallel(env, 0, np.random.default_rng(5), steps=3)
@@ -132,15 +138,19 @@ def test_seed_is_irrelevant_without_randomness():
 
 
 # --- reset(seed) after an episode equals a fresh env -----------------------------------------------------
-@pytest.mark.parametrize("kwargs", [
-    dict(SHORT),
-    dict(SHORT, noise=NOISE),
-    dict(SHORT, target="random", operators={"operator_0": 0, "operator_1": 5}),
-    dict(SHORT, target="random", noise=NOISE, observe="network"),
-], ids=["plain", "noise", "random-target", "random-noise-network"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(SHORT),
+        dict(SHORT, noise=NOISE),
+        dict(SHORT, target="random", operators={"operator_0": 0, "operator_1": 5}),
+        dict(SHORT, target="random", noise=NOISE, observe="network"),
+    ],
+    ids=["plain", "noise", "random-target", "random-noise-network"],
+)
 def test_reset_seed_after_episode_equals_fresh_env(kwargs):
     used = ce.parallel_env(**kwargs)
-    record_parallel(used, 1, np.random.default_rng(0))            # a full first episode
+    record_parallel(used, 1, np.random.default_rng(0))  # a full first episode
     record_parallel(used, None, np.random.default_rng(1), steps=7)  # and half of another, unseeded
     again, n1 = record_parallel(used, 42, np.random.default_rng(77))
     fresh, n2 = record_parallel(ce.parallel_env(**kwargs), 42, np.random.default_rng(77))
@@ -222,7 +232,7 @@ def test_aec_env_survives_pickle_and_deepcopy_before_reset():
         e.reset(seed=4)
         rng = np.random.default_rng(8)
         out = []
-        for agent in e.agent_iter():
+        for _agent in e.agent_iter():
             out.append(e.last())
             e.step(None if (out[-1][2] or out[-1][3]) else rng.uniform(-1, 1, 2).astype(np.float32))
         return out

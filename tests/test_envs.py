@@ -24,11 +24,11 @@ CHECKER_PKGS = ("gymnasium", "pettingzoo", "stable_baselines3")
 GYM_ID = "consensus_env/Operator-v1"
 ARMS = ce.PAPER_ARMS
 N_ARMS = len(ARMS)
-REACH = max(a.l1 + a.l2 for a in ARMS)          # documented position scale L = max(l1 + l2)
-VEL_SCALE = 2.0                                  # documented velocity scale (2 m/s per unit)
-DT = ce.paper_scenario().dt                      # control period (5 ms)
-FAST = dict(engage_time=0.5, duration=1.0)       # short warm-up and a 20-step episode
-NOISE = (0.002, 0.005, 0.01)                     # the paper's Sec. V-D noise
+REACH = max(a.l1 + a.l2 for a in ARMS)  # documented position scale L = max(l1 + l2)
+VEL_SCALE = 2.0  # documented velocity scale (2 m/s per unit)
+DT = ce.paper_scenario().dt  # control period (5 ms)
+FAST = dict(engage_time=0.5, duration=1.0)  # short warm-up and a 20-step episode
+NOISE = (0.002, 0.005, 0.01)  # the paper's Sec. V-D noise
 
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -40,8 +40,12 @@ def run_checked(fn, *args, **kwargs):
         warnings.simplefilter("always")
         out = fn(*args, **kwargs)
     ours = [w for w in rec if os.path.abspath(w.filename).startswith(PKG_DIR)]
-    complaints = [w for w in rec if issubclass(w.category, UserWarning)
-                  and any(f"{os.sep}{p}{os.sep}" in os.path.abspath(w.filename) for p in CHECKER_PKGS)]
+    complaints = [
+        w
+        for w in rec
+        if issubclass(w.category, UserWarning)
+        and any(f"{os.sep}{p}{os.sep}" in os.path.abspath(w.filename) for p in CHECKER_PKGS)
+    ]
     bad = ours + complaints
     assert not bad, [f"{w.filename}:{w.lineno}: {w.category.__name__}: {w.message}" for w in bad]
     return out
@@ -84,6 +88,7 @@ def test_registered_with_gymnasium_and_pettingzoo():
     assert isinstance(env.unwrapped, ce.OperatorEnv)
     env.close()
     import pettingzoo
+
     if getattr(pettingzoo, "parallel_registry", None) is not None:
         assert GYM_ID in pettingzoo.parallel_registry
         assert GYM_ID in pettingzoo.aec_registry
@@ -111,68 +116,90 @@ def test_possible_agents_and_spaces_follow_operators():
 
 
 # --- 1. API checkers ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("kwargs,cycles", [
-    (FAST, 100),
-    (dict(FAST, operators={"left": 0, "right": 3}, target={"left": (2.6, 0.9), "right": "random"}), 100),
-    (dict(FAST, observe="network", noise=NOISE), 100),
-    ({}, 40),   # default settings (600-step episodes; 40 cycles per reset keep it short)
-], ids=["one-operator", "two-operators", "network-noise", "defaults"])
+@pytest.mark.parametrize(
+    "kwargs,cycles",
+    [
+        (FAST, 100),
+        (dict(FAST, operators={"left": 0, "right": 3}, target={"left": (2.6, 0.9), "right": "random"}), 100),
+        (dict(FAST, observe="network", noise=NOISE), 100),
+        ({}, 40),  # default settings (600-step episodes; 40 cycles per reset keep it short)
+    ],
+    ids=["one-operator", "two-operators", "network-noise", "defaults"],
+)
 def test_parallel_api_test(kwargs, cycles):
     from pettingzoo.test import parallel_api_test
+
     env = ce.parallel_env(**kwargs)
     run_checked(parallel_api_test, env, num_cycles=cycles)
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(FAST, target="random"),
-    dict(FAST, noise=NOISE),
-    dict(FAST, operators={"a": 0, "b": 2}, target="random", noise=NOISE),
-    dict(target="random"),
-], ids=["random-target", "noise", "two-operators", "defaults"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(FAST, target="random"),
+        dict(FAST, noise=NOISE),
+        dict(FAST, operators={"a": 0, "b": 2}, target="random", noise=NOISE),
+        dict(target="random"),
+    ],
+    ids=["random-target", "noise", "two-operators", "defaults"],
+)
 def test_parallel_seed_test(kwargs):
     # note: pettingzoo's check_environment_deterministic_parallel stops after one step
     # (``any(truncations1)`` is true for any non-empty dict); test_env_determinism.py covers
     # long runs.
     from pettingzoo.test import parallel_seed_test
+
     run_checked(parallel_seed_test, lambda: ce.parallel_env(**kwargs))
 
 
-@pytest.mark.parametrize("kwargs", [FAST, dict(FAST, operators={"a": 0, "b": 4}), {}],
-                         ids=["one-operator", "two-operators", "defaults"])
+@pytest.mark.parametrize(
+    "kwargs", [FAST, dict(FAST, operators={"a": 0, "b": 4}), {}], ids=["one-operator", "two-operators", "defaults"]
+)
 def test_render_test_on_aec_view(kwargs):
     from pettingzoo.test import render_test
+
     run_checked(render_test, lambda render_mode=None: ce.env(render_mode=render_mode, **kwargs))
 
 
-@pytest.mark.parametrize("kwargs", [FAST, dict(FAST, operators={"operator_0": 0, "operator_1": 4}, noise=NOISE)],
-                         ids=["one-operator", "two-operators"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [FAST, dict(FAST, operators={"operator_0": 0, "operator_1": 4}, noise=NOISE)],
+    ids=["one-operator", "two-operators"],
+)
 def test_aec_api_test(kwargs):
     from pettingzoo.test import api_test
+
     run_checked(api_test, ce.env(**kwargs), num_cycles=30)
 
 
 def test_pettingzoo_state_test():
     from pettingzoo.test import state_test
+
     kwargs = dict(FAST, operators={"operator_0": 0, "operator_1": 3}, target="random")
     run_checked(state_test, ce.env(**kwargs), ce.parallel_env(**kwargs))
 
 
-@pytest.mark.parametrize("kwargs", [FAST, dict(FAST, render_mode="rgb_array"), dict(FAST, target="random",
-                                    noise=NOISE, observe="network"), {}],
-                         ids=["fast", "rgb", "random-noise-network", "defaults"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [FAST, dict(FAST, render_mode="rgb_array"), dict(FAST, target="random", noise=NOISE, observe="network"), {}],
+    ids=["fast", "rgb", "random-noise-network", "defaults"],
+)
 def test_gymnasium_check_env(kwargs):
     from gymnasium.utils.env_checker import check_env
+
     env = gym.make(GYM_ID, **kwargs).unwrapped
     assert isinstance(env, ce.OperatorEnv)
     run_checked(check_env, env, skip_render_check=kwargs.get("render_mode") is None)
     env.close()
 
 
-@pytest.mark.parametrize("kwargs", [FAST, dict(FAST, target="random", noise=NOISE), {}],
-                         ids=["fast", "random-noise", "defaults"])
+@pytest.mark.parametrize(
+    "kwargs", [FAST, dict(FAST, target="random", noise=NOISE), {}], ids=["fast", "random-noise", "defaults"]
+)
 @pytest.mark.parametrize("unwrap", [False, True], ids=["made", "unwrapped"])
 def test_sb3_check_env(kwargs, unwrap):
     from stable_baselines3.common.env_checker import check_env
+
     env = gym.make(GYM_ID, **kwargs)
     run_checked(check_env, env.unwrapped if unwrap else env, warn=True)
     env.close()
@@ -307,13 +334,16 @@ def test_bad_actions_raise_value_error_and_do_not_advance(action, match):
     assert info["time"] == pytest.approx(0.05)
 
 
-@pytest.mark.parametrize("actions,match", [
-    ({"operator_0": np.zeros(2), "ghost": np.zeros(2)}, "ghost"),
-    ({}, r"missing \['operator_0'\]"),
-    ({"ghost": np.zeros(2)}, r"ghost.*operator_0"),
-    ([np.zeros(2)], "dict"),
-    (np.zeros(2), "dict"),
-])
+@pytest.mark.parametrize(
+    "actions,match",
+    [
+        ({"operator_0": np.zeros(2), "ghost": np.zeros(2)}, "ghost"),
+        ({}, r"missing \['operator_0'\]"),
+        ({"ghost": np.zeros(2)}, r"ghost.*operator_0"),
+        ([np.zeros(2)], "dict"),
+        (np.zeros(2), "dict"),
+    ],
+)
 def test_action_dict_must_name_the_live_agents(actions, match):
     env = ce.parallel_env(**FAST)
     env.reset(seed=0)
@@ -348,11 +378,10 @@ def test_clipping_counts_and_scales_force():
     space = env.observation_space("a")
     steps = [
         ({"a": np.array([1e300, -5.0]), "b": np.array([0.5, -0.25])}, {"a": 1, "b": 0}),
-        ({"a": np.array([1.0, -1.0]), "b": np.array([-1.0, 1.0])}, {"a": 1, "b": 0}),   # boundary: not clipped
+        ({"a": np.array([1.0, -1.0]), "b": np.array([-1.0, 1.0])}, {"a": 1, "b": 0}),  # boundary: not clipped
         ({"a": np.array([0.3, 0.2]), "b": np.array([1.0000001, 0.0])}, {"a": 1, "b": 1}),
-        ({"a": np.array([-7, 3]), "b": np.array([0, 0])}, {"a": 2, "b": 1}),           # integer actions
-        ({"a": np.array([-1e-300, 2.0], dtype=np.float32), "b": np.array([0.0, -np.float64(1e308)])},
-         {"a": 3, "b": 2}),
+        ({"a": np.array([-7, 3]), "b": np.array([0, 0])}, {"a": 2, "b": 1}),  # integer actions
+        ({"a": np.array([-1e-300, 2.0], dtype=np.float32), "b": np.array([0.0, -np.float64(1e308)])}, {"a": 3, "b": 2}),
     ]
     for actions, clipped in steps:
         obs, _, _, _, infos = env.step(actions)
@@ -370,8 +399,7 @@ def test_clipping_counts_and_scales_force():
 @pytest.mark.parametrize("observe", ["local", "network"])
 def test_observation_is_the_documented_function_of_the_state(observe):
     targets = {"a": (2.6, 0.9), "b": (1.9, 0.3)}
-    env = ce.parallel_env(operators={"a": 0, "b": 4}, target=targets, observe=observe, max_force=30.0,
-                          **FAST)
+    env = ce.parallel_env(operators={"a": 0, "b": 4}, target=targets, observe=observe, max_force=30.0, **FAST)
     obs, infos = env.reset(seed=0)
     loop = env.task.loop
     c0 = loop.x.mean(axis=0).copy()
@@ -383,13 +411,15 @@ def test_observation_is_the_documented_function_of_the_state(observe):
         for agent, arm in (("a", 0), ("b", 4)):
             o, info = obs[agent], infos[agent]
             xh = np.asarray(targets[agent])
-            expect = np.concatenate([
-                np.clip((x[arm] - xh) / REACH, -3, 3),
-                np.clip(dx[arm] / VEL_SCALE, -5, 5),
-                np.clip((c - xh) / REACH, -3, 3),
-                info["force"] / 30.0,
-                [k / max_steps],
-            ])
+            expect = np.concatenate(
+                [
+                    np.clip((x[arm] - xh) / REACH, -3, 3),
+                    np.clip(dx[arm] / VEL_SCALE, -5, 5),
+                    np.clip((c - xh) / REACH, -3, 3),
+                    info["force"] / 30.0,
+                    [k / max_steps],
+                ]
+            )
             if observe == "network":
                 expect = np.concatenate([expect, np.clip((x - xh) / REACH, -3, 3).ravel()])
             assert o.shape == expect.shape
@@ -429,11 +459,11 @@ def test_parallel_lifecycle():
         env.step({"operator_0": np.zeros(2)})
     with pytest.raises(RuntimeError):
         env.step({})
-    obs, infos = env.reset(seed=1)           # the env is usable again after reset
+    obs, infos = env.reset(seed=1)  # the env is usable again after reset
     assert env.agents == ["operator_0"]
     env.close()
-    env.close()                               # close twice is harmless
-    env.render()                              # render after close is harmless
+    env.close()  # close twice is harmless
+    env.render()  # render after close is harmless
 
 
 def test_gym_lifecycle():
@@ -469,13 +499,25 @@ def test_gym_lifecycle():
 
 
 # --- 5. reward ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("kwargs", [
-    dict(FAST),
-    dict(engage_time=0.5, duration=2.0, action_period=0.1, max_force=25.0, w_track=2.5, w_effort=0.02,
-         operators={"a": 0, "b": 3}, target={"a": (2.6, 0.9), "b": (1.8, 0.2)}),
-    dict(FAST, w_track=0.0, w_effort=0.5, operators={"a": 1, "b": 5}),
-    dict(FAST, w_track=3.0, w_effort=0.0, target="random"),
-], ids=["defaults", "custom-weights-two-ops", "effort-only", "track-only"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(FAST),
+        dict(
+            engage_time=0.5,
+            duration=2.0,
+            action_period=0.1,
+            max_force=25.0,
+            w_track=2.5,
+            w_effort=0.02,
+            operators={"a": 0, "b": 3},
+            target={"a": (2.6, 0.9), "b": (1.8, 0.2)},
+        ),
+        dict(FAST, w_track=0.0, w_effort=0.5, operators={"a": 1, "b": 5}),
+        dict(FAST, w_track=3.0, w_effort=0.0, target="random"),
+    ],
+    ids=["defaults", "custom-weights-two-ops", "effort-only", "track-only"],
+)
 def test_reward_is_the_documented_formula(kwargs):
     env = ce.parallel_env(**kwargs)
     w_track, w_effort = kwargs.get("w_track", 1.0), kwargs.get("w_effort", 1e-3)  # documented defaults
@@ -497,7 +539,7 @@ def test_reward_is_the_documented_formula(kwargs):
             clips[a] += bool(np.any(np.abs(act) > 1))
             assert info["clipped"] == clips[a]
             d2 = float(np.sum((info["consensus"] - info["target"]) ** 2))
-            f2 = float(np.sum(F ** 2))
+            f2 = float(np.sum(F**2))
             track, effort = -w_track * d2 * dt_agent, -w_effort * f2 * dt_agent
             r = -(w_track * d2 + w_effort * f2) * dt_agent
             assert isinstance(rewards[a], float)
@@ -540,11 +582,15 @@ def test_absurd_gains_diverge_in_simulate():
         assert np.all(np.isfinite(traj.x))
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(K=1e9, engage_time=0.0, duration=2.0),
-    dict(Gamma=1e12, engage_time=0.0, duration=2.0),
-    dict(max_force=1e5, engage_time=0.5, duration=2.0),
-], ids=["K", "Gamma", "huge-force"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(K=1e9, engage_time=0.0, duration=2.0),
+        dict(Gamma=1e12, engage_time=0.0, duration=2.0),
+        dict(max_force=1e5, engage_time=0.5, duration=2.0),
+    ],
+    ids=["K", "Gamma", "huge-force"],
+)
 def test_divergence_terminates_priced_and_reset_recovers(kwargs):
     """A run that goes numerically bad terminates (not truncates) every agent, and its return is
     exactly the lowest return a surviving episode can have (closed form of the price)."""
@@ -566,8 +612,9 @@ def test_divergence_terminates_priced_and_reset_recovers(kwargs):
     assert np.isfinite(rewards["operator_0"])
     cfg = env.config
     reach = max(a.l1 + a.l2 for a in cfg.scenario.arms) + 2 * cfg.scenario.gap_limit
-    worst = (cfg.w_track * (reach + np.hypot(*info["target"])) ** 2 + cfg.w_effort * 2 * cfg.max_force**2) \
-        * cfg.action_period
+    worst = (
+        cfg.w_track * (reach + np.hypot(*info["target"])) ** 2 + cfg.w_effort * 2 * cfg.max_force**2
+    ) * cfg.action_period
     assert ret == pytest.approx(-max_steps * worst, rel=1e-12)
     assert info["return"] == pytest.approx(ret, rel=1e-12) and info["failure_price"] > 0
     for key in ("consensus", "force", "shift"):
@@ -642,8 +689,7 @@ def _final_consensus(targets, pushing, duration=6.0, alpha=0.05):
     """Consensus after ``duration`` s with the PD policy for agents in ``pushing`` (others idle)."""
     env = ce.parallel_env(operators={"a": 0, "b": 3}, target=targets, alpha=alpha, duration=duration)
     policy = PDPolicy.for_env(env)
-    _, infos, _ = run_episode(env, lambda obs: {k: policy(obs[k]) if k in pushing else np.zeros(2)
-                                                for k in obs})
+    _, infos, _ = run_episode(env, lambda obs: {k: policy(obs[k]) if k in pushing else np.zeros(2) for k in obs})
     assert infos["a"]["status"] == "ok"
     return infos["a"]["consensus"]
 
@@ -711,8 +757,7 @@ def test_options_target_overrides_for_one_episode(target):
     override = (1.7, 0.35)
     obs, infos = env.reset(seed=0, options={"target": override})
     np.testing.assert_array_equal(infos["operator_0"]["target"], override)
-    np.testing.assert_allclose(obs["operator_0"][0:2], (env.task.loop.x[0] - override) / REACH, rtol=1e-6,
-                               atol=1e-7)
+    np.testing.assert_allclose(obs["operator_0"][0:2], (env.task.loop.x[0] - override) / REACH, rtol=1e-6, atol=1e-7)
     _, _, _, _, infos = env.step(zero_actions(env))
     np.testing.assert_array_equal(infos["operator_0"]["target"], override)
     # the next reset goes back to the configured target
@@ -783,6 +828,7 @@ def test_render_without_mode_returns_none():
 
 def test_human_render_headless():
     import pygame
+
     env = ce.parallel_env(render_mode="human", **FAST)
     env.reset(seed=0)
     assert pygame.display.get_init()
@@ -801,8 +847,12 @@ def test_human_render_headless():
 def test_metadata(action_period):
     penv = ce.parallel_env(action_period=action_period, duration=1.0)
     genv = gym.make(GYM_ID, action_period=action_period, duration=1.0)
-    for md in (penv.metadata, genv.metadata, genv.unwrapped.metadata, ce.env(action_period=action_period,
-                                                                                duration=1.0).metadata):
+    for md in (
+        penv.metadata,
+        genv.metadata,
+        genv.unwrapped.metadata,
+        ce.env(action_period=action_period, duration=1.0).metadata,
+    ):
         assert set(md["render_modes"]) == {"human", "rgb_array"}
         assert md["render_fps"] == pytest.approx(1.0 / action_period)
         assert isinstance(md["name"], str) and md["name"]

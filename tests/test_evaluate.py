@@ -16,14 +16,27 @@ from baselines.policies.scripted import PDPolicy, ProportionalPolicy, ZeroPolicy
 from consensus_env.cli import main
 from consensus_env.envs import GYM_ID
 
-SUMMARY_KEYS = ["mean_return", "std_return", "mean_effort_l2", "std_effort_l2", "mean_effort_l1", "std_effort_l1",
-                "mean_final_distance", "std_final_distance", "mean_shift", "std_shift", "gain", "std_gain"]
+SUMMARY_KEYS = [
+    "mean_return",
+    "std_return",
+    "mean_effort_l2",
+    "std_effort_l2",
+    "mean_effort_l1",
+    "std_effort_l1",
+    "mean_final_distance",
+    "std_final_distance",
+    "mean_shift",
+    "std_shift",
+    "gain",
+    "std_gain",
+]
 SETTING_KEYS = ["operator", "alpha", "controller", "KI", "episodes", "seed", "target", "statuses"]
 
 
 def _no_nan(text: str):
     def bad(c):
         raise AssertionError(f"non-finite constant {c} in the JSON output")
+
     return json.loads(text, parse_constant=bad)
 
 
@@ -34,8 +47,23 @@ def _parser():
 
 
 def test_cli_json_has_every_key_and_finite_values(capsys):
-    rc = main(["evaluate", "--operator", "pd", "--alpha", "0.05", "--episodes", "2", "--seed", "3",
-               "--duration", "1", "--json", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--operator",
+            "pd",
+            "--alpha",
+            "0.05",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--duration",
+            "1",
+            "--json",
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0
     res = _no_nan(out)
@@ -52,8 +80,26 @@ def test_cli_json_has_every_key_and_finite_values(capsys):
 
 
 def test_cli_summary_is_readable(capsys):
-    rc = main(["evaluate", "--operator", "proportional", "--alpha", "0", "--controller", "kinematic", "--KI", "1",
-               "--episodes", "1", "--seed", "0", "--duration", "0.5", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--operator",
+            "proportional",
+            "--alpha",
+            "0",
+            "--controller",
+            "kinematic",
+            "--KI",
+            "1",
+            "--episodes",
+            "1",
+            "--seed",
+            "0",
+            "--duration",
+            "0.5",
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0
     assert "kinematic" in out and "KI = 1" in out and "equilibrium shift" in out and "gain" in out
@@ -81,9 +127,19 @@ def _single_env_loop(make_policy, *, episodes, seed, **kwargs):
             assert not terminated
             ret += r
         e2 = info["effort_l2"]
-        rows.append(dict(seed=seed + k, ret=ret, e2=e2, e1=info["effort_l1"], dist=info["distance"],
-                         shift=info["shift_norm"], gain=info["shift_norm"] / math.sqrt(e2) if e2 > 0 else None,
-                         status=info["status"], target=list(info["target"])))
+        rows.append(
+            dict(
+                seed=seed + k,
+                ret=ret,
+                e2=e2,
+                e1=info["effort_l1"],
+                dist=info["distance"],
+                shift=info["shift_norm"],
+                gain=info["shift_norm"] / math.sqrt(e2) if e2 > 0 else None,
+                status=info["status"],
+                target=list(info["target"]),
+            )
+        )
         env.close()
     return rows
 
@@ -93,8 +149,7 @@ def test_evaluate_equals_a_loop_over_single_envs(operator, cls):
     kwargs = dict(alpha=0.05, target="random", duration=1.5)
     ref = _single_env_loop(cls.for_env, episodes=3, seed=11, **kwargs)
     if operator == "callable":
-        env = gymnasium.make_vec(GYM_ID, num_envs=1, vectorization_mode="vector_entry_point",
-                                 **kwargs)
+        env = gymnasium.make_vec(GYM_ID, num_envs=1, vectorization_mode="vector_entry_point", **kwargs)
         operator = cls.for_env(env)
     # num_envs=2: a chunk of two worlds, then one of one; the numbers must not depend on it
     res = ev.evaluate(operator, episodes=3, seed=11, num_envs=2, **kwargs)
@@ -103,8 +158,13 @@ def test_evaluate_equals_a_loop_over_single_envs(operator, cls):
         assert e["seed"] == r["seed"] and e["target"] == r["target"] and e["status"] == r["status"]
         assert e["return"] == r["ret"] and e["effort_l2"] == r["e2"] and e["effort_l1"] == r["e1"]
         assert e["final_distance"] == r["dist"] and e["shift"] == r["shift"] and e["gain"] == r["gain"]
-    for key, col in (("return", "ret"), ("effort_l2", "e2"), ("effort_l1", "e1"), ("final_distance", "dist"),
-                     ("shift", "shift")):
+    for key, col in (
+        ("return", "ret"),
+        ("effort_l2", "e2"),
+        ("effort_l1", "e1"),
+        ("final_distance", "dist"),
+        ("shift", "shift"),
+    ):
         vals = np.array([r[col] for r in ref])
         np.testing.assert_allclose(res[f"mean_{key}"], vals.mean(), rtol=1e-13, atol=0)
         np.testing.assert_allclose(res[f"std_{key}"], vals.std(), rtol=1e-9, atol=1e-15)
@@ -131,22 +191,25 @@ def test_pd_shift_grows_as_alpha_falls_and_integral_action_lowers_it():
     assert dyn[10.0]["gain"] < dyn[0.05]["gain"] < dyn[0.0]["gain"]
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(operator="bogus"), "operator"),
-    (dict(episodes=0), "episodes"),
-    (dict(episodes=1.5), "episodes"),
-    (dict(seed=-1), "seed"),
-    (dict(alpha=-0.1), "alpha"),
-    (dict(alpha=float("nan")), "alpha"),
-    (dict(controller="hybrid"), "controller"),
-    (dict(KI=1.0), "KI"),  # KI with the dynamic controller
-    (dict(controller="kinematic", KI=-1.0), "KI"),
-    (dict(target="nowhere"), "target"),
-    (dict(target=(1.0, 2.0, 3.0)), "target"),
-    (dict(num_envs=0), "num_envs"),
-    (dict(durration=5.0), "durration"),  # unknown env keyword
-    (dict(model="m.zip"), "model"),  # model with a scripted operator
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(operator="bogus"), "operator"),
+        (dict(episodes=0), "episodes"),
+        (dict(episodes=1.5), "episodes"),
+        (dict(seed=-1), "seed"),
+        (dict(alpha=-0.1), "alpha"),
+        (dict(alpha=float("nan")), "alpha"),
+        (dict(controller="hybrid"), "controller"),
+        (dict(KI=1.0), "KI"),  # KI with the dynamic controller
+        (dict(controller="kinematic", KI=-1.0), "KI"),
+        (dict(target="nowhere"), "target"),
+        (dict(target=(1.0, 2.0, 3.0)), "target"),
+        (dict(num_envs=0), "num_envs"),
+        (dict(durration=5.0), "durration"),  # unknown env keyword
+        (dict(model="m.zip"), "model"),  # model with a scripted operator
+    ],
+)
 def test_invalid_arguments_raise_value_error_naming_them(kwargs, name):
     args = dict(operator="pd", episodes=1, seed=0, duration=0.05)
     args.update(kwargs)
@@ -160,16 +223,19 @@ def test_bad_operator_output_shape_is_an_error():
         ev.evaluate(lambda obs: np.zeros(2), episodes=2, seed=0, duration=0.05)
 
 
-@pytest.mark.parametrize("argv, name", [
-    (["--operator", "pd", "--alpha", "-1"], "--alpha"),
-    (["--operator", "pd", "--alpha", "abc"], "--alpha"),
-    (["--operator", "human", "--alpha", "1"], "--operator"),
-    (["--operator", "pd", "--alpha", "1", "--episodes", "0"], "--episodes"),
-    (["--operator", "pd", "--alpha", "1", "--seed", "-2"], "--seed"),
-    (["--operator", "pd", "--alpha", "1", "--target", "1,2,3"], "--target"),
-    (["--operator", "pd", "--alpha", "1", "--duration", "0"], "--duration"),
-    (["--alpha", "1"], "--operator"),
-])
+@pytest.mark.parametrize(
+    "argv, name",
+    [
+        (["--operator", "pd", "--alpha", "-1"], "--alpha"),
+        (["--operator", "pd", "--alpha", "abc"], "--alpha"),
+        (["--operator", "human", "--alpha", "1"], "--operator"),
+        (["--operator", "pd", "--alpha", "1", "--episodes", "0"], "--episodes"),
+        (["--operator", "pd", "--alpha", "1", "--seed", "-2"], "--seed"),
+        (["--operator", "pd", "--alpha", "1", "--target", "1,2,3"], "--target"),
+        (["--operator", "pd", "--alpha", "1", "--duration", "0"], "--duration"),
+        (["--alpha", "1"], "--operator"),
+    ],
+)
 def test_cli_rejects_bad_arguments(argv, name, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["evaluate"] + argv)
@@ -178,8 +244,11 @@ def test_cli_rejects_bad_arguments(argv, name, capsys):
 
 
 def test_cli_ki_with_dynamic_controller_is_a_usage_error(capsys):
-    rc = ev.run(_parser().parse_args(["--operator", "pd", "--alpha", "1", "--KI", "10", "--episodes", "1",
-                                      "--duration", "0.05", "--no-progress"]))
+    rc = ev.run(
+        _parser().parse_args(
+            ["--operator", "pd", "--alpha", "1", "--KI", "10", "--episodes", "1", "--duration", "0.05", "--no-progress"]
+        )
+    )
     assert rc == 2 and "KI" in capsys.readouterr().err
 
 
@@ -187,8 +256,11 @@ def test_trained_operator_without_the_trained_policies_exits_with_a_clear_messag
     monkeypatch.setitem(sys.modules, "baselines.policies.trained", None)  # import now raises ImportError
     with pytest.raises(ImportError, match="baselines.policies.trained"):
         ev.evaluate("trained", episodes=1, seed=0, duration=0.05)
-    rc = ev.run(_parser().parse_args(["--operator", "trained", "--alpha", "0.05", "--episodes", "1",
-                                      "--duration", "0.05", "--no-progress"]))
+    rc = ev.run(
+        _parser().parse_args(
+            ["--operator", "trained", "--alpha", "0.05", "--episodes", "1", "--duration", "0.05", "--no-progress"]
+        )
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "baselines.policies.trained" in err and "train" in err
@@ -210,8 +282,11 @@ def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
     zero = ev.evaluate("zero", episodes=2, seed=4, alpha=0.05, duration=0.5)
     assert res["operator"] == "trained" and calls == [(0.05, "dynamic", None)]
     assert res["per_episode"] == zero["per_episode"]
-    rc = ev.run(_parser().parse_args(["--operator", "trained", "--alpha", "10", "--episodes", "1",
-                                      "--duration", "0.05", "--no-progress"]))
+    rc = ev.run(
+        _parser().parse_args(
+            ["--operator", "trained", "--alpha", "10", "--episodes", "1", "--duration", "0.05", "--no-progress"]
+        )
+    )
     assert rc == 2 and "no trained operator" in capsys.readouterr().err
 
 
@@ -243,13 +318,27 @@ def test_failed_episodes_end_terminated_and_are_counted_with_their_price():
         assert e["return"] == ret == info["return"]
         assert e["time"] == pytest.approx(steps * 0.05) and steps < 10  # ended before the time limit
     calm = ev.evaluate("zero", episodes=2, seed=5, alpha=0.05, **FAILING)
-    assert calm["failures"] == 0 and all(e["failed"] is False and e["failure_price"] == 0.0
-                                         for e in calm["per_episode"])
+    assert calm["failures"] == 0 and all(
+        e["failed"] is False and e["failure_price"] == 0.0 for e in calm["per_episode"]
+    )
 
 
 def test_failures_in_the_cli_json(capsys):
-    rc = main(["evaluate", "--operator", "zero", "--alpha", "0.05", "--episodes", "1", "--duration", "0.5",
-               "--json", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--operator",
+            "zero",
+            "--alpha",
+            "0.05",
+            "--episodes",
+            "1",
+            "--duration",
+            "0.5",
+            "--json",
+            "--no-progress",
+        ]
+    )
     res = _no_nan(capsys.readouterr().out)
     assert rc == 0 and res["failures"] == 0 and res["per_episode"][0]["failed"] is False
 
@@ -343,8 +432,23 @@ def test_plant_goes_to_the_scenario():
 
 def test_analytic_plant_through_the_cli(capsys):
     pytest.importorskip("consensus_env.plants.analytic")
-    rc = main(["evaluate", "--operator", "pd", "--alpha", "0.05", "--episodes", "1", "--duration", "0.5",
-               "--plant", "analytic", "--json", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--operator",
+            "pd",
+            "--alpha",
+            "0.05",
+            "--episodes",
+            "1",
+            "--duration",
+            "0.5",
+            "--plant",
+            "analytic",
+            "--json",
+            "--no-progress",
+        ]
+    )
     res = _no_nan(capsys.readouterr().out)
     assert rc == 0 and res["plant"] == "analytic" and res["all_ok"]
 
@@ -378,7 +482,21 @@ def test_cli_model_that_is_not_an_sb3_zip_is_one_line(tmp_path, capsys):
     bad = tmp_path / "not_a_model.zip"
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("hello.txt", "hi")
-    rc = main(["evaluate", "--operator", "trained", "--alpha", "0.05", "--model", str(bad), "--episodes", "1",
-               "--duration", "0.05", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--operator",
+            "trained",
+            "--alpha",
+            "0.05",
+            "--model",
+            str(bad),
+            "--episodes",
+            "1",
+            "--duration",
+            "0.05",
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and str(bad) in err and "not an SB3 model" in err

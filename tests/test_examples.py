@@ -26,8 +26,14 @@ NUM = r"(-?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"
 
 def run_script(name, *args):
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, str(ROOT / "examples" / name), *args], cwd=str(ROOT), env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / name), *args],
+        cwd=str(ROOT),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, f"{name} exited {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     return proc.stdout
 
@@ -42,8 +48,10 @@ def multi_operator_output():
     return run_script("multi_operator.py", "--steps", str(STEPS))
 
 
-STEP_LINE = re.compile(rf"^\s*(pd|random): return\s+{NUM}\s+consensus-target {NUM} m\s+effort\s+{NUM} N\^2 s"
-                       rf"\s+shift {NUM} m\s+status (\w+)\s*$")
+STEP_LINE = re.compile(
+    rf"^\s*(pd|random): return\s+{NUM}\s+consensus-target {NUM} m\s+effort\s+{NUM} N\^2 s"
+    rf"\s+shift {NUM} m\s+status (\w+)\s*$"
+)
 
 
 def parse_step_loop(out):
@@ -52,8 +60,7 @@ def parse_step_loop(out):
         m = STEP_LINE.match(line)
         if m:
             name, ret, dist, effort, shift, status = m.groups()
-            rows[name] = dict(ret=float(ret), dist=float(dist), effort=float(effort), shift=float(shift),
-                              status=status)
+            rows[name] = dict(ret=float(ret), dist=float(dist), effort=float(effort), shift=float(shift), status=status)
     return rows
 
 
@@ -64,7 +71,7 @@ def test_step_loop_prints_both_policies(step_loop_output):
         assert r["status"] == "ok", name
         assert r["ret"] <= 0.0 and r["dist"] > 0.0 and r["effort"] >= 0.0 and r["shift"] >= 0.0, (name, r)
         # the effort integral of ||F||^2 over STEPS steps is bounded by max_force^2 * 2 * time
-        assert r["effort"] <= 40.0 ** 2 * 2 * STEPS * 0.05 + 0.05
+        assert r["effort"] <= 40.0**2 * 2 * STEPS * 0.05 + 0.05
 
 
 def test_step_loop_pd_numbers_match_an_independent_run(step_loop_output):
@@ -88,8 +95,10 @@ def test_step_loop_pd_numbers_match_an_independent_run(step_loop_output):
     assert rows["random"]["effort"] > pd["effort"]
 
 
-MULTI_LINE = re.compile(rf"^\s*(cooperation|tug of war): consensus \[\s*{NUM}\s+{NUM}\s*\]\s+returns left {NUM}, "
-                        rf"right {NUM}\s+status (\w+)\s*$")
+MULTI_LINE = re.compile(
+    rf"^\s*(cooperation|tug of war): consensus \[\s*{NUM}\s+{NUM}\s*\]\s+returns left {NUM}, "
+    rf"right {NUM}\s+status (\w+)\s*$"
+)
 
 
 def parse_multi(out):
@@ -98,15 +107,14 @@ def parse_multi(out):
         m = MULTI_LINE.match(line)
         if m:
             name, cx, cy, left, right, status = m.groups()
-            rows[name] = dict(c=np.array([float(cx), float(cy)]), left=float(left), right=float(right),
-                              status=status)
+            rows[name] = dict(c=np.array([float(cx), float(cy)]), left=float(left), right=float(right), status=status)
     return rows
 
 
 def test_multi_operator_prints_cooperation_and_tug_of_war(multi_operator_output):
     rows = parse_multi(multi_operator_output)
     assert set(rows) == {"cooperation", "tug of war"}, multi_operator_output
-    for name, r in rows.items():
+    for _name, r in rows.items():
         assert r["status"] == "ok"
         assert r["left"] <= 0.0 and r["right"] <= 0.0
     # pulling one arm toward (1.6, 0.2) holds the consensus back from the shared (2.6, 0.9)
@@ -119,8 +127,10 @@ def test_multi_operator_numbers_match_an_independent_run(multi_operator_output):
     seed 0, the PD policy for both; cooperation targets (2.6, 0.9) for both, the tug of war
     (2.6, 0.9) against (1.6, 0.2)."""
     rows = parse_multi(multi_operator_output)
-    for name, targets in (("cooperation", {"left": (2.6, 0.9), "right": (2.6, 0.9)}),
-                          ("tug of war", {"left": (2.6, 0.9), "right": (1.6, 0.2)})):
+    for name, targets in (
+        ("cooperation", {"left": (2.6, 0.9), "right": (2.6, 0.9)}),
+        ("tug of war", {"left": (2.6, 0.9), "right": (1.6, 0.2)}),
+    ):
         env = ce.parallel_env(operators={"left": 0, "right": 3}, target=targets, alpha=0.05)
         obs, infos = env.reset(seed=0)
         policy = PDPolicy.for_env(env)
@@ -136,6 +146,12 @@ def test_multi_operator_numbers_match_an_independent_run(multi_operator_output):
 
 def test_examples_reject_bad_arguments():
     env = dict(os.environ, SDL_VIDEODRIVER="dummy")
-    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "step_loop.py"), "--steps", "many"],
-                          cwd=str(ROOT), env=env, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "step_loop.py"), "--steps", "many"],
+        cwd=str(ROOT),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode != 0 and "steps" in proc.stderr

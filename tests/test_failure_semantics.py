@@ -163,12 +163,17 @@ def test_vector_env_copies_and_validates_every_seed_first():
     assert before[0].shape == (3,)
 
 
-@pytest.mark.parametrize("bad", [dict(weights=np.array([[0, 0.5j], [0.5, 0]])),
-                                 dict(weights=np.array([[False, True], [True, False]])),
-                                 dict(weights=[[0, 0.5], [0.5, 0]], delays=True),
-                                 dict(weights=[[0, 0.5], [0.5, 0]], dt=True),
-                                 dict(weights=[[0, 0.5], [0.5, 0]], dt=1e-300)],
-                         ids=["complex", "bool-weights", "bool-delays", "bool-dt", "tiny-dt"])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(weights=np.array([[0, 0.5j], [0.5, 0]])),
+        dict(weights=np.array([[False, True], [True, False]])),
+        dict(weights=[[0, 0.5], [0.5, 0]], delays=True),
+        dict(weights=[[0, 0.5], [0.5, 0]], dt=True),
+        dict(weights=[[0, 0.5], [0.5, 0]], dt=1e-300),
+    ],
+    ids=["complex", "bool-weights", "bool-delays", "bool-dt", "tiny-dt"],
+)
 def test_network_refuses_non_real_numbers(bad):
     with pytest.raises(ValueError):
         ce.Network(**bad)

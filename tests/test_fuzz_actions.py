@@ -25,15 +25,37 @@ from hypothesis import strategies as st
 
 import consensus_env as ce
 
-FUZZ = dict(deadline=None, derandomize=True, database=None, print_blob=True,
-            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = dict(
+    deadline=None,
+    derandomize=True,
+    database=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 MAX_FORCE = 40.0
 ENV_KW = dict(engage_time=0.2, duration=2.0, max_force=MAX_FORCE)
 AGENTS = {"operator_0": 0, "operator_1": 3}
 
-SPECIAL = [math.nan, math.inf, -math.inf, 1e300, -1e300, -0.0, 0.0, 1.0, -1.0, 1.0000001, 5e-324, -5e-324,
-           1.5, -2.0, 3.4e38, 65504.0, 70000.0]
+SPECIAL = [
+    math.nan,
+    math.inf,
+    -math.inf,
+    1e300,
+    -1e300,
+    -0.0,
+    0.0,
+    1.0,
+    -1.0,
+    1.0000001,
+    5e-324,
+    -5e-324,
+    1.5,
+    -2.0,
+    3.4e38,
+    65504.0,
+    70000.0,
+]
 
 
 # --- action strategy: (action, expected) with expected = None (invalid) or the float64 value -------
@@ -44,8 +66,11 @@ def _float_arrays():
         as64 = arr.astype(np.float64)
         return arr, (as64 if np.all(np.isfinite(as64)) else None)
 
-    values = st.lists(st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True),
-                                st.floats(-3, 3)), min_size=2, max_size=2)
+    values = st.lists(
+        st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True), st.floats(-3, 3)),
+        min_size=2,
+        max_size=2,
+    )
     return st.builds(build, st.sampled_from([np.float16, np.float32, np.float64, np.longdouble]), values)
 
 
@@ -56,15 +81,22 @@ def _int_arrays():
         arr = np.array(vals, dtype=dtype)
         return arr, arr.astype(np.float64)
 
-    return st.builds(build, st.sampled_from([np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint64]),
-                     st.integers(-300, 300), st.integers(-2**70, 2**70))
+    return st.builds(
+        build,
+        st.sampled_from([np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint64]),
+        st.integers(-300, 300),
+        st.integers(-(2**70), 2**70),
+    )
 
 
 def _python_sequences():
     def build(kind, vals):
         seq = list(vals) if kind == "list" else tuple(vals)
-        ok = len(vals) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals) \
+        ok = (
+            len(vals) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
             and all(math.isfinite(v) for v in vals)
+        )
         return seq, (np.array(vals, dtype=np.float64) if ok else None)
 
     elem = st.one_of(st.sampled_from(SPECIAL), st.floats(-3, 3), st.integers(-5, 5))
@@ -81,15 +113,15 @@ def _invalid_things():
         st.builds(lambda v: np.array(v, dtype=object), two),
         st.builds(lambda v: np.array([str(x) for x in v]), two),
         st.builds(lambda v: [str(x) for x in v], two),
-        st.builds(lambda v: np.array(v[:1]), two),                      # shape (1,)
-        st.builds(lambda v: np.array(v + [0.0]), two),                  # shape (3,)
-        st.builds(lambda v: np.array(v).reshape(2, 1), two),            # shape (2, 1)
-        st.builds(lambda v: np.array(v).reshape(1, 2), two),            # shape (1, 2)
-        st.builds(lambda v: np.array([v, v]), two),                     # shape (2, 2)
-        st.builds(lambda v: [v], two),                                  # nested list
-        st.builds(lambda v: [v[0], [v[1]]], two),                       # ragged
-        st.builds(lambda v: np.float64(v[0]), two),                     # numpy scalar
-        st.builds(lambda v: float(v[0]), two),                          # python scalar
+        st.builds(lambda v: np.array(v[:1]), two),  # shape (1,)
+        st.builds(lambda v: np.array(v + [0.0]), two),  # shape (3,)
+        st.builds(lambda v: np.array(v).reshape(2, 1), two),  # shape (2, 1)
+        st.builds(lambda v: np.array(v).reshape(1, 2), two),  # shape (1, 2)
+        st.builds(lambda v: np.array([v, v]), two),  # shape (2, 2)
+        st.builds(lambda v: [v], two),  # nested list
+        st.builds(lambda v: [v[0], [v[1]]], two),  # ragged
+        st.builds(lambda v: np.float64(v[0]), two),  # numpy scalar
+        st.builds(lambda v: float(v[0]), two),  # python scalar
         st.just(np.zeros(0)),
         st.just(None),
         st.just("0.5 0.5"),
@@ -126,8 +158,9 @@ def _env(kind: str):
         elif kind == "gym":
             env = gym.make("consensus_env/Operator-v1", **ENV_KW)
         else:
-            env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point",
-                               **ENV_KW)
+            env = gym.make_vec(
+                "consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW
+            )
         _ENVS[kind] = env
     return _ENVS[kind]
 
@@ -145,8 +178,9 @@ def _reference(kind: str):
             env.reset(seed=0)
             obs = env.step(np.zeros(2))[0]
         else:
-            env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point",
-                               **ENV_KW)
+            env = gym.make_vec(
+                "consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW
+            )
             env.reset(seed=0)
             obs = env.step(np.zeros((2, 2)))[0]
         env.close()
@@ -317,8 +351,11 @@ def test_vector_env_action_is_clipped_or_rejected(case):
     assert np.all(np.isfinite(r))
 
 
-@pytest.mark.parametrize("bad", [np.array([0.1, math.nan]), np.array([math.inf, 0.0]), np.array([0.1, 0.2, 0.3]),
-                                 np.array(["a", "b"])], ids=["nan", "inf", "shape", "str"])
+@pytest.mark.parametrize(
+    "bad",
+    [np.array([0.1, math.nan]), np.array([math.inf, 0.0]), np.array([0.1, 0.2, 0.3]), np.array(["a", "b"])],
+    ids=["nan", "inf", "shape", "str"],
+)
 def test_vector_env_error_names_the_world(bad):
     env = gym.make_vec("consensus_env/Operator-v1", num_envs=2, vectorization_mode="vector_entry_point", **ENV_KW)
     env.reset(seed=0)
@@ -344,8 +381,9 @@ def test_vector_env_ragged_batch_gets_the_documented_error():
 
 
 # --- AEC view ------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("bad", [np.array([math.nan, 0.0]), np.zeros(3), "left", None],
-                         ids=["nan", "shape", "str", "none"])
+@pytest.mark.parametrize(
+    "bad", [np.array([math.nan, 0.0]), np.zeros(3), "left", None], ids=["nan", "shape", "str", "none"]
+)
 def test_aec_env_rejects_a_bad_action_naming_the_agent(bad):
     env = ce.env(operators=AGENTS, **ENV_KW)
     env.reset(seed=0)

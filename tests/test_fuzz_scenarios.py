@@ -44,8 +44,14 @@ DT = 0.005
 _SHRINK = os.environ.get("CONSENSUS_FUZZ_SHRINK") == "1"
 PHASES = tuple(p for p in Phase if p is not Phase.explain and (p is not Phase.shrink or _SHRINK))
 
-FUZZ = dict(deadline=None, derandomize=True, database=None, print_blob=True, phases=PHASES,
-            suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
+FUZZ = dict(
+    deadline=None,
+    derandomize=True,
+    database=None,
+    print_blob=True,
+    phases=PHASES,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
+)
 
 TRAJ_ARRAYS = ("t", "x", "xo", "q", "dq", "force", "tau", "theta_hat", "xo0")
 
@@ -112,7 +118,8 @@ def magnitudes(lo_exp: int = -12, hi_exp: int = 300):
 
 def gain_values(allow_tuple_len=None):
     scalar = st.one_of(
-        st.just(0.0), st.just(-0.0),
+        st.just(0.0),
+        st.just(-0.0),
         st.floats(1e-3, 1e3),
         magnitudes(),
         st.sampled_from([1e12, 1e300, 1.7e308]),
@@ -121,13 +128,14 @@ def gain_values(allow_tuple_len=None):
     )
     if allow_tuple_len is None:
         return scalar
-    diag = st.lists(st.one_of(st.floats(1e-3, 1e3), st.just(0.0), st.sampled_from(BAD_FLOATS), magnitudes()),
-                    min_size=1, max_size=4).map(tuple)
+    diag = st.lists(
+        st.one_of(st.floats(1e-3, 1e3), st.just(0.0), st.sampled_from(BAD_FLOATS), magnitudes()), min_size=1, max_size=4
+    ).map(tuple)
     return st.one_of(scalar, scalar, diag)
 
 
-POSITIVE = ("beta", "K", "Gamma", "Lambda", "KP")     # must be > 0
-NONNEG = ("alpha", "lam", "KI")                       # must be >= 0
+POSITIVE = ("beta", "K", "Gamma", "Lambda", "KP")  # must be > 0
+NONNEG = ("alpha", "lam", "KI")  # must be >= 0
 DIAG_SIZE = {"K": 2, "Gamma": 3, "Lambda": 2, "KP": 2, "KI": 2}
 
 
@@ -171,9 +179,27 @@ def weight_matrices(draw, n=None, valid=False):
     else:
         T = Tm
     if not valid:
-        corruption = draw(st.sampled_from(["none", "none", "negative", "nan", "inf", "diagonal", "nonsquare",
-                                           "ndim", "empty", "delay_fraction", "delay_tolerance", "delay_negative",
-                                           "delay_nan", "delay_shape", "delay_string"]))
+        corruption = draw(
+            st.sampled_from(
+                [
+                    "none",
+                    "none",
+                    "negative",
+                    "nan",
+                    "inf",
+                    "diagonal",
+                    "nonsquare",
+                    "ndim",
+                    "empty",
+                    "delay_fraction",
+                    "delay_tolerance",
+                    "delay_negative",
+                    "delay_nan",
+                    "delay_shape",
+                    "delay_string",
+                ]
+            )
+        )
         i, j = int(rng.integers(0, n)), int(rng.integers(0, n))
         if corruption == "negative":
             W[i, j] = -draw(st.one_of(st.floats(1e-12, 10.0), magnitudes(-300, 300)))
@@ -260,8 +286,9 @@ def valid_networks(draw, n):
     if n == 1:
         return Network(np.zeros((1, 1)))
     if kind == "random":
-        return Network.random(n, draw(st.integers(0, 10_000)), p=draw(st.floats(0, 0.8)),
-                              delay_steps_range=(0, draw(st.integers(0, 120))))
+        return Network.random(
+            n, draw(st.integers(0, 10_000)), p=draw(st.floats(0, 0.8)), delay_steps_range=(0, draw(st.integers(0, 120)))
+        )
     if kind == "matrix":
         W, T, problems = draw(weight_matrices(n=n, valid=True))
         if problems:  # no spanning tree: fall back to a ring
@@ -303,17 +330,28 @@ def joint_angles(draw, n):
 def valid_gains():
     """A valid value of each gain (zero where allowed, up to absurd), or the gain's default."""
     moderate = st.floats(0.1, 100.0)
-    scalar_pos = st.one_of(moderate, moderate, moderate, st.floats(1e-3, 1e3), magnitudes(),
-                           st.sampled_from([1e12, 1e300, 1.7e308]), st.integers(1, 100))
+    scalar_pos = st.one_of(
+        moderate,
+        moderate,
+        moderate,
+        st.floats(1e-3, 1e3),
+        magnitudes(),
+        st.sampled_from([1e12, 1e300, 1.7e308]),
+        st.integers(1, 100),
+    )
     scalar_nonneg = st.one_of(st.just(0.0), st.just(-0.0), scalar_pos)
 
     def diag(size, elem):
         return st.lists(elem, min_size=size, max_size=size).map(tuple)
 
     return {
-        "alpha": scalar_nonneg, "lam": scalar_nonneg, "beta": scalar_pos,
-        "K": st.one_of(scalar_pos, diag(2, scalar_pos)), "Gamma": st.one_of(scalar_pos, diag(3, scalar_pos)),
-        "Lambda": st.one_of(scalar_pos, diag(2, scalar_pos)), "KP": st.one_of(scalar_pos, diag(2, scalar_pos)),
+        "alpha": scalar_nonneg,
+        "lam": scalar_nonneg,
+        "beta": scalar_pos,
+        "K": st.one_of(scalar_pos, diag(2, scalar_pos)),
+        "Gamma": st.one_of(scalar_pos, diag(3, scalar_pos)),
+        "Lambda": st.one_of(scalar_pos, diag(2, scalar_pos)),
+        "KP": st.one_of(scalar_pos, diag(2, scalar_pos)),
         "KI": st.one_of(scalar_nonneg, diag(2, scalar_nonneg)),
     }
 
@@ -329,9 +367,15 @@ def invalid_gain(draw, name):
     if name in DIAG_SIZE:
         size = DIAG_SIZE[name]
         choices.append(st.lists(st.floats(0.1, 10), min_size=1, max_size=4).filter(lambda v: len(v) != size).map(tuple))
-        choices.append(st.lists(st.sampled_from([1.0, -1.0, math.nan, math.inf] + ([0.0] if name in POSITIVE else [])),
-                                min_size=size, max_size=size).filter(lambda v: not gain_is_valid(name, tuple(v)))
-                       .map(tuple))
+        choices.append(
+            st.lists(
+                st.sampled_from([1.0, -1.0, math.nan, math.inf] + ([0.0] if name in POSITIVE else [])),
+                min_size=size,
+                max_size=size,
+            )
+            .filter(lambda v: not gain_is_valid(name, tuple(v)))
+            .map(tuple)
+        )
     else:
         choices.append(st.just((1.0, 2.0)))
     v = draw(st.one_of(*choices))
@@ -348,16 +392,23 @@ def scenario_inputs(draw):
     n = draw(st.integers(1, 12))
     net = draw(valid_networks(n))
     reps = -(-n // 6)
-    kw = dict(network=net, q0=draw(joint_angles(n)),
-              theta_hat0=np.tile(PAPER_THETA_HAT0, (reps, 1))[:n],
-              controller=draw(st.sampled_from(["dynamic", "kinematic"])))
+    kw = dict(
+        network=net,
+        q0=draw(joint_angles(n)),
+        theta_hat0=np.tile(PAPER_THETA_HAT0, (reps, 1))[:n],
+        controller=draw(st.sampled_from(["dynamic", "kinematic"])),
+    )
     gains = valid_gains()
     for name in GAIN_NAMES:
         if draw(st.integers(0, 2)) == 0:
             kw[name] = draw(gains[name])
-    noise = draw(st.one_of(st.none(), st.none(),
-                           st.tuples(*[st.one_of(st.floats(0, 0.05), st.just(0.0), magnitudes(-6, 300))
-                                       for _ in range(3)])))
+    noise = draw(
+        st.one_of(
+            st.none(),
+            st.none(),
+            st.tuples(*[st.one_of(st.floats(0, 0.05), st.just(0.0), magnitudes(-6, 300)) for _ in range(3)]),
+        )
+    )
     if noise is not None:
         kw["noise"] = noise
     if draw(st.integers(0, 5)) == 0:
@@ -365,10 +416,14 @@ def scenario_inputs(draw):
     if draw(st.integers(0, 5)) == 0:
         kw["theta_hat0"] = np.asarray(kw["theta_hat0"]) * draw(st.sampled_from([0.5, 1.5, 2.0]))
     if draw(st.integers(0, 4)) == 0:  # numerical settings of the run
-        for name, values in (("substeps", [1, 2, 10, 25]), ("iterations", [1, 5, 10, 30]),
-                             ("det_min", [1e-12, 1e-3, 0.5, 20.0]), ("gap_limit", [1e-6, 0.05, 1.0, 1e6, 1e300]),
-                             ("speed_limit", [1e-3, 10.0, 1000.0, 1e12, 1e300]),
-                             ("theta_bounds", [(0.1, 10.0), (1e-3, 1e3), (0.5, 8.0)])):
+        for name, values in (
+            ("substeps", [1, 2, 10, 25]),
+            ("iterations", [1, 5, 10, 30]),
+            ("det_min", [1e-12, 1e-3, 0.5, 20.0]),
+            ("gap_limit", [1e-6, 0.05, 1.0, 1e6, 1e300]),
+            ("speed_limit", [1e-3, 10.0, 1000.0, 1e12, 1e300]),
+            ("theta_bounds", [(0.1, 10.0), (1e-3, 1e3), (0.5, 8.0)]),
+        ):
             if draw(st.booleans()):
                 kw[name] = draw(st.sampled_from(values))
     if draw(st.integers(0, 5)) == 0:
@@ -380,16 +435,38 @@ def scenario_inputs(draw):
         kw["network"] = Network(net.weights, np.rint(np.asarray(net.delays) / dt) * dt, dt=dt)
     bad: set[str] = set()
     if draw(st.integers(0, 2)) == 0:
-        for what in draw(st.lists(st.sampled_from(GAIN_NAMES + ("noise", "theta_hat0", "q0", "obs_offset",
-                                                                 "controller", "substeps", "iterations",
-                                                                 "det_min", "gap_limit", "speed_limit",
-                                                                 "theta_bounds", "vartheta_hat0", "dt", "arms")),
-                                  min_size=1, max_size=2, unique=True)):
+        for what in draw(
+            st.lists(
+                st.sampled_from(
+                    GAIN_NAMES
+                    + (
+                        "noise",
+                        "theta_hat0",
+                        "q0",
+                        "obs_offset",
+                        "controller",
+                        "substeps",
+                        "iterations",
+                        "det_min",
+                        "gap_limit",
+                        "speed_limit",
+                        "theta_bounds",
+                        "vartheta_hat0",
+                        "dt",
+                        "arms",
+                    )
+                ),
+                min_size=1,
+                max_size=2,
+                unique=True,
+            )
+        ):
             if what in GAIN_NAMES:
                 kw[what] = invalid_gain(draw, what)
             elif what == "noise":
-                kw["noise"] = draw(st.sampled_from([(-0.1, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.inf),
-                                                    (0.1, 0.1), "loud"]))
+                kw["noise"] = draw(
+                    st.sampled_from([(-0.1, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.inf), (0.1, 0.1), "loud"])
+                )
             elif what == "theta_hat0":
                 kw["theta_hat0"] = np.asarray(kw["theta_hat0"]) * draw(st.sampled_from([1e-4, 1e4]))
             elif what == "q0":
@@ -414,10 +491,10 @@ def scenario_inputs(draw):
                 kw[what] = draw(st.sampled_from([np.zeros((n, 2)), np.full((n, 3), math.nan), np.zeros((n + 1, 3))]))
             elif what == "dt":
                 kw["dt"] = draw(st.sampled_from([0.0, -0.005, math.nan, 0.004]))
-                bad.add("network")   # 0.004: the network's dt differs (message names network.dt)
+                bad.add("network")  # 0.004: the network's dt differs (message names network.dt)
             elif what == "arms":
                 kw["extra_arm"] = True
-                bad.add("network")   # n mismatch: the message may name either
+                bad.add("network")  # n mismatch: the message may name either
             bad.add(what)
     return kw, bad
 
@@ -426,13 +503,29 @@ def scenario_inputs(draw):
 def operators(draw, n):
     if draw(st.booleans()):
         return None, set()
-    kw = dict(robot=draw(st.one_of(st.integers(0, n - 1), st.integers(0, n + 1))),
-              target=draw(st.sampled_from([(2.6, 0.9), (0.0, 0.0), (-3.0, 1.0), (50.0, -50.0)])),
-              kd=draw(st.one_of(st.floats(0, 50), st.floats(0, 50), st.floats(0, 50), magnitudes(-3, 300),
-                                st.sampled_from([-1.0, math.nan]))),
-              kp=draw(st.one_of(st.floats(0, 100), st.floats(0, 100), st.floats(0, 100), magnitudes(-3, 300),
-                                st.sampled_from([-1.0, math.inf]))),
-              start=draw(st.sampled_from([0.0, 0.1, 0.3])))
+    kw = dict(
+        robot=draw(st.one_of(st.integers(0, n - 1), st.integers(0, n + 1))),
+        target=draw(st.sampled_from([(2.6, 0.9), (0.0, 0.0), (-3.0, 1.0), (50.0, -50.0)])),
+        kd=draw(
+            st.one_of(
+                st.floats(0, 50),
+                st.floats(0, 50),
+                st.floats(0, 50),
+                magnitudes(-3, 300),
+                st.sampled_from([-1.0, math.nan]),
+            )
+        ),
+        kp=draw(
+            st.one_of(
+                st.floats(0, 100),
+                st.floats(0, 100),
+                st.floats(0, 100),
+                magnitudes(-3, 300),
+                st.sampled_from([-1.0, math.inf]),
+            )
+        ),
+        start=draw(st.sampled_from([0.0, 0.1, 0.3])),
+    )
     bad = {k for k in ("kd", "kp") if not (math.isfinite(kw[k]) and kw[k] >= 0)}
     if kw["robot"] >= n:
         bad.add("robot")
@@ -489,10 +582,14 @@ _NETWORK_IN_SUBPROCESS = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("W", [
-    [[0, 1e308, 1e308], [1e308, 0, 0], [1e308, 0, 0]],      # a row sum overflows to inf
-    [[0, 1e308, 1e308, 1e308], [1e308, 0, 1e308, 1e308], [1e308, 1e308, 0, 1e308], [1e308, 1e308, 1e308, 0]],
-], ids=["three-arms", "complete4"])
+@pytest.mark.parametrize(
+    "W",
+    [
+        [[0, 1e308, 1e308], [1e308, 0, 0], [1e308, 0, 0]],  # a row sum overflows to inf
+        [[0, 1e308, 1e308, 1e308], [1e308, 0, 1e308, 1e308], [1e308, 1e308, 0, 1e308], [1e308, 1e308, 1e308, 0]],
+    ],
+    ids=["three-arms", "complete4"],
+)
 def test_weights_whose_degree_overflows_are_rejected_promptly(W):
     """Finite weights whose row sums (the Laplacian's degrees) overflow to inf must give the
     documented ValueError naming the weights -- not hang inside LAPACK, not leak numpy's
@@ -586,8 +683,11 @@ def test_closed_loop_stepped_by_hand_stays_finite(n, data):
     """ClosedLoop.step with arbitrary (finite, possibly absurd) forces: the state the loop exposes
     stays finite whatever the status; a stopped loop stays stopped; non-finite or misshapen
     forces raise the documented ValueError naming the forces."""
-    sc = ce.tiled_scenario(n, network=data.draw(valid_networks(n), label="network"),
-                           controller=data.draw(st.sampled_from(["dynamic", "kinematic"])))
+    sc = ce.tiled_scenario(
+        n,
+        network=data.draw(valid_networks(n), label="network"),
+        controller=data.draw(st.sampled_from(["dynamic", "kinematic"])),
+    )
     loop = ce.ClosedLoop(sc, seed=data.draw(st.integers(0, 100)))
     scale = data.draw(st.sampled_from([0.0, 1.0, 40.0, 1e4, 1e8, 1e150, 1e300]), label="force scale")
     rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
@@ -667,20 +767,14 @@ def test_far_apart_start_with_many_delayed_neighbours_does_not_hang(graph, start
 
 
 @pytest.mark.timeout(120)
-def test_far_apart_start_in_the_env_truncates_with_a_status():
+def test_far_apart_start_in_the_env_is_refused_at_reset():
+    """A start that breaks the closed loop before any operator acts (during the warm-up) is
+    refused at reset with a clear error, not handed to an agent."""
     q0 = FAR_APART["spread"]
     env = ce.parallel_env(network=Network.complete(6, 0.5, 0.5), q0=q0, engage_time=0.5, duration=1.0)
-    obs, infos = env.reset(seed=0)
-    space = env.observation_space("operator_0")
-    steps = 0
-    while env.agents:
-        obs, rew, term, trunc, infos = env.step({"operator_0": np.array([0.3, -0.3])})
-        steps += 1
-        assert space.contains(obs["operator_0"])
-        assert math.isfinite(rew["operator_0"])
-        assert_finite_tree(infos)
-    assert infos["operator_0"]["status"] in STATUSES
-    assert steps <= 20
+    with pytest.raises(ValueError, match="warm-up"):
+        env.reset(seed=0)
+    assert env.agents == []
 
 
 # --- the environments ------------------------------------------------------------------------------
@@ -711,8 +805,11 @@ def env_inputs(draw):
         arms = draw(st.lists(st.integers(0, n - 1), min_size=k, max_size=k, unique=True))
         agents = [f"op{i}" for i in range(k)]
         kw["operators"] = dict(zip(agents, arms))
-    target = draw(st.sampled_from(["default", "random", (0.5, -0.5), (20.0, 20.0), "per-agent",
-                                   (1e6, -1e6), (1e300, 0.0), (-1e155, 1e155)]))
+    target = draw(
+        st.sampled_from(
+            ["default", "random", (0.5, -0.5), (20.0, 20.0), "per-agent", (1e6, -1e6), (1e300, 0.0), (-1e155, 1e155)]
+        )
+    )
     if target == "per-agent":
         kw["target"] = {a: draw(st.sampled_from(["random", (2.0, 1.0), (-1.0, 0.0)])) for a in agents}
     elif target != "default":
@@ -720,9 +817,11 @@ def env_inputs(draw):
     kw["engage_time"] = draw(st.sampled_from([0.0, 0.05, 0.2]))
     kw["action_period"] = ap = draw(st.sampled_from([0.005, 0.05, 0.05, 0.1]))
     kw["duration"] = ap * draw(st.sampled_from([1, 2, 3, 5]))
-    for name, strat in (("max_force", st.one_of(st.floats(1e-3, 200), magnitudes(-6, 300))),
-                        ("w_track", st.one_of(st.floats(0, 10), st.just(0.0), magnitudes(-6, 300))),
-                        ("w_effort", st.one_of(st.floats(0, 1e-2), st.just(0.0), magnitudes(-9, 300)))):
+    for name, strat in (
+        ("max_force", st.one_of(st.floats(1e-3, 200), magnitudes(-6, 300))),
+        ("w_track", st.one_of(st.floats(0, 10), st.just(0.0), magnitudes(-6, 300))),
+        ("w_effort", st.one_of(st.floats(0, 1e-2), st.just(0.0), magnitudes(-9, 300))),
+    ):
         if draw(st.integers(0, 2)) == 0:
             kw[name] = draw(strat)
     kw["observe"] = draw(st.sampled_from(["local", "network"]))
@@ -731,6 +830,7 @@ def env_inputs(draw):
     bad: set[str] = set()
     # documented bounds that keep rewards and infos finite (consensus_env.envs.core)
     from consensus_env.envs.core import MAX_FORCE_LIMIT, TARGET_LIMIT, WEIGHT_LIMIT
+
     tgt = kw.get("target")
     if isinstance(tgt, tuple) and max(abs(v) for v in tgt) > TARGET_LIMIT:
         bad.add("target")
@@ -740,8 +840,24 @@ def env_inputs(draw):
         if kw.get(name, 0.0) > WEIGHT_LIMIT:
             bad.add(name)
     if draw(st.integers(0, 3)) == 0:
-        what = draw(st.sampled_from(["gain", "noise", "robot", "target", "engage_time", "action_period",
-                                     "duration", "max_force", "w_track", "w_effort", "observe", "unknown"]))
+        what = draw(
+            st.sampled_from(
+                [
+                    "gain",
+                    "noise",
+                    "robot",
+                    "target",
+                    "engage_time",
+                    "action_period",
+                    "duration",
+                    "max_force",
+                    "w_track",
+                    "w_effort",
+                    "observe",
+                    "unknown",
+                ]
+            )
+        )
         if what == "gain":
             name = draw(st.sampled_from(GAIN_NAMES))
             kw[name] = invalid_gain(draw, name)
@@ -802,6 +918,9 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
         env = _make_env(api, kw)
         out = env.reset(seed=seed)
     except Exception as exc:  # noqa: BLE001
+        if not bad and isinstance(exc, ValueError) and "warm-up" in str(exc):
+            event("unstable scenario refused at reset")  # documented: a warm-up that fails is refused
+            return
         assert bad, f"valid env options rejected: {exc!r}"
         assert_documented_value_error(exc, bad | {"robot"} if "operators" in bad else bad)
         event("env rejected")
@@ -816,11 +935,11 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
             space = env.observation_space
             assert space.contains(obs)
             assert_finite_tree(info)
-            for k in range(max_steps + 2):     # one autoreset on the way
+            for _ in range(max_steps + 2):  # one autoreset on the way
                 obs, r, term, trunc, info = env.step(rng.uniform(-3, 3, (2, 2)))
                 assert space.contains(obs), obs
                 assert np.all(np.isfinite(r)), f"rewards {r!r} (status {info['status']})"
-                assert not term.any()
+                assert np.array_equal(term, info["failed"]), "a failure terminates, and only a failure"
                 assert_finite_tree(info)
                 assert all(s_ in STATUSES for s_ in info["status"])
                 _check_frame(env, kw)
@@ -831,18 +950,18 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
             assert space.contains(obs)
             assert_finite_tree(info)
             _check_frame(env, kw)
-            for k in range(max_steps):
+            for k in range(max_steps):  # noqa: B007 - k is read after the loop
                 obs, r, term, trunc, info = env.step(rng.uniform(-3, 3, 2))
                 _check_frame(env, kw)
                 assert space.contains(obs), obs
                 assert isinstance(r, float) and math.isfinite(r), f"reward {r!r} (status {info['status']})"
-                assert term is False
+                assert term is (info["status"] != "ok"), "a failure terminates, and only a failure"
                 assert_finite_tree(info)
                 assert info["status"] in STATUSES
-                if trunc:
+                if term or trunc:
                     break
-            assert trunc
-            assert k + 1 == max_steps or info["status"] != "ok"
+            assert term or trunc
+            assert trunc is (k + 1 == max_steps), "truncation is the time limit, nothing else"
             event(f"status {info['status']}")
         else:
             obs, infos = out
@@ -860,7 +979,7 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
                 for a in agents:
                     assert env.observation_space(a).contains(obs[a]), obs[a]
                     assert math.isfinite(rew[a]), f"reward {rew[a]!r} of {a} (status {infos[a]['status']})"
-                    assert term[a] is False
+                    assert term[a] is (infos[a]["status"] != "ok"), "a failure terminates, and only a failure"
                     assert infos[a]["status"] in STATUSES
                 assert_finite_tree(infos)
             assert k == max_steps or infos[agents[0]]["status"] != "ok"
@@ -873,13 +992,22 @@ def test_env_raises_or_runs_cleanly(case, seed, action_seed):
 from consensus_env.envs.core import MAX_FORCE_LIMIT, TARGET_LIMIT, WEIGHT_LIMIT  # noqa: E402
 
 #: Beyond the documented bounds: rejected with a ValueError naming the option.
-ABSURD = [dict(max_force=1e300), dict(max_force=1e200, w_effort=0.0), dict(max_force=1e160), dict(w_effort=1e308),
-          dict(w_track=1.7e308), dict(target=(1e300, 0.0)), dict(target=(-1e155, 1e155))]
+ABSURD = [
+    dict(max_force=1e300),
+    dict(max_force=1e200, w_effort=0.0),
+    dict(max_force=1e160),
+    dict(w_effort=1e308),
+    dict(w_track=1.7e308),
+    dict(target=(1e300, 0.0)),
+    dict(target=(-1e155, 1e155)),
+]
 #: At the bounds: accepted, and where an overflow could happen if the bounds were too loose.
-EXTREME = [dict(max_force=MAX_FORCE_LIMIT), dict(max_force=MAX_FORCE_LIMIT, w_effort=WEIGHT_LIMIT),
-           dict(w_track=WEIGHT_LIMIT, target=(TARGET_LIMIT, -TARGET_LIMIT)),
-           dict(w_track=WEIGHT_LIMIT, w_effort=WEIGHT_LIMIT, max_force=MAX_FORCE_LIMIT,
-                target=(-TARGET_LIMIT, TARGET_LIMIT))]
+EXTREME = [
+    dict(max_force=MAX_FORCE_LIMIT),
+    dict(max_force=MAX_FORCE_LIMIT, w_effort=WEIGHT_LIMIT),
+    dict(w_track=WEIGHT_LIMIT, target=(TARGET_LIMIT, -TARGET_LIMIT)),
+    dict(w_track=WEIGHT_LIMIT, w_effort=WEIGHT_LIMIT, max_force=MAX_FORCE_LIMIT, target=(-TARGET_LIMIT, TARGET_LIMIT)),
+]
 
 
 def _absurd_id(kw):
@@ -904,7 +1032,8 @@ def test_extreme_accepted_reward_settings_keep_rewards_and_infos_finite(api, kw)
     done = False
     while not done:
         if api == "gym":
-            _, r, _, done, info = env.step(np.array([1.0, -1.0]))
+            _, r, term, trunc, info = env.step(np.array([1.0, -1.0]))
+            done = term or trunc
         else:
             _, rr, _, _, ii = env.step({agent: np.array([1.0, -1.0])})
             r, info = rr[agent], ii[agent]
@@ -914,7 +1043,9 @@ def test_extreme_accepted_reward_settings_keep_rewards_and_infos_finite(api, kw)
     env.close()
 
 
-@pytest.mark.parametrize("target", [(TARGET_LIMIT, -TARGET_LIMIT), (-TARGET_LIMIT, TARGET_LIMIT), (1e300, 0.0)], ids=str)
+@pytest.mark.parametrize(
+    "target", [(TARGET_LIMIT, -TARGET_LIMIT), (-TARGET_LIMIT, TARGET_LIMIT), (1e300, 0.0)], ids=str
+)
 @pytest.mark.parametrize("api", ["parallel", "gym"])
 def test_rendering_a_far_target_does_not_crash(api, target):
     """The farthest accepted targets are drawn (clipped) without raising inside pygame; beyond

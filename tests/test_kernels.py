@@ -52,8 +52,7 @@ def test_numba_controller_matches_reference(mode, robust):
         worst = max(worst, np.abs(t_np - t_fast).max() / scale)
         np.testing.assert_allclose(d_fast, d_np, rtol=1e-13, atol=1e-15)
         for name in STATE:
-            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12,
-                                       err_msg=name)
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12, err_msg=name)
     assert worst < 1e-11
     if robust:
         assert saturated, "the torque limit never bound: the robust comparison would not test it"
@@ -64,11 +63,17 @@ def test_numba_controller_matches_reference(mode, robust):
 NETWORK_MODELS = {
     "jitter_loss": lambda: ce.Network.preset("lossy"),
     "walk_gilbert_elliott_initial": lambda: ce.Network.paper(
-        delay=ce.network.Jitter(0.05, 0.4, "walk", step=3), history="initial",
-        loss=ce.network.GilbertElliott(0.05, 0.2, loss_good=0.1)),
+        delay=ce.network.Jitter(0.05, 0.4, "walk", step=3),
+        history="initial",
+        loss=ce.network.GilbertElliott(0.05, 0.2, loss_good=0.1),
+    ),
     "switching_random_lossy": lambda: ce.network.SwitchingNetwork(
-        [(w, t) for w, t in zip(ce.network._paper_split(), (0.0, 0.1, 0.25))], 0.1, order="random",
-        max_dwell=0.3, loss=ce.network.Bernoulli(0.3)),
+        [(w, t) for w, t in zip(ce.network._paper_split(), (0.0, 0.1, 0.25))],
+        0.1,
+        order="random",
+        max_dwell=0.3,
+        loss=ce.network.Bernoulli(0.3),
+    ),
 }
 
 
@@ -86,8 +91,7 @@ def test_numba_controller_matches_reference_on_network_models(mode, model):
         stale_seen |= bool(np.any(~fast.links.fresh & (fast.links.held >= 0) & (fast.w > 0)))
         worst = max(worst, np.abs(t_np - t_fast).max() / (1.0 + np.abs(t_np).max()))
         for name in STATE + ("held_x",) + (("held_rate",) if mode == "dynamic" else ()):
-            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12,
-                                       err_msg=name)
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-11, atol=1e-12, err_msg=name)
     assert worst < 1e-11
     assert fresh_seen and stale_seen, "the run must use both new and held samples"
 
@@ -110,11 +114,18 @@ def test_numba_read_matches_numpy():
 def test_numpy_backend_reproduces_sec_va_like_numba():
     """A whole run with CONSENSUS_ENV_KERNELS=numpy in a fresh process ends where the compiled
     path ends, and both at Theorem 1's value."""
-    code = ("import numpy as np, consensus_env as ce; from consensus_env import _kernels;"
-            "t = ce.simulate(ce.paper_scenario(), 20.0, record_every=100);"
-            "print(_kernels.backend(), repr(t.x[-1].tolist()))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         env=dict(os.environ, CONSENSUS_ENV_KERNELS="numpy")).stdout.split(" ", 1)
+    code = (
+        "import numpy as np, consensus_env as ce; from consensus_env import _kernels;"
+        "t = ce.simulate(ce.paper_scenario(), 20.0, record_every=100);"
+        "print(_kernels.backend(), repr(t.x[-1].tolist()))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, CONSENSUS_ENV_KERNELS="numpy"),
+    ).stdout.split(" ", 1)
     assert out[0] == "numpy"
     x_numpy = np.array(eval(out[1]))  # noqa: S307 - our own repr of a list of floats
     traj = ce.simulate(ce.paper_scenario(), 20.0, record_every=100)
@@ -123,6 +134,10 @@ def test_numpy_backend_reproduces_sec_va_like_numba():
 
 def test_backend_choice_is_validated():
     code = "import consensus_env"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env=dict(os.environ, CONSENSUS_ENV_KERNELS="fortran"))
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CONSENSUS_ENV_KERNELS="fortran"),
+    )
     assert r.returncode != 0 and "CONSENSUS_ENV_KERNELS" in r.stderr

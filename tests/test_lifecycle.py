@@ -15,7 +15,7 @@ from gymnasium.vector import AutoresetMode
 import consensus_env as ce
 from consensus_env.envs.gym_env import OperatorEnv, OperatorVectorEnv
 
-KW = dict(engage_time=0.2, duration=0.3)          # 6 agent steps of 0.05 s
+KW = dict(engage_time=0.2, duration=0.3)  # 6 agent steps of 0.05 s
 STEPS = 6
 AGENTS = {"operator_0": 0, "operator_1": 4}
 # A force that makes the plant blow up within one agent step (accepted: finite and > 0).
@@ -36,13 +36,15 @@ def run_parallel_to_end(env):
 
 
 def make_vec(n=2, **kw):
-    return gym.make_vec("consensus_env/Operator-v1", num_envs=n, vectorization_mode="vector_entry_point",
-                        **dict(KW, **kw))
+    return gym.make_vec(
+        "consensus_env/Operator-v1", num_envs=n, vectorization_mode="vector_entry_point", **dict(KW, **kw)
+    )
 
 
 def assert_frame_or_none(frame):
-    assert frame is None or (isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3
-                             and frame.shape[2] == 3)
+    assert frame is None or (
+        isinstance(frame, np.ndarray) and frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    )
 
 
 # --- step before reset ---------------------------------------------------------------------------
@@ -136,7 +138,7 @@ def test_aec_agents_never_come_back_after_truncation():
     env = ce.env(operators=AGENTS, **KW)
     env.reset(seed=0)
     cycles = 0
-    for agent in env.agent_iter(max_iter=1000):
+    for _agent in env.agent_iter(max_iter=1000):
         obs, r, term, trunc, info = env.last()
         env.step(None if (term or trunc) else np.zeros(2))
         cycles += 1
@@ -222,7 +224,7 @@ def test_gym_reset_after_a_diverged_episode_recovers():
     assert env.observation_space.contains(obs) and math.isfinite(r)
     obs, info = env.reset(seed=0)
     assert info["status"] == "ok"
-    for k in range(STEPS):
+    for _k in range(STEPS):
         obs, r, term, trunc, info = env.step(np.zeros(2))
     assert trunc and info["status"] == "ok"
     env.close()
@@ -244,11 +246,11 @@ def test_reset_mid_episode_restores_every_agent():
 @pytest.mark.parametrize("mode", [None, "rgb_array", "human"])
 def test_parallel_close_twice_and_render_after_close(mode):
     env = ce.parallel_env(render_mode=mode, **KW)
-    env.close()                      # before reset
+    env.close()  # before reset
     env.close()
     env = ce.parallel_env(render_mode=mode, **KW)
     if mode is not None:
-        assert_frame_or_none(env.render())   # render before reset: harmless
+        assert_frame_or_none(env.render())  # render before reset: harmless
     env.reset(seed=0)
     env.step({"operator_0": np.array([0.5, 0.5])})
     if mode is not None:
@@ -301,11 +303,15 @@ def test_vector_and_aec_close_twice_and_render_after_close():
 
 
 # --- creation by id in a fresh interpreter ------------------------------------------------------------
-@pytest.mark.parametrize("call", [
-    "gymnasium.make('consensus_env:consensus_env/Operator-v1', duration=0.1, engage_time=0.0)",
-    "gymnasium.make_vec('consensus_env:consensus_env/Operator-v1', num_envs=2, vectorization_mode='vector_entry_point', "
-    "duration=0.1, engage_time=0.0)",
-], ids=["make", "make_vec"])
+@pytest.mark.parametrize(
+    "call",
+    [
+        "gymnasium.make('consensus_env:consensus_env/Operator-v1', duration=0.1, engage_time=0.0)",
+        "gymnasium.make_vec('consensus_env:consensus_env/Operator-v1', num_envs=2, vectorization_mode='vector_entry_point', "
+        "duration=0.1, engage_time=0.0)",
+    ],
+    ids=["make", "make_vec"],
+)
 def test_gymnasium_finds_the_env_by_id_without_importing_the_package(call):
     """Issue 3 asks that gymnasium.make find the env by id in a fresh interpreter that never
     imported the package (a training script, a Ray worker, a zoo config).  Gymnasium 1.x no
@@ -323,8 +329,10 @@ def test_plain_id_works_once_the_package_is_imported():
     import subprocess
     import sys
 
-    code = ("import gymnasium, consensus_env\n"
-            "env = gymnasium.make('consensus_env/Operator-v1', duration=0.1, engage_time=0.0)\n"
-            "env.reset(seed=0)\nprint('made')\n")
+    code = (
+        "import gymnasium, consensus_env\n"
+        "env = gymnasium.make('consensus_env/Operator-v1', duration=0.1, engage_time=0.0)\n"
+        "env.reset(seed=0)\nprint('made')\n"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "made" in res.stdout, res.stderr.strip().splitlines()[-1:]

@@ -23,27 +23,29 @@ import pytest
 import consensus_env as ce
 
 DT = 0.005
-STEPS = 120_000                    # 600 s
-MINUTE = 12_000                    # 60 s: memory baseline and the reference consensus
+STEPS = 120_000  # 600 s
+MINUTE = 12_000  # 60 s: memory baseline and the reference consensus
 CHECK_EVERY = 200
 PAPER_VB_ALPHA10_X = ce.PRESETS["V-B alpha=10"]["paper_x"]  # paper Sec. V-B, final mean X at alpha = 10
-X_TOL = 0.015                      # issue 2's tolerance for the reproduced Sec. V-B values
-SPREAD_TOL = 1e-2                  # every arm within 1 cm of the mean
-DRIFT_TOL = 1e-3                   # the consensus does not wander after t = 60 s
-GAP_LIMIT = 1e-3                   # largest pivot gap, m
-MEMORY_GROWTH = 1_000_000          # bytes traced between t = 60 s and t = 600 s
+X_TOL = 0.015  # issue 2's tolerance for the reproduced Sec. V-B values
+SPREAD_TOL = 1e-2  # every arm within 1 cm of the mean
+DRIFT_TOL = 1e-3  # the consensus does not wander after t = 60 s
+GAP_LIMIT = 1e-3  # largest pivot gap, m
+MEMORY_GROWTH = 1_000_000  # bytes traced between t = 60 s and t = 600 s
 
 
 def _all_finite(loop) -> bool:
-    return all(np.all(np.isfinite(a)) for a in (loop.q, loop.dq, loop.x, loop.dx, loop.xo, loop.theta_hat,
-                                                 loop.vartheta_hat, loop.tau, loop.force))
+    return all(
+        np.all(np.isfinite(a))
+        for a in (loop.q, loop.dq, loop.x, loop.dx, loop.xo, loop.theta_hat, loop.vartheta_hat, loop.tau, loop.force)
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_ten_minutes_with_the_pd_operator(capsys):
     sc = ce.preset("V-B alpha=10")
-    op = ce.PDOperator()           # robot 1, x_h = (2.6, 0.9), kd 15, kp 30, from t = 10 s
+    op = ce.PDOperator()  # robot 1, x_h = (2.6, 0.9), kd 15, kp 30, from t = 10 s
     loop = ce.ClosedLoop(sc, seed=0)
     start = time.perf_counter()
     mem_minute = None
@@ -76,10 +78,12 @@ def test_ten_minutes_with_the_pd_operator(capsys):
     mean = loop.x.mean(axis=0)
     spread = float(np.max(np.linalg.norm(loop.x - mean, axis=1)))
     with capsys.disabled():
-        print(f"\n[long run] {STEPS} control periods ({STEPS * DT:.0f} s simulated) in {wall:.1f} s wall "
-              f"({wall / STEPS * 1e6:.0f} us/period); largest pivot gap {loop.max_gap * 1e3:.4f} mm; "
-              f"memory traced from t = 60 s: {growth / 1e3:+.1f} kB (peak {mem_peak / 1e3:.1f} kB); "
-              f"final mean ({mean[0]:.5f}, {mean[1]:.5f}) m, spread {spread:.2e} m")
+        print(
+            f"\n[long run] {STEPS} control periods ({STEPS * DT:.0f} s simulated) in {wall:.1f} s wall "
+            f"({wall / STEPS * 1e6:.0f} us/period); largest pivot gap {loop.max_gap * 1e3:.4f} mm; "
+            f"memory traced from t = 60 s: {growth / 1e3:+.1f} kB (peak {mem_peak / 1e3:.1f} kB); "
+            f"final mean ({mean[0]:.5f}, {mean[1]:.5f}) m, spread {spread:.2e} m"
+        )
     assert growth < MEMORY_GROWTH, f"memory grew by {growth} bytes between t = 60 s and t = 600 s"
     assert spread < SPREAD_TOL, f"arms spread {spread:.4f} m around their mean at t = 600 s"
     assert abs(mean[0] - PAPER_VB_ALPHA10_X) < X_TOL, f"final mean X {mean[0]:.4f} m, paper {PAPER_VB_ALPHA10_X}"

@@ -19,8 +19,7 @@ SAMPLES = 200
 def textbook_M(arm: ArmParams, q: np.ndarray) -> np.ndarray:
     """Inertia matrix of a planar two-link arm (Spong, Robot Modeling and Control, Sec. 7.4)."""
     c2 = np.cos(q[..., 1])
-    m11 = (arm.m1 * arm.lc1**2 + arm.m2 * (arm.l1**2 + arm.lc2**2 + 2 * arm.l1 * arm.lc2 * c2)
-           + arm.I1 + arm.I2)
+    m11 = arm.m1 * arm.lc1**2 + arm.m2 * (arm.l1**2 + arm.lc2**2 + 2 * arm.l1 * arm.lc2 * c2) + arm.I1 + arm.I2
     m12 = arm.m2 * (arm.lc2**2 + arm.l1 * arm.lc2 * c2) + arm.I2
     m22 = arm.m2 * arm.lc2**2 + arm.I2 + 0 * c2
     return np.stack([np.stack([m11, m12], -1), np.stack([m12, m22], -1)], -2)
@@ -37,8 +36,9 @@ def textbook_C(arm: ArmParams, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
 
 def textbook_fk(arm: ArmParams, q: np.ndarray) -> np.ndarray:
     q1, q2 = q[..., 0], q[..., 1]
-    return np.stack([arm.l1 * np.cos(q1) + arm.l2 * np.cos(q1 + q2),
-                     arm.l1 * np.sin(q1) + arm.l2 * np.sin(q1 + q2)], -1)
+    return np.stack(
+        [arm.l1 * np.cos(q1) + arm.l2 * np.cos(q1 + q2), arm.l1 * np.sin(q1) + arm.l2 * np.sin(q1 + q2)], -1
+    )
 
 
 def mv(A, x):
@@ -174,7 +174,7 @@ def test_solve2_row_independent_of_batch(rng):
     b = rng.normal(size=(7, 2))
     full = m.solve2(A, b)
     for i in range(7):
-        assert np.array_equal(full[i], m.solve2(A[i:i + 1], b[i:i + 1])[0])
+        assert np.array_equal(full[i], m.solve2(A[i : i + 1], b[i : i + 1])[0])
 
 
 def test_stack_arms():

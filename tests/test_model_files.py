@@ -21,6 +21,7 @@ from consensus_env.envs import GYM_ID
 
 pytest.importorskip("stable_baselines3", reason="baselines.sb3 needs stable-baselines3")
 from baselines import sb3  # noqa: E402
+
 pytestmark = pytest.mark.train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -91,8 +92,17 @@ def decoy(tmp_path, monkeypatch):
         for name in names:
             (d / name).write_bytes(b"PK\x03\x04 decoy: must never be opened")
     monkeypatch.chdir(root)
-    for var in ("CONSENSUS_ENV_MODELS", "CONSENSUS_ENV_MODEL_DIR", "CONSENSUS_ENV_MODEL", "CONSENSUS_ENV_DATA",
-                "SB3_MODEL_PATH", "MODEL_DIR", "MODELS_DIR", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
+    for var in (
+        "CONSENSUS_ENV_MODELS",
+        "CONSENSUS_ENV_MODEL_DIR",
+        "CONSENSUS_ENV_MODEL",
+        "CONSENSUS_ENV_DATA",
+        "SB3_MODEL_PATH",
+        "MODEL_DIR",
+        "MODELS_DIR",
+        "XDG_DATA_HOME",
+        "XDG_CACHE_HOME",
+    ):
         monkeypatch.setenv(var, str(root / "models"))
     return root
 
@@ -104,8 +114,7 @@ def user_model(tmp_path_factory):
     from stable_baselines3 import PPO
 
     env = gym.make(GYM_ID, engage_time=0.0, duration=0.5)
-    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu",
-                policy_kwargs=dict(net_arch=[8]))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu", policy_kwargs=dict(net_arch=[8]))
     path = tmp_path_factory.mktemp("user") / "my_operator.zip"
     model.save(path)
     env.close()
@@ -131,7 +140,7 @@ def test_shipped_lookup_reads_nothing_from_cwd_or_environment(decoy, alpha):
 
 
 def test_shipped_models_live_in_the_package_and_are_small():
-    for name, info in sb3.shipped_models().items():
+    for _name, info in sb3.shipped_models().items():
         path = Path(info["path"])
         assert _inside(path, sb3.MODELS_DIR), path
         assert _inside(path, REPO / "baselines"), path
@@ -178,19 +187,23 @@ def test_missing_user_path_does_not_fall_back(decoy, tmp_path):
 
 
 def test_a_file_that_is_not_a_model_is_refused_without_unpickling(decoy):
-    bogus = decoy / "model.zip"        # the decoy bytes: not a zip
+    bogus = decoy / "model.zip"  # the decoy bytes: not a zip
     with Recorder() as rec:
         with pytest.raises(ValueError, match="not an SB3 model"):
             sb3.trained_policy(path=bogus)
     assert not rec.unpickled
 
 
-@pytest.mark.parametrize("members", [
-    {"hello.txt": "a zip, but not a model"},
-    {"data": "not json", "policy.pth": ""},
-    {"data": "{}", "policy.pth": "garbage"},
-    {"data": '{"policy_class": {":type:": "x"}}', "policy.pth": b"\x80\x04garbage"},
-], ids=["no-members", "bad-json", "empty-record", "bad-weights"])
+@pytest.mark.parametrize(
+    "members",
+    [
+        {"hello.txt": "a zip, but not a model"},
+        {"data": "not json", "policy.pth": ""},
+        {"data": "{}", "policy.pth": "garbage"},
+        {"data": '{"policy_class": {":type:": "x"}}', "policy.pth": b"\x80\x04garbage"},
+    ],
+    ids=["no-members", "bad-json", "empty-record", "bad-weights"],
+)
 @pytest.mark.filterwarnings("ignore:Detected pickle protocol:UserWarning")  # torch, on the bad weights
 def test_a_zip_that_is_not_a_model_is_a_value_error_naming_it(tmp_path, members):
     import zipfile
@@ -204,8 +217,25 @@ def test_a_zip_that_is_not_a_model_is_a_value_error_naming_it(tmp_path, members)
 
 
 # --- nothing else in the package loads pickles ----------------------------------------------------------
-_LOADERS = {"pickle", "cloudpickle", "dill", "joblib", "marshal", "torch", "shelve", "PPO", "SAC", "A2C", "TD3",
-            "DDPG", "DQN", "cls", "model", "algo", "algorithm"}
+_LOADERS = {
+    "pickle",
+    "cloudpickle",
+    "dill",
+    "joblib",
+    "marshal",
+    "torch",
+    "shelve",
+    "PPO",
+    "SAC",
+    "A2C",
+    "TD3",
+    "DDPG",
+    "DQN",
+    "cls",
+    "model",
+    "algo",
+    "algorithm",
+}
 
 
 def _pickle_loads(tree: ast.AST):
@@ -229,11 +259,19 @@ def _pickle_loads(tree: ast.AST):
         f = node.func
         name = f.attr if isinstance(f, ast.Attribute) else (f.id if isinstance(f, ast.Name) else "")
         owner = f.value.id if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) else ""
-        risky = (name in ("load", "loads") and owner in _LOADERS) \
-            or (name == "load" and owner in ("np", "numpy")
-                and any(k.arg == "allow_pickle" and not (isinstance(k.value, ast.Constant) and k.value.value is False)
-                        for k in node.keywords)) \
-            or name in ("read_pickle", "load_from_zip_file", "Unpickler") or (owner == "shelve" and name == "open")
+        risky = (
+            (name in ("load", "loads") and owner in _LOADERS)
+            or (
+                name == "load"
+                and owner in ("np", "numpy")
+                and any(
+                    k.arg == "allow_pickle" and not (isinstance(k.value, ast.Constant) and k.value.value is False)
+                    for k in node.keywords
+                )
+            )
+            or name in ("read_pickle", "load_from_zip_file", "Unpickler")
+            or (owner == "shelve" and name == "open")
+        )
         if risky:
             yield enclosing(node), node.lineno, f"{owner}.{name}" if owner else name
 
@@ -268,6 +306,7 @@ def test_evaluate_passes_the_model_path_through(monkeypatch, user_model):
 
     monkeypatch.setattr(trained, "trained_policy", spy)
     import gymnasium as gym
+
     env = gym.make(GYM_ID, engage_time=0.0, duration=0.5)
     policy = evaluate.make_operator("trained", env, alpha=0.05, controller="dynamic", model=str(user_model))
     env.close()

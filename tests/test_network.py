@@ -5,10 +5,10 @@ import pickle
 
 import numpy as np
 import pytest
+from graph_reference import roots_by_search
 from numpy.testing import assert_allclose
 
 from consensus_env import PAPER_EDGES, Network
-from graph_reference import roots_by_search
 
 
 def left_null_vector(L: np.ndarray) -> np.ndarray:
@@ -46,7 +46,7 @@ def test_laplacian_and_lemma1(name, net):
     assert L.shape == (n, n)
     assert_allclose(L, np.diag(W.sum(axis=1)) - W, atol=0)
     assert_allclose(L.sum(axis=1), 0.0, atol=1e-12)  # L 1 = 0
-    assert_allclose(g @ L, 0.0, atol=1e-10)           # gamma^T L = 0
+    assert_allclose(g @ L, 0.0, atol=1e-10)  # gamma^T L = 0
     assert np.all(g >= 0)
     assert g.sum() == pytest.approx(1.0, abs=1e-12)
     roots = roots_by_search(W)
@@ -103,8 +103,11 @@ def test_predicted_consensus_paper_numbers():
     assert_allclose(net.predicted_consensus(xo0), np.full(2, 1.0 / 1.325), rtol=1e-12)
     # without delays the prediction is the gamma-weighted average itself
     W = net.weights
-    assert_allclose(Network(W, 0.0).predicted_consensus(np.arange(12.0).reshape(6, 2)),
-                    net.gamma @ np.arange(12.0).reshape(6, 2), rtol=1e-12)
+    assert_allclose(
+        Network(W, 0.0).predicted_consensus(np.arange(12.0).reshape(6, 2)),
+        net.gamma @ np.arange(12.0).reshape(6, 2),
+        rtol=1e-12,
+    )
     with pytest.raises(ValueError, match="xo0"):
         net.predicted_consensus(np.zeros((5, 2)))
 
@@ -182,26 +185,29 @@ def test_arrays_read_only():
 RING = Network.ring(3).weights
 
 
-@pytest.mark.parametrize("weights, delays, kwargs, match", [
-    (np.zeros((2, 3)), 0.0, {}, "weights must be a non-empty square"),
-    (np.zeros(3), 0.0, {}, "weights must be a non-empty square"),
-    (np.zeros((0, 0)), 0.0, {}, "weights must be a non-empty square"),
-    ([["a", "b"], ["c", "d"]], 0.0, {}, "weights must be a numeric"),
-    (-RING, 0.0, {}, "weights must be non-negative"),
-    (np.where(RING > 0, np.nan, 0.0), 0.0, {}, "weights must be finite"),
-    (np.where(RING > 0, np.inf, 0.0), 0.0, {}, "weights must be finite"),
-    (RING + np.eye(3), 0.0, {}, "weights must have a zero diagonal"),
-    (RING, 0.0123, {}, "delays must be whole numbers of control periods"),
-    (RING, -0.005, {}, "delays must be non-negative"),
-    (RING, np.zeros((2, 2)), {}, r"delays must be a scalar or an \(3, 3\)"),
-    (RING, np.zeros(3), {}, r"delays must be a scalar or an \(3, 3\)"),
-    (RING, np.nan, {}, "delays must be finite"),
-    (RING, "x", {}, "delays must be a numeric"),
-    (RING, 0.5, {"dt": 0.0}, "dt must be"),
-    (RING, 0.5, {"dt": -0.005}, "dt must be"),
-    (np.array([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0.0]]), 0.0, {}, "no directed spanning tree"),
-    (np.zeros((3, 3)), 0.0, {}, "no directed spanning tree"),
-])
+@pytest.mark.parametrize(
+    "weights, delays, kwargs, match",
+    [
+        (np.zeros((2, 3)), 0.0, {}, "weights must be a non-empty square"),
+        (np.zeros(3), 0.0, {}, "weights must be a non-empty square"),
+        (np.zeros((0, 0)), 0.0, {}, "weights must be a non-empty square"),
+        ([["a", "b"], ["c", "d"]], 0.0, {}, "weights must be a numeric"),
+        (-RING, 0.0, {}, "weights must be non-negative"),
+        (np.where(RING > 0, np.nan, 0.0), 0.0, {}, "weights must be finite"),
+        (np.where(RING > 0, np.inf, 0.0), 0.0, {}, "weights must be finite"),
+        (RING + np.eye(3), 0.0, {}, "weights must have a zero diagonal"),
+        (RING, 0.0123, {}, "delays must be whole numbers of control periods"),
+        (RING, -0.005, {}, "delays must be non-negative"),
+        (RING, np.zeros((2, 2)), {}, r"delays must be a scalar or an \(3, 3\)"),
+        (RING, np.zeros(3), {}, r"delays must be a scalar or an \(3, 3\)"),
+        (RING, np.nan, {}, "delays must be finite"),
+        (RING, "x", {}, "delays must be a numeric"),
+        (RING, 0.5, {"dt": 0.0}, "dt must be"),
+        (RING, 0.5, {"dt": -0.005}, "dt must be"),
+        (np.array([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0.0]]), 0.0, {}, "no directed spanning tree"),
+        (np.zeros((3, 3)), 0.0, {}, "no directed spanning tree"),
+    ],
+)
 def test_network_validation(weights, delays, kwargs, match):
     with pytest.raises(ValueError, match=match):
         Network(weights, delays, **kwargs)
@@ -214,18 +220,21 @@ def test_delay_not_whole_period_names_edge():
         Network(RING, T)
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda: Network.ring(1), "n must be an integer >= 2"),
-    (lambda: Network.chain(0), "n must be"),
-    (lambda: Network.chain(2.5), "n must be"),
-    (lambda: Network.star(4, hub=4), "hub"),
-    (lambda: Network.from_edges(3, [(0, 3)]), "edge endpoints"),
-    (lambda: Network.from_edges(3, [(0,)]), "edge must be"),
-    (lambda: Network.from_edges(3, [(1, 0), (2, 1)], delay=0.0031), "whole numbers"),
-    (lambda: Network.random(4, 0, p=1.5), "p must"),
-    (lambda: Network.random(4, 0, weight_range=(0.0, 1.0)), "weight_range"),
-    (lambda: Network.random(4, 0, delay_steps_range=(3, 1)), "delay_steps_range"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: Network.ring(1), "n must be an integer >= 2"),
+        (lambda: Network.chain(0), "n must be"),
+        (lambda: Network.chain(2.5), "n must be"),
+        (lambda: Network.star(4, hub=4), "hub"),
+        (lambda: Network.from_edges(3, [(0, 3)]), "edge endpoints"),
+        (lambda: Network.from_edges(3, [(0,)]), "edge must be"),
+        (lambda: Network.from_edges(3, [(1, 0), (2, 1)], delay=0.0031), "whole numbers"),
+        (lambda: Network.random(4, 0, p=1.5), "p must"),
+        (lambda: Network.random(4, 0, weight_range=(0.0, 1.0)), "weight_range"),
+        (lambda: Network.random(4, 0, delay_steps_range=(3, 1)), "delay_steps_range"),
+    ],
+)
 def test_builder_validation(call, match):
     with pytest.raises(ValueError, match=match):
         call()

@@ -42,34 +42,37 @@ def impl(request, monkeypatch):
 
 
 # --- validation ------------------------------------------------------------------------------------
-@pytest.mark.parametrize("make, match", [
-    (lambda: Jitter(0.3, 0.2), "Jitter high must be >= low"),
-    (lambda: Jitter(-0.1, 0.2), "Jitter low"),
-    (lambda: Jitter(0.1, np.inf), "Jitter high"),
-    (lambda: Jitter(0.1, 0.2, process="gauss"), "Jitter process"),
-    (lambda: Jitter(0.1, 0.2, "walk", step=0), "Jitter step"),
-    (lambda: Jitter(True, 0.2), "Jitter low"),
-    (lambda: Bernoulli(1.0), "Bernoulli p"),
-    (lambda: Bernoulli(-0.1), "Bernoulli p"),
-    (lambda: GilbertElliott(0.1, 0.0), "GilbertElliott p_bg"),
-    (lambda: GilbertElliott(1.5, 0.5), "GilbertElliott p_gb"),
-    (lambda: GilbertElliott(0.1, 0.5, loss_good=1.0), "GilbertElliott loss_good"),
-    (lambda: Network(PAPER_W, 0.5, history="held"), "history must be one of"),
-    (lambda: Network(PAPER_W, 0.5, loss=0.2), "loss must be None, a Bernoulli"),
-    (lambda: Network(PAPER_W, 0.5, seed=-1), "seed must be None or a non-negative integer"),
-    (lambda: Network(PAPER_W, Jitter(0.3, 0.7001)), "Jitter high=0.7001 s must be a whole number"),
-    (lambda: Network.from_edges(2, [(0, 1, 0.5, 0.1), (1, 0)], delay=Jitter(0.1, 0.2)), "gives its own delay"),
-    (lambda: SwitchingNetwork([PAPER_W], 1.0), "at least two graphs"),
-    (lambda: SwitchingNetwork(_paper_split()[1:], 1.0), "union of the graphs has no directed spanning tree"),
-    (lambda: SwitchingNetwork(_paper_split(), 1.0021), "dwell\\[0\\]=1.0021 s must be a whole number"),
-    (lambda: SwitchingNetwork(_paper_split(), [1.0, 1.0]), "one per graph"),
-    (lambda: SwitchingNetwork(_paper_split(), 1.0, max_dwell=2.0), "max_dwell is for order='random'"),
-    (lambda: SwitchingNetwork(_paper_split(), 1.0, order="random", max_dwell=0.5), "max_dwell must be >= dwell"),
-    (lambda: SwitchingNetwork(_paper_split(), 1.0, order="markov"), "order must be one of"),
-    (lambda: SwitchingNetwork([Network.paper(loss=Bernoulli(0.1)), PAPER_W], 1.0), "graphs\\[0\\] must be a fixed"),
-    (lambda: SwitchingNetwork([PAPER_W, np.ones((3, 3))], 1.0), "graphs\\[1\\] weights must be \\(6, 6\\)"),
-    (lambda: Network.preset("wifi"), "unknown network preset 'wifi'"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Jitter(0.3, 0.2), "Jitter high must be >= low"),
+        (lambda: Jitter(-0.1, 0.2), "Jitter low"),
+        (lambda: Jitter(0.1, np.inf), "Jitter high"),
+        (lambda: Jitter(0.1, 0.2, process="gauss"), "Jitter process"),
+        (lambda: Jitter(0.1, 0.2, "walk", step=0), "Jitter step"),
+        (lambda: Jitter(True, 0.2), "Jitter low"),
+        (lambda: Bernoulli(1.0), "Bernoulli p"),
+        (lambda: Bernoulli(-0.1), "Bernoulli p"),
+        (lambda: GilbertElliott(0.1, 0.0), "GilbertElliott p_bg"),
+        (lambda: GilbertElliott(1.5, 0.5), "GilbertElliott p_gb"),
+        (lambda: GilbertElliott(0.1, 0.5, loss_good=1.0), "GilbertElliott loss_good"),
+        (lambda: Network(PAPER_W, 0.5, history="held"), "history must be one of"),
+        (lambda: Network(PAPER_W, 0.5, loss=0.2), "loss must be None, a Bernoulli"),
+        (lambda: Network(PAPER_W, 0.5, seed=-1), "seed must be None or a non-negative integer"),
+        (lambda: Network(PAPER_W, Jitter(0.3, 0.7001)), "Jitter high=0.7001 s must be a whole number"),
+        (lambda: Network.from_edges(2, [(0, 1, 0.5, 0.1), (1, 0)], delay=Jitter(0.1, 0.2)), "gives its own delay"),
+        (lambda: SwitchingNetwork([PAPER_W], 1.0), "at least two graphs"),
+        (lambda: SwitchingNetwork(_paper_split()[1:], 1.0), "union of the graphs has no directed spanning tree"),
+        (lambda: SwitchingNetwork(_paper_split(), 1.0021), "dwell\\[0\\]=1.0021 s must be a whole number"),
+        (lambda: SwitchingNetwork(_paper_split(), [1.0, 1.0]), "one per graph"),
+        (lambda: SwitchingNetwork(_paper_split(), 1.0, max_dwell=2.0), "max_dwell is for order='random'"),
+        (lambda: SwitchingNetwork(_paper_split(), 1.0, order="random", max_dwell=0.5), "max_dwell must be >= dwell"),
+        (lambda: SwitchingNetwork(_paper_split(), 1.0, order="markov"), "order must be one of"),
+        (lambda: SwitchingNetwork([Network.paper(loss=Bernoulli(0.1)), PAPER_W], 1.0), "graphs\\[0\\] must be a fixed"),
+        (lambda: SwitchingNetwork([PAPER_W, np.ones((3, 3))], 1.0), "graphs\\[1\\] weights must be \\(6, 6\\)"),
+        (lambda: Network.preset("wifi"), "unknown network preset 'wifi'"),
+    ],
+)
 def test_model_validation(make, match):
     with pytest.raises(ValueError, match=match):
         make()
@@ -130,13 +133,22 @@ def build_initial(seed, n, alpha, controller, plant):
     net = Network.random(n, seed, delay_steps_range=(2, 60), history="initial")
     rng = np.random.default_rng(100 + seed)
     q0 = np.asarray(ce.PAPER_Q0[:n]) + rng.uniform(-0.1, 0.1, (n, 2))
-    return ce.Scenario(network=net, arms=ce.PAPER_ARMS[:n], q0=q0, theta_hat0=ce.PAPER_THETA_HAT0[:n],
-                       alpha=alpha, controller=controller, plant=plant)
+    return ce.Scenario(
+        network=net,
+        arms=ce.PAPER_ARMS[:n],
+        q0=q0,
+        theta_hat0=ce.PAPER_THETA_HAT0[:n],
+        alpha=alpha,
+        controller=controller,
+        plant=plant,
+    )
 
 
-@pytest.mark.parametrize("seed, n, alpha, controller, plant", [
-    pytest.param(*c, marks=pytest.mark.slow) if c[4] == "pymunk" else c for c in INITIAL_CASES],
-    ids=[f"seed{s}-n{n}-alpha{a:g}-{c}-{p}" for s, n, a, c, p in INITIAL_CASES])
+@pytest.mark.parametrize(
+    "seed, n, alpha, controller, plant",
+    [pytest.param(*c, marks=pytest.mark.slow) if c[4] == "pymunk" else c for c in INITIAL_CASES],
+    ids=[f"seed{s}-n{n}-alpha{a:g}-{c}-{p}" for s, n, a, c, p in INITIAL_CASES],
+)
 def test_theorem1_with_initial_history(seed, n, alpha, controller, plant):
     sc = build_initial(seed, n, alpha, controller, plant)
     net = sc.network
@@ -244,7 +256,7 @@ def test_bernoulli_loss_holds_the_last_sample():
     edge = lp.Wg[0] > 0
     age = (np.arange(20000)[:, None] - held[:, edge])[100:]
     for a in (1, 2, 3):
-        assert (age >= a).mean() == pytest.approx(p ** a, rel=0.05)
+        assert (age >= a).mean() == pytest.approx(p**a, rel=0.05)
 
 
 def test_gilbert_elliott_loss_rate_and_bursts():
@@ -336,7 +348,7 @@ def test_random_switching_rounds_visit_every_graph():
     timeline = np.repeat(seq, stays)
     W = 2 * 3 * 20
     for s in range(0, len(timeline) - W, 7):
-        assert set(timeline[s:s + W].tolist()) == {0, 1, 2}
+        assert set(timeline[s : s + W].tolist()) == {0, 1, 2}
 
 
 # --- equality, hashing, pickling, warm-up cache ---------------------------------------------------
@@ -471,8 +483,9 @@ def test_snapshot_restore_continues_or_respawns():
 
 
 def test_envs_take_network_models():
-    env = ce.OperatorEnv(scenario=ce.paper_scenario(plant="analytic", network=Network.preset("lossy")),
-                         engage_time=0.5, duration=1.0)
+    env = ce.OperatorEnv(
+        scenario=ce.paper_scenario(plant="analytic", network=Network.preset("lossy")), engage_time=0.5, duration=1.0
+    )
     obs, _ = env.reset(seed=0)
     # 12 agent steps = 120 periods: past the 60 periods in which only packets sent during the
     # shared warm-up can arrive
@@ -481,9 +494,12 @@ def test_envs_take_network_models():
     second = [env.step(np.array([0.3, -0.2], dtype=np.float32))[0] for _ in range(12)]
     assert np.array_equal(first[:5], second[:5])  # the warm-up's packets still in flight
     assert not np.array_equal(first[-1], second[-1])  # then the episodes' own realisations
-    vec = ce.OperatorVectorEnv(num_envs=2, scenario=ce.paper_scenario(plant="analytic",
-                                                                        network=Network.preset("switching")),
-                               engage_time=0.5, duration=1.0)
+    vec = ce.OperatorVectorEnv(
+        num_envs=2,
+        scenario=ce.paper_scenario(plant="analytic", network=Network.preset("switching")),
+        engage_time=0.5,
+        duration=1.0,
+    )
     vec.reset(seed=0)
     vec.step(np.zeros((2, 2), dtype=np.float32))
     env.close()
@@ -520,7 +536,7 @@ def test_alpha10_jitter_moves_the_final_value_and_mean_age_predicts_most_of_it()
         devs.append(np.linalg.norm(c - const))
         errs.append(np.linalg.norm(c - net.mean_age_consensus(traj.xo0, periods=4000, runs=50)))
     assert devs[0] > 10 * TOL and devs[1] > devs[0] + 10 * TOL  # grows with the jitter
-    assert all(e < d / 4 for e, d in zip(errs, devs))            # mean age explains most of it
+    assert all(e < d / 4 for e, d in zip(errs, devs))  # mean age explains most of it
 
 
 def test_switching_graphs_reach_consensus_at_alpha0():
@@ -561,8 +577,9 @@ def test_networks_command_writes_its_figures(tmp_path):
     assert cli.SUBCOMMANDS["networks"][0] == "consensus_env.networks_report"
     parser = argparse.ArgumentParser()
     networks_report.add_arguments(parser)
-    args = parser.parse_args(["--quick", "--plant", "analytic", "--study", "switching", "--study", "alpha10",
-                              "--out", str(tmp_path)])
+    args = parser.parse_args(
+        ["--quick", "--plant", "analytic", "--study", "switching", "--study", "alpha10", "--out", str(tmp_path)]
+    )
     assert networks_report.run(args) == 0
     for name in ("networks_switching.png", "networks_alpha10.png"):
         assert (tmp_path / name).stat().st_size > 1000

@@ -31,6 +31,7 @@ def test_levenberg_marquardt_solves_a_linear_least_squares_problem_exactly():
 
 def test_levenberg_marquardt_minimises_a_nonlinear_problem():
     """Rosenbrock as residuals (10 (y - x^2), 1 - x): minimum 0 at (1, 1)."""
+
     def residuals(ps):
         x, y = ps[:, 0], ps[:, 1]
         return np.stack([10 * (y - x**2), 1 - x], axis=1)
@@ -101,7 +102,9 @@ def test_robot_and_kinematic_controller():
     r = optimal.optimise(robot=2, iterations=1, **kw)
     assert r.mean_return >= r.start["mean_return"]
     pd = PDPolicy.for_env(gymnasium.make(optimal.ENV_ID, robot=2, **kw))
-    assert r.start["mean_return"] == pytest.approx(evaluate(pd, seeds=[10_000], robot=2, **kw)["mean_return"], rel=1e-12)
+    assert r.start["mean_return"] == pytest.approx(
+        evaluate(pd, seeds=[10_000], robot=2, **kw)["mean_return"], rel=1e-12
+    )
     assert r.start["mean_return"] != pytest.approx(evaluate(pd, seeds=[10_000], **kw)["mean_return"], rel=1e-6)
 
 
@@ -132,22 +135,25 @@ def test_open_loop_policy_reads_the_step_from_the_observation():
         pol(np.zeros(5))
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(target="random"), "target"),
-    (dict(noise=(0.0, 0.0, 0.01)), "noise"),
-    (dict(iterations=0), "iterations"),
-    (dict(step=-1.0), "step"),
-    (dict(seed=-1), "seed"),
-    (dict(operators={"a": 0}), "operators"),
-    (dict(bogus=1), "bogus"),
-    (dict(step=1e-9), "step"),
-    (dict(step=True), "step"),
-    (dict(robot=9), "robot"),
-    (dict(blocks=5), "blocks"),
-    (dict(blocks=[(0, 10, 20), (20, 40, 40)]), "blocks"),
-    (dict(blocks=[(0, 10.7), (10.7, 40)]), "blocks"),
-    (dict(blocks=[(0, 10), (12, 40)]), "tile"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(target="random"), "target"),
+        (dict(noise=(0.0, 0.0, 0.01)), "noise"),
+        (dict(iterations=0), "iterations"),
+        (dict(step=-1.0), "step"),
+        (dict(seed=-1), "seed"),
+        (dict(operators={"a": 0}), "operators"),
+        (dict(bogus=1), "bogus"),
+        (dict(step=1e-9), "step"),
+        (dict(step=True), "step"),
+        (dict(robot=9), "robot"),
+        (dict(blocks=5), "blocks"),
+        (dict(blocks=[(0, 10, 20), (20, 40, 40)]), "blocks"),
+        (dict(blocks=[(0, 10.7), (10.7, 40)]), "blocks"),
+        (dict(blocks=[(0, 10), (12, 40)]), "tile"),
+    ],
+)
 def test_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         optimal.optimise(alpha=0.05, **{**SHORT, **kwargs})
@@ -186,6 +192,7 @@ def test_cli(tmp_path, capsys, monkeypatch):
 
 def test_split_is_checked_against_the_episode_before_any_work(monkeypatch, capsys):
     """A split beyond the episode (or negative) is refused before a single episode is run."""
+
     def no_work(*args, **kwargs):
         raise AssertionError("the optimisation ran before the split was checked")
 

@@ -25,8 +25,12 @@ class Analytic:
     def accel(self, q, dq, tau):
         p = self.p
         c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
-        m11 = (p["m1"] * p["lc1"] ** 2 + p["m2"] * (p["l1"] ** 2 + p["lc2"] ** 2 + 2 * p["l1"] * p["lc2"] * c2)
-               + p["I1"] + p["I2"])
+        m11 = (
+            p["m1"] * p["lc1"] ** 2
+            + p["m2"] * (p["l1"] ** 2 + p["lc2"] ** 2 + 2 * p["l1"] * p["lc2"] * c2)
+            + p["I1"]
+            + p["I2"]
+        )
         m12 = p["m2"] * (p["lc2"] ** 2 + p["l1"] * p["lc2"] * c2) + p["I2"]
         m22 = p["m2"] * p["lc2"] ** 2 + p["I2"]
         h = -p["m2"] * p["l1"] * p["lc2"] * s2
@@ -34,7 +38,7 @@ class Analytic:
         cq0 = h * dq[:, 1] * dq[:, 0] + h * (dq[:, 0] + dq[:, 1]) * dq[:, 1]
         cq1 = -h * dq[:, 0] ** 2
         r0, r1 = tau[:, 0] - cq0, tau[:, 1] - cq1
-        det = m11 * m22 - m12 ** 2
+        det = m11 * m22 - m12**2
         return np.stack([(m22 * r0 - m12 * r1) / det, (m11 * r1 - m12 * r0) / det], axis=1)
 
     def period(self, q, dq, tau, dt=DT, h=RK4_H):
@@ -140,6 +144,7 @@ def test_initial_state_is_forward_kinematics():
 def test_bases_far_apart():
     """Bases lie further apart than two reaches, so the arms can never touch."""
     from consensus_env.physics import base_positions
+
     b = base_positions(ce.PAPER_ARMS)
     reach = max(a.l1 + a.l2 for a in ce.PAPER_ARMS)
     d = np.linalg.norm(b[:, None] - b[None], axis=-1) + np.eye(6) * 1e9
@@ -217,15 +222,18 @@ def test_nonfinite_state_detected():
     assert not w.finite()[0]
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(q0=np.zeros((5, 2))), "q0"),
-    (dict(q0=np.full((6, 2), np.nan)), "q0"),
-    (dict(substeps=0), "substeps"),
-    (dict(substeps=2.5), "substeps"),
-    (dict(iterations=0), "iterations"),
-    (dict(dt=0.0), "dt"),
-    (dict(dt=float("inf")), "dt"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(q0=np.zeros((5, 2))), "q0"),
+        (dict(q0=np.full((6, 2), np.nan)), "q0"),
+        (dict(substeps=0), "substeps"),
+        (dict(substeps=2.5), "substeps"),
+        (dict(iterations=0), "iterations"),
+        (dict(dt=0.0), "dt"),
+        (dict(dt=float("inf")), "dt"),
+    ],
+)
 def test_world_validation(kwargs, match):
     args = dict(q0=ce.PAPER_Q0)
     args.update(kwargs)

@@ -91,7 +91,7 @@ def test_tampered_reward_and_status_are_named(tmp_path, capsys):
     with h5py.File(data, "a") as fh:
         r = fh["episode_1/rewards"][...]
         original = float(r[12])
-        r[12] = np.nextafter(r[12], 0.0)   # one ulp: bit for bit means bit for bit
+        r[12] = np.nextafter(r[12], 0.0)  # one ulp: bit for bit means bit for bit
         fh["episode_1/rewards"][...] = r
     assert main(["replay", str(d), "--check"]) == 1
     err = capsys.readouterr().err
@@ -162,7 +162,12 @@ def test_recorded_policy_replays_and_refuses(tmp_path):
 
 
 def test_several_operators(tmp_path, capsys):
-    kwargs = dict(duration=1.5, action_period=0.05, operators={"left": 0, "right": 3}, target={"left": (2.6, 0.9), "right": (1.6, 0.2)})
+    kwargs = dict(
+        duration=1.5,
+        action_period=0.05,
+        operators={"left": 0, "right": 3},
+        target={"left": (2.6, 0.9), "right": (1.6, 0.2)},
+    )
     par = ce.parallel_env(**kwargs)
     pols = {"left": scripted.PDPolicy.for_env(par), "right": scripted.ProportionalPolicy.for_env(par)}
     d = record_parallel_episodes(pols, [0, 2], tmp_path / "par", **kwargs)
@@ -226,7 +231,7 @@ def test_videos(tmp_path):
     gif = write_video(frames, tmp_path / "a.gif", fps=10)
     assert gif.suffix == ".gif" and len(iio.imread(gif, index=None)) == 3
     mp4 = write_video(frames, tmp_path / "a.mp4", fps=10)
-    assert mp4.suffix == ".mp4" and mp4.stat().st_size > 0   # imageio-ffmpeg is installed with the record extra
+    assert mp4.suffix == ".mp4" and mp4.stat().st_size > 0  # imageio-ffmpeg is installed with the record extra
     assert len(iio.imread(mp4, index=None)) == 3
     with pytest.raises(ValueError, match="fps"):
         write_video(frames, tmp_path / "b.gif", fps=0)
@@ -258,7 +263,7 @@ def test_failed_episode_is_recorded_and_replays(tmp_path):
     env.render()
     hud = env.unwrapped._renderer.last_hud
     assert hud["status"] == info["status"] == ep.strings["status"][-1]
-    if "failed" in info:   # Operator-v1 reports the failure and its price; the HUD shows both
+    if "failed" in info:  # Operator-v1 reports the failure and its price; the HUD shows both
         assert hud["failed"] == info["failed"] and bool(info["failed"])
         assert hud["failure_price"] == info["failure_price"]
         assert any("FAILED" in line for line, _ in env.unwrapped._renderer.last_hud_lines)

@@ -53,7 +53,7 @@ def test_view_follows_the_arms():
     x1 = np.array(task.loop.x[0])
     moved_px = np.hypot(*np.subtract(r.task_to_pixel(x1), r.task_to_pixel(x0)))
     assert moved_px > 10, "the pushed arm should have moved visibly"
-    assert _pixel(f1, r, x1) == ARM_COLOURS[0]            # the operated arm's end-effector is where the arm is
+    assert _pixel(f1, r, x1) == ARM_COLOURS[0]  # the operated arm's end-effector is where the arm is
     view = slice(0, r.view_px)
     assert not np.array_equal(f0[view, view], f1[view, view]), "the task-space view must change as the arms move"
     env.close()
@@ -77,7 +77,7 @@ def test_hud_numbers_are_the_infos():
             assert hud["return"] == pytest.approx(total, rel=1e-12, abs=1e-12)
         assert hud["alpha"] == 0.0 and hud["KI"] == 3.0 and hud["controller"] == "kinematic"
     env.close()
-    env = gym.make(GYM_ID, render_mode="rgb_array", alpha=0.05, **SHORT)   # dynamic: no KI on the HUD
+    env = gym.make(GYM_ID, render_mode="rgb_array", alpha=0.05, **SHORT)  # dynamic: no KI on the HUD
     env.reset(seed=0)
     env.render()
     assert "KI" not in env.unwrapped._renderer.last_hud
@@ -103,8 +103,9 @@ def test_rgb_array_and_human_show_the_same_pixels():
 
 
 def test_parallel_env_and_vector_env_frames():
-    par = ce.parallel_env(render_mode="rgb_array", operators={"a": 0, "b": 3}, target={"a": (2.6, 0.9), "b": (1.6, 0.2)},
-                          **SHORT)
+    par = ce.parallel_env(
+        render_mode="rgb_array", operators={"a": 0, "b": 3}, target={"a": (2.6, 0.9), "b": (1.6, 0.2)}, **SHORT
+    )
     par.reset(seed=0)
     par.step({"a": np.array([1.0, 0.0]), "b": np.array([0.0, -1.0])})
     frame = par.render()
@@ -113,8 +114,9 @@ def test_parallel_env_and_vector_env_frames():
     for target in ((2.6, 0.9), (1.6, 0.2)):  # both targets drawn: a black cross ring at each
         assert _pixel(frame, r, target) == (0, 0, 0)
     par.close()
-    vec = gym.make_vec(GYM_ID, num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array",
-                       target="random", **SHORT)
+    vec = gym.make_vec(
+        GYM_ID, num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array", target="random", **SHORT
+    )
     vec.reset(seed=[0, 1])
     frames = vec.render()
     assert frames.shape[0] == 2 and not np.array_equal(frames[0], frames[1])  # different random targets
@@ -128,9 +130,10 @@ def test_graph_inset_shows_the_network():
         frame = env.render()
         r = env.unwrapped._renderer
         env.close()
-        return frame[-300:, r.view_px:]  # the inset, below the HUD
+        return frame[-300:, r.view_px :]  # the inset, below the HUD
+
     paper = inset(ce.Network.paper())
     ring = inset(ce.Network.ring(6))
     heavy = inset(ce.Network.ring(6, weight=1.5))
-    assert not np.array_equal(paper, ring)     # other edges, other gammas
-    assert not np.array_equal(ring, heavy)     # other weights are written on the inset
+    assert not np.array_equal(paper, ring)  # other edges, other gammas
+    assert not np.array_equal(ring, heavy)  # other weights are written on the inset

@@ -16,10 +16,11 @@ from consensus_env.simulation import PDOperator, simulate
 
 pytest.importorskip("matplotlib")
 
-from consensus_env import cli, reproduce as rep  # noqa: E402
+from consensus_env import cli  # noqa: E402
+from consensus_env import reproduce as rep
 
 NAMES = ["V-A", "V-C KI=0"]  # one run without operator (Theorem 1), one kinematic run with it
-SCALE = 0.2                  # V-A 8 s, V-C 12 s: the operator (from t = 10 s) acts in the second
+SCALE = 0.2  # V-A 8 s, V-C 12 s: the operator (from t = 10 s) acts in the second
 
 
 @pytest.fixture(scope="module")
@@ -105,23 +106,25 @@ def test_theorem1_column_is_the_closed_form(run):
 
 def test_results_do_not_depend_on_the_worker_count(run, tmp_path):
     _, rows = run
-    serial = rep.reproduce(tmp_path, presets=NAMES, duration_scale=SCALE, progress=False, workers=1,
-                           figures=False)
+    serial = rep.reproduce(tmp_path, presets=NAMES, duration_scale=SCALE, progress=False, workers=1, figures=False)
     assert serial == rows
     assert not (tmp_path / "figures").exists()
 
 
-@pytest.mark.parametrize("kwargs, word", [
-    (dict(presets=["V-Z"]), "V-Z"),
-    (dict(presets="V-A"), "presets"),
-    (dict(presets=[]), "presets"),
-    (dict(presets=["V-A", "V-A"]), "presets"),
-    (dict(duration_scale=0.0), "duration_scale"),
-    (dict(duration_scale=-1.0), "duration_scale"),
-    (dict(duration_scale=math.nan), "duration_scale"),
-    (dict(duration_scale=True), "duration_scale"),
-    (dict(workers=0), "workers"),
-])
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        (dict(presets=["V-Z"]), "V-Z"),
+        (dict(presets="V-A"), "presets"),
+        (dict(presets=[]), "presets"),
+        (dict(presets=["V-A", "V-A"]), "presets"),
+        (dict(duration_scale=0.0), "duration_scale"),
+        (dict(duration_scale=-1.0), "duration_scale"),
+        (dict(duration_scale=math.nan), "duration_scale"),
+        (dict(duration_scale=True), "duration_scale"),
+        (dict(workers=0), "workers"),
+    ],
+)
 def test_bad_arguments_raise_before_any_work(tmp_path, kwargs, word):
     out = tmp_path / "never"
     with pytest.raises(ValueError, match=word):
@@ -143,8 +146,9 @@ def test_cli_rejects_an_unknown_preset():
 
 
 def test_cli_quick_run_prints_the_table(tmp_path, capsys):
-    code = cli.main(["reproduce", "--out", str(tmp_path), "--quick", "--preset", "V-A", "--no-progress",
-                     "--no-figures"])
+    code = cli.main(
+        ["reproduce", "--out", str(tmp_path), "--quick", "--preset", "V-A", "--no-progress", "--no-figures"]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "| V-A | dynamic |" in out and "reconstruction" in out and "scaled by 0.25" in out
@@ -189,8 +193,9 @@ def test_runs_go_through_the_shared_backend(monkeypatch, tmp_path):
 
 
 def test_plant_replaces_the_presets_plant(tmp_path):
-    rows = rep.reproduce(tmp_path, presets=["V-A"], duration_scale=0.01, progress=False, workers=1, figures=False,
-                         plant="pymunk")
+    rows = rep.reproduce(
+        tmp_path, presets=["V-A"], duration_scale=0.01, progress=False, workers=1, figures=False, plant="pymunk"
+    )
     assert rows[0]["plant"] == "pymunk"
     assert json.loads((tmp_path / "reproduce.json").read_text())["plant"] == "pymunk"
     with pytest.raises(ValueError, match="plant"):
@@ -200,8 +205,22 @@ def test_plant_replaces_the_presets_plant(tmp_path):
 
 def test_analytic_plant_runs(tmp_path):
     pytest.importorskip("consensus_env.plants.analytic")
-    code = cli.main(["reproduce", "--out", str(tmp_path), "--preset", "V-A", "--plant", "analytic", "--quick",
-                     "--no-progress", "--no-figures", "--workers", "1"])
+    code = cli.main(
+        [
+            "reproduce",
+            "--out",
+            str(tmp_path),
+            "--preset",
+            "V-A",
+            "--plant",
+            "analytic",
+            "--quick",
+            "--no-progress",
+            "--no-figures",
+            "--workers",
+            "1",
+        ]
+    )
     (row,) = json.loads((tmp_path / "reproduce.json").read_text())["rows"]
     assert code == 0 and row["plant"] == "analytic" and row["status"] == "ok"
 
@@ -221,6 +240,7 @@ def test_cli_out_that_is_a_file_is_one_line(tmp_path, capsys):
     code = cli.main(["reproduce", "--out", str(f), "--quick", "--preset", "V-A", "--no-progress", "--no-figures"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "existing file" in err and f.read_text() == "x"
-    code = cli.main(["reproduce", "--out", str(f / "sub"), "--quick", "--preset", "V-A", "--no-progress",
-                     "--no-figures"])
+    code = cli.main(
+        ["reproduce", "--out", str(f / "sub"), "--quick", "--preset", "V-A", "--no-progress", "--no-figures"]
+    )
     assert code == 2 and "file" in capsys.readouterr().err

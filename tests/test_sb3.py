@@ -69,8 +69,7 @@ def _check_policy(policy, obs_dim=9):
 
 @pytest.mark.parametrize("normalize_obs", [False, True])
 def test_ppo_end_to_end(tmp_path, normalize_obs):
-    result = sb3.train("ppo", alpha=0.05, timesteps=256, seed=3, out=tmp_path, normalize_obs=normalize_obs,
-                       **TINY_PPO)
+    result = sb3.train("ppo", alpha=0.05, timesteps=256, seed=3, out=tmp_path, normalize_obs=normalize_obs, **TINY_PPO)
     assert result["run_name"] == f"Operator-{VERSION}__ppo__dynamic__alpha0.05__seed3"
     _check_run(result, tmp_path, 256)
     policy = sb3.trained_policy(path=tmp_path / "model.zip")
@@ -84,8 +83,19 @@ def test_ppo_end_to_end(tmp_path, normalize_obs):
 
 
 def test_sac_end_to_end(tmp_path):
-    result = sb3.train("sac", alpha=0.05, timesteps=300, seed=4, out=tmp_path, n_envs=1, batch_size=64,
-                       eval_episodes=1, n_evals=2, progress=True, **SHORT)
+    result = sb3.train(
+        "sac",
+        alpha=0.05,
+        timesteps=300,
+        seed=4,
+        out=tmp_path,
+        n_envs=1,
+        batch_size=64,
+        eval_episodes=1,
+        n_evals=2,
+        progress=True,
+        **SHORT,
+    )
     rows = _check_run(result, tmp_path, 300)
     assert len(rows) >= 2
     policy = sb3.trained_policy(path=tmp_path / "model.zip")
@@ -108,8 +118,20 @@ def test_init_warm_starts_from_a_model(tmp_path):
     same warm start twice gives the same curve."""
     base = sb3.train("ppo", alpha=0.05, timesteps=128, seed=3, out=tmp_path / "base", **TINY_PPO)
     init = tmp_path / "base" / "model.zip"
-    runs = [sb3.train("ppo", alpha=0.05, timesteps=256, seed=4, out=tmp_path / run, init=init, learning_rate=1e-3,
-                      lr_schedule="constant", **TINY_PPO) for run in ("a", "b")]
+    runs = [
+        sb3.train(
+            "ppo",
+            alpha=0.05,
+            timesteps=256,
+            seed=4,
+            out=tmp_path / run,
+            init=init,
+            learning_rate=1e-3,
+            lr_schedule="constant",
+            **TINY_PPO,
+        )
+        for run in ("a", "b")
+    ]
     first = runs[0]["curve"][0]
     for key in ("mean_return", "mean_effort_l2", "mean_final_distance"):
         assert first[key] == base["final_eval"][key]
@@ -123,17 +145,40 @@ def test_init_warm_starts_from_a_model(tmp_path):
 def test_init_applies_this_runs_settings(tmp_path):
     """A warm start keeps the file's network but trains with this run's settings."""
     sb3.train("ppo", alpha=0.05, timesteps=128, seed=3, out=tmp_path / "ppo", **TINY_PPO)
-    cfg = sb3.TrainConfig(alpha=0.05, timesteps=600, seed=9, n_envs=2, n_steps=32, batch_size=16, gamma=0.9,
-                          gae_lambda=0.8, learning_rate=2e-3, lr_schedule="constant", init=str(tmp_path / "ppo" / "model.zip"))
+    cfg = sb3.TrainConfig(
+        alpha=0.05,
+        timesteps=600,
+        seed=9,
+        n_envs=2,
+        n_steps=32,
+        batch_size=16,
+        gamma=0.9,
+        gae_lambda=0.8,
+        learning_rate=2e-3,
+        lr_schedule="constant",
+        init=str(tmp_path / "ppo" / "model.zip"),
+    )
     env = sb3.make_vec_env(2, alpha=0.05, **SHORT)
     model = training_run._load_init(cfg, env, training_run._init_bytes(cfg))
     assert (model.n_steps, model.batch_size, model.gamma, model.gae_lambda, model.seed) == (32, 16, 0.9, 0.8, 9)
     assert model.lr_schedule(1.0) == model.lr_schedule(0.0) == 2e-3
     assert model.rollout_buffer.buffer_size == 32
-    sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "sac", n_envs=1, batch_size=32, eval_episodes=1,
-              n_evals=1, progress=False, **SHORT)
-    cfg = sb3.TrainConfig(algo="sac", alpha=0.05, timesteps=700, seed=2, n_envs=1, batch_size=40,
-                          init=str(tmp_path / "sac" / "model.zip"))
+    sb3.train(
+        "sac",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "sac",
+        n_envs=1,
+        batch_size=32,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        **SHORT,
+    )
+    cfg = sb3.TrainConfig(
+        algo="sac", alpha=0.05, timesteps=700, seed=2, n_envs=1, batch_size=40, init=str(tmp_path / "sac" / "model.zip")
+    )
     model = training_run._load_init(cfg, sb3.make_vec_env(1, alpha=0.05, **SHORT), training_run._init_bytes(cfg))
     assert (model.buffer_size, model.learning_starts, model.batch_size) == (700, 70, 40)
     assert model.replay_buffer.buffer_size == 700
@@ -141,8 +186,11 @@ def test_init_applies_this_runs_settings(tmp_path):
 
 def test_init_errors(tmp_path):
     def train(init, name, algo="ppo", **kw):
-        extra = dict(n_envs=1, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT) if algo == "sac" \
+        extra = (
+            dict(n_envs=1, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+            if algo == "sac"
             else TINY_PPO
+        )
         sb3.train(algo, alpha=0.05, timesteps=64, seed=0, out=tmp_path / name, init=init, **{**extra, **kw})
 
     with pytest.raises(FileNotFoundError, match="init"):
@@ -157,8 +205,19 @@ def test_init_errors(tmp_path):
     with pytest.raises(ValueError, match=r"init: .* \(no 'data'"):
         train(tmp_path / "other.zip", "x")
     assert not (tmp_path / "x").exists()  # checked before anything is written
-    sb3.train("sac", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "sac", n_envs=1, batch_size=32, eval_episodes=1,
-              n_evals=1, progress=False, **SHORT)
+    sb3.train(
+        "sac",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "sac",
+        n_envs=1,
+        batch_size=32,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        **SHORT,
+    )
     sac = tmp_path / "sac" / "model.zip"
     with pytest.raises(ValueError, match="sac model"):
         train(sac, "y")
@@ -242,7 +301,7 @@ def test_parallel_vec_env_slots_and_resets():
     np.testing.assert_array_equal(obs, np.stack([first[m][a] for m in range(2) for a in ops]))
     assert not np.array_equal(obs[0], obs[2])  # the copies differ (their targets do)
     rng = np.random.default_rng(2)
-    for t in range(10):
+    for _t in range(10):
         act = rng.uniform(-1, 1, (4, 2)).astype(np.float32)
         obs, rew, dones, infos = venv.step(act)
         steps = [r.step({a: act[2 * m + i] for i, a in enumerate(ops)}) for m, r in enumerate(refs)]
@@ -258,8 +317,21 @@ def test_parallel_vec_env_slots_and_resets():
 
 def test_train_shared_smoke(tmp_path):
     ops = {"operator_0": 0, "operator_3": 3}
-    result = sb3.train_shared("ppo", operators=ops, alpha=0.05, timesteps=300, seed=0, out=tmp_path, n_envs=2,
-                              n_steps=32, batch_size=64, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+    result = sb3.train_shared(
+        "ppo",
+        operators=ops,
+        alpha=0.05,
+        timesteps=300,
+        seed=0,
+        out=tmp_path,
+        n_envs=2,
+        n_steps=32,
+        batch_size=64,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        **SHORT,
+    )
     assert result["run_name"].startswith(f"OperatorParallel-{VERSION}-2ops__ppo")
     _check_run(result, tmp_path, 300)
     _check_policy(sb3.trained_policy(path=tmp_path / "model.zip"))
@@ -290,9 +362,32 @@ def test_cli_train(tmp_path, capsys):
     from consensus_env.cli import main
 
     out = tmp_path / "run"
-    rc = main(["train", "--algo", "ppo", "--alpha", "10", "--timesteps", "64", "--seed", "2", "--out", str(out),
-               "--n-envs", "2", "--n-steps", "32", "--batch-size", "64", "--eval-episodes", "1", "--n-evals", "1",
-               "--no-progress"])
+    rc = main(
+        [
+            "train",
+            "--algo",
+            "ppo",
+            "--alpha",
+            "10",
+            "--timesteps",
+            "64",
+            "--seed",
+            "2",
+            "--out",
+            str(out),
+            "--n-envs",
+            "2",
+            "--n-steps",
+            "32",
+            "--batch-size",
+            "64",
+            "--eval-episodes",
+            "1",
+            "--n-evals",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     assert (out / "model.zip").is_file()
     settings = json.loads((out / "settings.json").read_text())
@@ -300,20 +395,54 @@ def test_cli_train(tmp_path, capsys):
     assert "held-out seeds" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("cfg", [
-    sb3.TrainConfig(algo="ppo", alpha=0.05, timesteps=400_000, seed=1),
-    sb3.TrainConfig(algo="sac", alpha=0.0, controller="kinematic", KI=10.0, timesteps=1000, seed=3, n_envs=1,
-                    learning_rate=1e-3, lr_schedule="constant", gamma=0.99, gae_lambda=0.9, net_arch=(32,),
-                    log_std_init=-3.0, n_steps=64, batch_size=32, normalize_obs=True, normalize_reward=False,
-                    sde_sample_freq=4, eval_episodes=2, eval_seed=20_000, n_evals=3,
-                    env_kwargs={"target": (2.5, 1.0), "w_effort": 0.002}),
-    sb3.TrainConfig(alpha=1.0, timesteps=500, seed=0, operators={"operator_0": 0, "operator_2": 2}, n_envs=2,
-                    env_kwargs={"target": "random"}),
-    sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, learning_rate=1e-4, init="runs/base/model.zip",
-                    env_kwargs={"w_effort": 0.004}),
-    sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, init="my runs/it's/model.zip"),
-    sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, env_kwargs={"plant": "analytic"}),
-])
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        sb3.TrainConfig(algo="ppo", alpha=0.05, timesteps=400_000, seed=1),
+        sb3.TrainConfig(
+            algo="sac",
+            alpha=0.0,
+            controller="kinematic",
+            KI=10.0,
+            timesteps=1000,
+            seed=3,
+            n_envs=1,
+            learning_rate=1e-3,
+            lr_schedule="constant",
+            gamma=0.99,
+            gae_lambda=0.9,
+            net_arch=(32,),
+            log_std_init=-3.0,
+            n_steps=64,
+            batch_size=32,
+            normalize_obs=True,
+            normalize_reward=False,
+            sde_sample_freq=4,
+            eval_episodes=2,
+            eval_seed=20_000,
+            n_evals=3,
+            env_kwargs={"target": (2.5, 1.0), "w_effort": 0.002},
+        ),
+        sb3.TrainConfig(
+            alpha=1.0,
+            timesteps=500,
+            seed=0,
+            operators={"operator_0": 0, "operator_2": 2},
+            n_envs=2,
+            env_kwargs={"target": "random"},
+        ),
+        sb3.TrainConfig(
+            alpha=0.05,
+            timesteps=1000,
+            seed=2,
+            learning_rate=1e-4,
+            init="runs/base/model.zip",
+            env_kwargs={"w_effort": 0.004},
+        ),
+        sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, init="my runs/it's/model.zip"),
+        sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=2, env_kwargs={"plant": "analytic"}),
+    ],
+)
 def test_recorded_command_reproduces_the_config(cfg):
     """settings.json's command, parsed by the CLI, gives back the same TrainConfig."""
     from consensus_env.cli import build_parser
@@ -432,8 +561,9 @@ def test_reward_normalisation_keeps_a_lump_price_whole():
     """The training stack (adapter + VecNormalize) scales a failure's lump reward like any other
     and clips nothing: the learner sees raw / sqrt(var + eps) of the running return statistics,
     here far beyond SB3's default clip of 10."""
-    cfg = sb3.TrainConfig(alpha=0.05, timesteps=1000, seed=0, n_envs=2,
-                          env_kwargs=dict(engage_time=0.5, duration=5.0, max_force=1e5))
+    cfg = sb3.TrainConfig(
+        alpha=0.05, timesteps=1000, seed=0, n_envs=2, env_kwargs=dict(engage_time=0.5, duration=5.0, max_force=1e5)
+    )
     env = training_run.make_training_env(cfg)
     assert env.clip_reward == np.inf
     env.reset()
@@ -465,8 +595,15 @@ def test_train_removes_stale_temporaries_and_takes_the_plant(tmp_path):
     out.mkdir()
     stale = out / ".model.zip.dead.tmp"
     stale.write_bytes(b"half")
-    result = sb3.train("ppo", alpha=0.05, timesteps=64, seed=3, out=out, plant="pymunk",
-                       **{**TINY_PPO, "n_evals": 1, "eval_episodes": 1})
+    result = sb3.train(
+        "ppo",
+        alpha=0.05,
+        timesteps=64,
+        seed=3,
+        out=out,
+        plant="pymunk",
+        **{**TINY_PPO, "n_evals": 1, "eval_episodes": 1},
+    )
     assert not stale.exists()
     assert result["config"]["env_kwargs"]["plant"] == "pymunk"
 
@@ -477,8 +614,22 @@ def test_init_with_a_zip_that_is_not_a_model_names_it(tmp_path, capsys):
     bad = tmp_path / "photos.zip"
     with zipfile.ZipFile(bad, "w") as zf:
         zf.writestr("a.txt", "a")
-    rc = main(["train", "--alpha", "10", "--timesteps", "64", "--seed", "2", "--out", str(tmp_path / "r"),
-               "--init", str(bad), "--no-progress"])
+    rc = main(
+        [
+            "train",
+            "--alpha",
+            "10",
+            "--timesteps",
+            "64",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path / "r"),
+            "--init",
+            str(bad),
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and str(bad) in err and "not an SB3 model" in err
     assert not (tmp_path / "r").exists()

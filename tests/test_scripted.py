@@ -12,19 +12,19 @@ import pytest  # noqa: E402
 
 import consensus_env as ce  # noqa: E402
 from baselines.policies.scripted import SCRIPTED, PDPolicy, ProportionalPolicy, ZeroPolicy, make_policy  # noqa: E402
-
 from consensus_env.envs import GYM_ID  # noqa: E402
+
 FAST = dict(engage_time=0.5, duration=3.0)
 REACH = max(a.l1 + a.l2 for a in ce.PAPER_ARMS)
-EPS32 = 2.0 ** -24  # float32 unit roundoff
+EPS32 = 2.0**-24  # float32 unit roundoff
 
 
 def tolerance(kd, kp, max_force):
     """Bound on |policy(obs) - exact| in action units: the policy sees float32 observations,
     positions in units of L (|value| <= 3) and velocities in units of 2 m/s (|value| <= 5), each
     rounded with relative error <= 2^-24; the action itself is rounded to float32."""
-    pos_err = 3.0 * EPS32 * REACH            # m, on x - x_h and on c - x_h
-    vel_err = 5.0 * EPS32 * 2.0              # m/s, on x'
+    pos_err = 3.0 * EPS32 * REACH  # m, on x - x_h and on c - x_h
+    vel_err = 5.0 * EPS32 * 2.0  # m/s, on x'
     return 2.0 * (kp * pos_err + kd * vel_err) / max_force + 2.0 * EPS32
 
 
@@ -54,18 +54,22 @@ def test_zero_policy_outputs_zeros():
     assert not ZeroPolicy.for_env(net)(o).any()
 
 
-@pytest.mark.parametrize("kwargs,gains", [
-    (dict(FAST), {}),
-    (dict(FAST, max_force=10.0), {}),                              # large errors: the action clips
-    (dict(FAST, robot=2, target="random", observe="network"), {}),
-    (dict(FAST, max_force=25.0, alpha=0.05), dict(kd=5.0, kp=12.0)),
-], ids=["defaults", "clipping", "robot2-random-network", "custom-gains"])
+@pytest.mark.parametrize(
+    "kwargs,gains",
+    [
+        (dict(FAST), {}),
+        (dict(FAST, max_force=10.0), {}),  # large errors: the action clips
+        (dict(FAST, robot=2, target="random", observe="network"), {}),
+        (dict(FAST, max_force=25.0, alpha=0.05), dict(kd=5.0, kp=12.0)),
+    ],
+    ids=["defaults", "clipping", "robot2-random-network", "custom-gains"],
+)
 def test_pd_policy_is_the_papers_pd_law(kwargs, gains):
     env = gym.make(GYM_ID, **kwargs)
     task = env.unwrapped.task
     robot = kwargs.get("robot", 0)
     max_force = kwargs.get("max_force", 40.0)
-    kd, kp = gains.get("kd", 15.0), gains.get("kp", 30.0)   # documented defaults (Sec. V-B)
+    kd, kp = gains.get("kd", 15.0), gains.get("kp", 30.0)  # documented defaults (Sec. V-B)
     policy = PDPolicy.for_env(env, **gains)
     tol = tolerance(kd, kp, max_force)
     clipped = []

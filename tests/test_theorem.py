@@ -24,7 +24,7 @@ CASES = [
     (4, 3, 2.0, "dynamic"),
     (6, 5, 10.0, "dynamic"),
     (13, 4, 10.0, "dynamic"),
-    (1, 4, 2.0, "dynamic"),     # single root: gamma = e_root, no delay factor
+    (1, 4, 2.0, "dynamic"),  # single root: gamma = e_root, no delay factor
     (7, 6, 10.0, "kinematic"),  # Theorem 2
     (12, 3, 2.0, "kinematic"),
 ]
@@ -34,8 +34,14 @@ def build(seed, n, alpha, controller):
     net = ce.Network.random(n, seed, delay_steps_range=(2, 60))
     rng = np.random.default_rng(100 + seed)
     q0 = np.asarray(ce.PAPER_Q0[:n]) + rng.uniform(-0.1, 0.1, (n, 2))
-    return ce.Scenario(network=net, arms=ce.PAPER_ARMS[:n], q0=q0, theta_hat0=ce.PAPER_THETA_HAT0[:n],
-                       alpha=alpha, controller=controller)
+    return ce.Scenario(
+        network=net,
+        arms=ce.PAPER_ARMS[:n],
+        q0=q0,
+        theta_hat0=ce.PAPER_THETA_HAT0[:n],
+        alpha=alpha,
+        controller=controller,
+    )
 
 
 def test_cases_exercise_the_delay_factor():
@@ -51,8 +57,9 @@ def test_cases_exercise_the_delay_factor():
     assert any(s == 1.0 for s in scales)
 
 
-@pytest.mark.parametrize("seed, n, alpha, controller", CASES,
-                         ids=[f"seed{s}-n{n}-alpha{a:g}-{c}" for s, n, a, c in CASES])
+@pytest.mark.parametrize(
+    "seed, n, alpha, controller", CASES, ids=[f"seed{s}-n{n}-alpha{a:g}-{c}" for s, n, a, c in CASES]
+)
 def test_theorem1_scaled_weighted_average(seed, n, alpha, controller):
     sc = build(seed, n, alpha, controller)
     net = sc.network

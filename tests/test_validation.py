@@ -11,18 +11,22 @@ RING3 = Network.ring(3).weights
 
 # --- Network ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("weights, delays, kwargs, match", [
-    (np.zeros((2, 3)), 0.0, {}, "weights"),
-    (-RING3, 0.0, {}, "weights must be non-negative"),
-    (np.where(RING3 > 0, np.nan, 0.0), 0.0, {}, "weights must be finite"),
-    (RING3 + np.eye(3), 0.0, {}, "weights must have a zero diagonal"),
-    (RING3, 0.0123, {}, "delays must be whole numbers of control periods"),
-    (RING3, -0.5, {}, "delays must be non-negative"),
-    (RING3, np.zeros((3, 2)), {}, "delays must be a scalar or an"),
-    (RING3, np.inf, {}, "delays must be finite"),
-    (RING3, 0.5, {"dt": 0.0}, "dt"),
-    (np.array([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0.0]]), 0.5, {}, "spanning tree"),
-])
+
+@pytest.mark.parametrize(
+    "weights, delays, kwargs, match",
+    [
+        (np.zeros((2, 3)), 0.0, {}, "weights"),
+        (-RING3, 0.0, {}, "weights must be non-negative"),
+        (np.where(RING3 > 0, np.nan, 0.0), 0.0, {}, "weights must be finite"),
+        (RING3 + np.eye(3), 0.0, {}, "weights must have a zero diagonal"),
+        (RING3, 0.0123, {}, "delays must be whole numbers of control periods"),
+        (RING3, -0.5, {}, "delays must be non-negative"),
+        (RING3, np.zeros((3, 2)), {}, "delays must be a scalar or an"),
+        (RING3, np.inf, {}, "delays must be finite"),
+        (RING3, 0.5, {"dt": 0.0}, "dt"),
+        (np.array([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 1, 0.0]]), 0.5, {}, "spanning tree"),
+    ],
+)
 def test_network_errors(weights, delays, kwargs, match):
     with pytest.raises(ValueError, match=match):
         Network(weights, delays, **kwargs)
@@ -69,12 +73,12 @@ BAD_SCENARIO = [
     (dict(KP=0.0), "KP must be > 0"),
     (dict(KI=-10.0), "KI must be >= 0"),
     (dict(KI="x"), "KI must be a scalar"),
-    (dict(dt=0.0), "dt must be a finite positive number"),
+    (dict(dt=0.0), "dt must be a number of seconds"),
     (dict(dt=-0.005), "dt must be"),
     (dict(dt=0.01), "network.dt=0.005 differs from the scenario's dt=0.01"),
-    (dict(substeps=0), "substeps must be a positive integer"),
-    (dict(substeps=2.5), "substeps must be a positive integer"),
-    (dict(iterations=0), "iterations must be a positive integer"),
+    (dict(substeps=0), "substeps must be an integer in"),
+    (dict(substeps=2.5), "substeps must be an integer in"),
+    (dict(iterations=0), "iterations must be an integer in"),
     (dict(noise=(0.1, 0.1)), "noise"),
     (dict(noise=(0.1, -0.1, 0.1)), "noise"),
     (dict(noise=(0.1, np.nan, 0.1)), "noise"),
@@ -88,8 +92,9 @@ BAD_SCENARIO = [
 ]
 
 
-@pytest.mark.parametrize("changes, match", BAD_SCENARIO,
-                         ids=[f"{list(c)[0]}-{i}" for i, (c, _) in enumerate(BAD_SCENARIO)])
+@pytest.mark.parametrize(
+    "changes, match", BAD_SCENARIO, ids=[f"{list(c)[0]}-{i}" for i, (c, _) in enumerate(BAD_SCENARIO)]
+)
 def test_scenario_errors(changes, match):
     with pytest.raises(ValueError, match=match):
         Scenario(**changes)
@@ -139,21 +144,25 @@ def test_preset_and_tiled_errors():
 
 # --- PDOperator, simulate, ClosedLoop --------------------------------------------------------------
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(robot=-1), "robot"),
-    (dict(robot=True), "robot"),
-    (dict(robot=0.5), "robot"),
-    (dict(target=(1.0,)), "target"),
-    (dict(target=(1.0, np.nan)), "target"),
-    (dict(target="ab"), "target"),
-    (dict(target=None), "target"),
-    (dict(kd=-1.0), "kd"),
-    (dict(kd=np.nan), "kd"),
-    (dict(kp=-30.0), "kp"),
-    (dict(kp="30"), "kp"),
-    (dict(start=-1.0), "start"),
-    (dict(start=np.inf), "start"),
-])
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(robot=-1), "robot"),
+        (dict(robot=True), "robot"),
+        (dict(robot=0.5), "robot"),
+        (dict(target=(1.0,)), "target"),
+        (dict(target=(1.0, np.nan)), "target"),
+        (dict(target="ab"), "target"),
+        (dict(target=None), "target"),
+        (dict(kd=-1.0), "kd"),
+        (dict(kd=np.nan), "kd"),
+        (dict(kp=-30.0), "kp"),
+        (dict(kp="30"), "kp"),
+        (dict(start=-1.0), "start"),
+        (dict(start=np.inf), "start"),
+    ],
+)
 def test_pdoperator_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PDOperator(**kwargs)
@@ -171,16 +180,19 @@ def test_pdoperator_force_law():
         op.force(1.0, x[:1], dx[:1])
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(duration=-1.0), "duration"),
-    (dict(duration=np.nan), "duration"),
-    (dict(duration="1"), "duration"),
-    (dict(duration=0.1, record_every=0), "record_every"),
-    (dict(duration=0.1, record_every=1.5), "record_every"),
-    (dict(duration=0.1, operator=object()), "operator"),
-    (dict(duration=0.1, operator=PDOperator(robot=6)), "robot=6"),
-    (dict(duration=0.1, operator=[PDOperator(), PDOperator(robot=9)]), "robot=9"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(duration=-1.0), "duration"),
+        (dict(duration=np.nan), "duration"),
+        (dict(duration="1"), "duration"),
+        (dict(duration=0.1, record_every=0), "record_every"),
+        (dict(duration=0.1, record_every=1.5), "record_every"),
+        (dict(duration=0.1, operator=object()), "operator"),
+        (dict(duration=0.1, operator=PDOperator(robot=6)), "robot=6"),
+        (dict(duration=0.1, operator=[PDOperator(), PDOperator(robot=9)]), "robot=9"),
+    ],
+)
 def test_simulate_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         simulate(ce.paper_scenario(), **kwargs)
@@ -216,12 +228,15 @@ def test_closedloop_errors():
 TRAJ_FIELDS = ("t", "x", "xo", "q", "dq", "force", "tau", "theta_hat", "xo0")
 
 
-@pytest.mark.parametrize("changes, expected", [
-    (dict(K=1e9), "diverged"),      # torques beyond any physical limit on the first period
-    (dict(Gamma=1e3), "diverged"),  # the dynamic adaptation blows up within ~0.2 s
-    (dict(Lambda=1e3), "diverged"),
-    (dict(alpha=1e3), "diverged"),
-])
+@pytest.mark.parametrize(
+    "changes, expected",
+    [
+        (dict(K=1e9), "diverged"),  # torques beyond any physical limit on the first period
+        (dict(Gamma=1e3), "diverged"),  # the dynamic adaptation blows up within ~0.2 s
+        (dict(Lambda=1e3), "diverged"),
+        (dict(alpha=1e3), "diverged"),
+    ],
+)
 def test_diverging_run_stops_cleanly(changes, expected):
     sc = ce.paper_scenario(**changes)
     traj = simulate(sc, 5.0, operator=PDOperator(start=0.0))

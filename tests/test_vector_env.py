@@ -79,13 +79,16 @@ def run_against_singles(kwargs, seed, steps, action_fn):
     return truncs
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(engage_time=0.5, duration=0.25),
-    dict(engage_time=0.5, duration=0.25, target="random"),
-    dict(engage_time=0.5, duration=0.25, target="random", noise=NOISE, observe="network", robot=2),
-    dict(engage_time=0.5, duration=0.3, action_period=0.1, max_force=20.0, w_track=2.0, w_effort=0.01,
-         alpha=0.05),
-], ids=["plain", "random-target", "noise-network-robot2", "custom"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(engage_time=0.5, duration=0.25),
+        dict(engage_time=0.5, duration=0.25, target="random"),
+        dict(engage_time=0.5, duration=0.25, target="random", noise=NOISE, observe="network", robot=2),
+        dict(engage_time=0.5, duration=0.3, action_period=0.1, max_force=20.0, w_track=2.0, w_effort=0.01, alpha=0.05),
+    ],
+    ids=["plain", "random-target", "noise-network-robot2", "custom"],
+)
 def test_vector_env_matches_single_envs_across_autoresets(kwargs):
     rng = np.random.default_rng(17)
     actions = rng.uniform(-1.3, 1.3, (40, N, 2))
@@ -152,9 +155,19 @@ def test_autoreset_mode_declared():
     venv.close()
 
 
-@pytest.mark.parametrize("actions", [np.zeros((N - 1, 2)), np.zeros((N,)), np.zeros((N, 3)), np.zeros((N, 2, 1)),
-                                     np.zeros(2), np.zeros((N + 1, 2)), 0.0],
-                         ids=lambda a: str(np.shape(a)))
+@pytest.mark.parametrize(
+    "actions",
+    [
+        np.zeros((N - 1, 2)),
+        np.zeros((N,)),
+        np.zeros((N, 3)),
+        np.zeros((N, 2, 1)),
+        np.zeros(2),
+        np.zeros((N + 1, 2)),
+        0.0,
+    ],
+    ids=lambda a: str(np.shape(a)),
+)
 def test_wrong_action_shapes_raise(actions):
     venv = make_vec(engage_time=0.5, duration=0.25)
     venv.reset(seed=0)

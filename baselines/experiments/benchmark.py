@@ -70,13 +70,28 @@ from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
-from ..arguments import (arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field,
-                         check_target)
+from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field, check_target
 from .evaluate import METRICS, evaluate
 
-__all__ = ["benchmark", "grid", "run_cell", "cell_name", "summarise", "format_markdown", "add_arguments", "run",
-           "ALPHAS", "KIS", "SCRIPTED_OPERATORS", "OPERATORS", "QUICK", "DEFAULT_EPISODES", "DEFAULT_OUT",
-           "ROW_COLUMNS", "FORMAT"]
+__all__ = [
+    "benchmark",
+    "grid",
+    "run_cell",
+    "cell_name",
+    "summarise",
+    "format_markdown",
+    "add_arguments",
+    "run",
+    "ALPHAS",
+    "KIS",
+    "SCRIPTED_OPERATORS",
+    "OPERATORS",
+    "QUICK",
+    "DEFAULT_EPISODES",
+    "DEFAULT_OUT",
+    "ROW_COLUMNS",
+    "FORMAT",
+]
 
 #: Integral gains of the dynamic sweep.
 ALPHAS = (10.0, 1.0, 0.1, 0.05, 0.01, 0.0)
@@ -99,12 +114,35 @@ ROBUST_OPERATORS = ("zero", "pd")
 #: Row fields, in CSV order, with units (None: no unit).
 #: ``ci95_*`` is the 95 % t confidence interval of the mean ([low, high]; None with one episode).
 ROW_COLUMNS: dict[str, str | None] = {
-    "config": None, "controller": None, "alpha": None, "KI": None, "plant": None, "operator": None,
-    "episodes": None, "seed": None, "duration": "s", "engage_time": "s", "target": "m",
-    **{f"{s}_{m}": u for m, u in (("return", None), ("effort_l2", "N^2 s"), ("effort_l1", "N s"),
-                                   ("final_distance", "m"), ("shift", "m")) for s in ("mean", "std", "ci95")},
-    "gain": "m/(N s^1/2)", "std_gain": "m/(N s^1/2)", "ci95_gain": "m/(N s^1/2)", "gain_episodes": None,
-    "failures": None, "statuses": None, "all_ok": None,
+    "config": None,
+    "controller": None,
+    "alpha": None,
+    "KI": None,
+    "plant": None,
+    "operator": None,
+    "episodes": None,
+    "seed": None,
+    "duration": "s",
+    "engage_time": "s",
+    "target": "m",
+    **{
+        f"{s}_{m}": u
+        for m, u in (
+            ("return", None),
+            ("effort_l2", "N^2 s"),
+            ("effort_l1", "N s"),
+            ("final_distance", "m"),
+            ("shift", "m"),
+        )
+        for s in ("mean", "std", "ci95")
+    },
+    "gain": "m/(N s^1/2)",
+    "std_gain": "m/(N s^1/2)",
+    "ci95_gain": "m/(N s^1/2)",
+    "gain_episodes": None,
+    "failures": None,
+    "statuses": None,
+    "all_ok": None,
 }
 
 
@@ -137,12 +175,31 @@ def _check_operators(operators) -> tuple[str, ...]:
     return ops
 
 
-def _settings(controller: str, alpha: float, KI, operator: str, episodes: int, seed: int, duration, target,
-              plant=None, config: str = "paper") -> dict:
-    return {"format": FORMAT, "config": config, "controller": controller, "alpha": float(alpha),
-            "KI": None if KI is None else float(KI), "operator": operator, "episodes": int(episodes),
-            "seed": int(seed), "duration": None if duration is None else float(duration),
-            "target": target if isinstance(target, str) else [float(v) for v in target], "plant": plant}
+def _settings(
+    controller: str,
+    alpha: float,
+    KI,
+    operator: str,
+    episodes: int,
+    seed: int,
+    duration,
+    target,
+    plant=None,
+    config: str = "paper",
+) -> dict:
+    return {
+        "format": FORMAT,
+        "config": config,
+        "controller": controller,
+        "alpha": float(alpha),
+        "KI": None if KI is None else float(KI),
+        "operator": operator,
+        "episodes": int(episodes),
+        "seed": int(seed),
+        "duration": None if duration is None else float(duration),
+        "target": target if isinstance(target, str) else [float(v) for v in target],
+        "plant": plant,
+    }
 
 
 def trained_alphas(alphas) -> tuple[tuple[float, ...], str]:
@@ -170,8 +227,9 @@ def _trained_alphas(alphas) -> tuple[tuple[float, ...], str, bool]:
     missing = ", ".join(f"{a:g}" for a in alphas if a not in found)
     if not found:
         return (), f"trained operator skipped: no shipped model for the dynamic alphas {missing}", False
-    note = (f"trained operator: shipped models for alpha = {', '.join(f'{a:g}' for a in found)}"
-            + (f"; none for alpha = {missing}" if missing else ""))
+    note = f"trained operator: shipped models for alpha = {', '.join(f'{a:g}' for a in found)}" + (
+        f"; none for alpha = {missing}" if missing else ""
+    )
     return tuple(found), note, False
 
 
@@ -190,8 +248,18 @@ def check_duration(duration) -> float | None:
     return None if duration is None else check_env_option("duration", duration)
 
 
-def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPISODES, seed: int = 0, configs=("paper",),
-         duration=None, target="paper", plant: str | None = None) -> tuple[list[dict], list[str]]:
+def grid(
+    *,
+    alphas=ALPHAS,
+    KIs=KIS,
+    operators=None,
+    episodes: int = DEFAULT_EPISODES,
+    seed: int = 0,
+    configs=("paper",),
+    duration=None,
+    target="paper",
+    plant: str | None = None,
+) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs; operators in the
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
     ships.  ``trained`` cells exist only for dynamic alphas with a shipped model.  ``plant``:
@@ -215,8 +283,12 @@ def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPIS
         if explicit and unavailable:
             raise ImportError(f"operator 'trained' needs baselines.policies.trained and the 'train' extra: {note}")
         notes.append(note)
-    if isinstance(configs, str) or not configs or any(c not in CONFIGURATIONS for c in configs) \
-            or len(set(configs)) != len(configs):
+    if (
+        isinstance(configs, str)
+        or not configs
+        or any(c not in CONFIGURATIONS for c in configs)
+        or len(set(configs)) != len(configs)
+    ):
         raise ValueError(f"configs must name configurations from {list(CONFIGURATIONS)}, each once, got {configs!r}")
     cells = []
     settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
@@ -234,7 +306,9 @@ def grid(*, alphas=ALPHAS, KIs=KIS, operators=None, episodes: int = DEFAULT_EPIS
 def cell_name(s: dict) -> str:
     """File-name stem of a cell: ``dynamic_alpha-0.05_pd``, ``kinematic_alpha-0_KI-10_zero``,
     ``robust_dynamic_alpha-10_pd``."""
-    name = ("" if s.get("config", "paper") == "paper" else f"{s['config']}_") + f"{s['controller']}_alpha-{s['alpha']:g}"
+    name = (
+        "" if s.get("config", "paper") == "paper" else f"{s['config']}_"
+    ) + f"{s['controller']}_alpha-{s['alpha']:g}"
     if s["KI"] is not None:
         name += f"_KI-{s['KI']:g}"
     return f"{name}_{s['operator']}"
@@ -248,15 +322,27 @@ def run_cell(settings: dict) -> dict:
     if settings.get("plant") is not None:
         env_kwargs["plant"] = settings["plant"]
     env_kwargs.update(CONFIGURATIONS[settings.get("config", "paper")])
-    result = evaluate(settings["operator"], episodes=settings["episodes"], seed=settings["seed"],
-                      alpha=settings["alpha"], controller=settings["controller"], KI=settings["KI"],
-                      target=settings["target"], trajectories=True, **env_kwargs)
+    result = evaluate(
+        settings["operator"],
+        episodes=settings["episodes"],
+        seed=settings["seed"],
+        alpha=settings["alpha"],
+        controller=settings["controller"],
+        KI=settings["KI"],
+        target=settings["target"],
+        trajectories=True,
+        **env_kwargs,
+    )
     trajectory = result["per_episode"][0]["trajectory"]
     for ep in result["per_episode"]:
         del ep["trajectory"]
-    return {"format": FORMAT, "settings": settings, "result": result,
-            "trajectory": {"seed": settings["seed"], "target": result["per_episode"][0]["target"], **trajectory},
-            "wall_time": time.perf_counter() - start}
+    return {
+        "format": FORMAT,
+        "settings": settings,
+        "result": result,
+        "trajectory": {"seed": settings["seed"], "target": result["per_episode"][0]["target"], **trajectory},
+        "wall_time": time.perf_counter() - start,
+    }
 
 
 # --- atomic files -----------------------------------------------------------------------------------
@@ -285,14 +371,30 @@ def _status_text(statuses: list[str]) -> str:
 
 def _row(cell: dict) -> dict:
     s, r = cell["settings"], cell["result"]
-    row = {"config": s.get("config", "paper"), "controller": s["controller"], "alpha": s["alpha"], "KI": s["KI"],
-           "plant": r["plant"],
-           "operator": s["operator"], "episodes": s["episodes"], "seed": s["seed"], "duration": r["duration"],
-           "engage_time": r["engage_time"], "target": s["target"]}
+    row = {
+        "config": s.get("config", "paper"),
+        "controller": s["controller"],
+        "alpha": s["alpha"],
+        "KI": s["KI"],
+        "plant": r["plant"],
+        "operator": s["operator"],
+        "episodes": s["episodes"],
+        "seed": s["seed"],
+        "duration": r["duration"],
+        "engage_time": r["engage_time"],
+        "target": s["target"],
+    }
     for m in METRICS:
         row[f"mean_{m}"], row[f"std_{m}"], row[f"ci95_{m}"] = r[f"mean_{m}"], r[f"std_{m}"], r[f"ci95_{m}"]
-    row.update(gain=r["gain"], std_gain=r["std_gain"], ci95_gain=r["ci95_gain"], gain_episodes=r["gain_episodes"],
-               failures=r["failures"], statuses=_status_text(r["statuses"]), all_ok=r["all_ok"])
+    row.update(
+        gain=r["gain"],
+        std_gain=r["std_gain"],
+        ci95_gain=r["ci95_gain"],
+        gain_episodes=r["gain_episodes"],
+        failures=r["failures"],
+        statuses=_status_text(r["statuses"]),
+        all_ok=r["all_ok"],
+    )
     return row
 
 
@@ -338,8 +440,10 @@ def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
     text = _table(paper, summary)
     for config in dict.fromkeys(r["config"] for r in others):
         opts = ", ".join(f"{k}={v}" for k, v in CONFIGURATIONS[config].items())
-        text += (f"\n**The {config} configuration** ({opts}; `consensus_env.scenarios.CONFIGURATIONS`), same "
-                 f"episodes:\n\n" + _table([r for r in others if r["config"] == config], None))
+        text += (
+            f"\n**The {config} configuration** ({opts}; `consensus_env.scenarios.CONFIGURATIONS`), same "
+            f"episodes:\n\n" + _table([r for r in others if r["config"] == config], None)
+        )
     return text
 
 
@@ -347,30 +451,56 @@ def _table(rows: list[dict], summary: dict | None) -> str:
     multi = any(r["episodes"] > 1 for r in rows)
     identical = multi and all(r[k] in (0.0, None) for r in rows for k in _STD_KEYS)
     show_std = multi and not identical
-    head = ["controller", "alpha", "KI", "1/alpha", "operator", "return", "effort ∫‖F‖² dt (N² s)",
-            "effort ∫‖F‖ dt (N s)", "final distance (m)", "shift (m)", "gain (m/(N s^½))", "status"]
+    head = [
+        "controller",
+        "alpha",
+        "KI",
+        "1/alpha",
+        "operator",
+        "return",
+        "effort ∫‖F‖² dt (N² s)",
+        "effort ∫‖F‖ dt (N s)",
+        "final distance (m)",
+        "shift (m)",
+        "gain (m/(N s^½))",
+        "status",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        cells = [r["controller"], f"{r['alpha']:g}", "-" if r["KI"] is None else f"{r['KI']:g}",
-                 "∞" if r["alpha"] == 0 else f"{1 / r['alpha']:g}", r["operator"],
-                 _pm(r, "mean_return", "std_return", ".3f", show_std),
-                 _pm(r, "mean_effort_l2", "std_effort_l2", ".4g", show_std),
-                 _pm(r, "mean_effort_l1", "std_effort_l1", ".4g", show_std),
-                 _pm(r, "mean_final_distance", "std_final_distance", ".4f", show_std),
-                 _pm(r, "mean_shift", "std_shift", ".4f", show_std), _pm(r, "gain", "std_gain", ".3g", show_std),
-                 r["statuses"]]
+        cells = [
+            r["controller"],
+            f"{r['alpha']:g}",
+            "-" if r["KI"] is None else f"{r['KI']:g}",
+            "∞" if r["alpha"] == 0 else f"{1 / r['alpha']:g}",
+            r["operator"],
+            _pm(r, "mean_return", "std_return", ".3f", show_std),
+            _pm(r, "mean_effort_l2", "std_effort_l2", ".4g", show_std),
+            _pm(r, "mean_effort_l1", "std_effort_l1", ".4g", show_std),
+            _pm(r, "mean_final_distance", "std_final_distance", ".4f", show_std),
+            _pm(r, "mean_shift", "std_shift", ".4f", show_std),
+            _pm(r, "gain", "std_gain", ".3g", show_std),
+            r["statuses"],
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     if rows:
         r0 = rows[0]
         tgt = r0["target"] if isinstance(r0["target"], str) else f"({r0['target'][0]:g}, {r0['target'][1]:g}) m"
-        stat = ("Mean ± std (ddof 0) [95% t confidence interval of the mean]" if show_std else
-                "Means (every seed gave the same episode: without measurement noise and with a fixed target the "
-                "episodes are deterministic, all standard deviations are 0)" if identical else "Values")
-        lines += ["", f"{stat} over {r0['episodes']} episode(s) per cell, seeds {r0['seed']}.."
-                      f"{r0['seed'] + r0['episodes'] - 1}, target {tgt}, {r0['duration']:g} s episodes after the env's "
-                      f"{r0['engage_time']:g} s warm-up. Shift: consensus moved since the operator engaged; gain = shift / "
-                      "sqrt(effort ∫‖F‖² dt) per episode (undefined without effort). The graph (Fig. 1) and q0 are "
-                      "a documented reconstruction, not in the paper's text."]
+        stat = (
+            "Mean ± std (ddof 0) [95% t confidence interval of the mean]"
+            if show_std
+            else "Means (every seed gave the same episode: without measurement noise and with a fixed target the "
+            "episodes are deterministic, all standard deviations are 0)"
+            if identical
+            else "Values"
+        )
+        lines += [
+            "",
+            f"{stat} over {r0['episodes']} episode(s) per cell, seeds {r0['seed']}.."
+            f"{r0['seed'] + r0['episodes'] - 1}, target {tgt}, {r0['duration']:g} s episodes after the env's "
+            f"{r0['engage_time']:g} s warm-up. Shift: consensus moved since the operator engaged; gain = shift / "
+            "sqrt(effort ∫‖F‖² dt) per episode (undefined without effort). The graph (Fig. 1) and q0 are "
+            "a documented reconstruction, not in the paper's text.",
+        ]
     if summary is not None:
         lines += ["", summary["text"]]
     return "\n".join(lines) + "\n"
@@ -378,8 +508,12 @@ def _table(rows: list[dict], summary: dict | None) -> str:
 
 def _find(rows, operator, controller, *, alpha=None, KI=None):
     for r in rows:
-        if (r["operator"] == operator and r["controller"] == controller
-                and (alpha is None or r["alpha"] == alpha) and (KI is None or r["KI"] == KI)):
+        if (
+            r["operator"] == operator
+            and r["controller"] == controller
+            and (alpha is None or r["alpha"] == alpha)
+            and (KI is None or r["KI"] == KI)
+        ):
             return r
     return None
 
@@ -393,8 +527,7 @@ def summarise(rows: list[dict]) -> dict:
     shift at the largest KI below that at the smallest) and ``KI_lowers_gain``."""
     checks: dict = {}
     parts = []
-    dyn = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "dynamic"),
-                 key=lambda r: -r["alpha"])
+    dyn = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "dynamic"), key=lambda r: -r["alpha"])
     if len(dyn) >= 2:
         shifts = [r["mean_shift"] for r in dyn]
         gains = [r["gain"] for r in dyn]
@@ -404,36 +537,57 @@ def summarise(rows: list[dict]) -> dict:
         checks["gain_grows_as_alpha_falls"] = ok_g and all(b > a for a, b in zip(gains, gains[1:]))
         checks["effort_falls_as_alpha_falls"] = all(b < a for a, b in zip(efforts, efforts[1:]))
         listing = ", ".join(f"{r['mean_shift']:.3f} m at alpha = {r['alpha']:g}" for r in dyn)
-        parts.append(("With the PD operator the equilibrium shift grows as alpha falls (" if
-                      checks["shift_grows_as_alpha_falls"] else
-                      "With the PD operator the equilibrium shift does NOT grow monotonically as alpha falls (")
-                     + listing + "), as 1/alpha, Theorem 1's manipulability index, predicts"
-                     + ("" if checks["shift_grows_as_alpha_falls"] else " (not shown here)") + ".")
-        parts.append(f"Its effort ∫‖F‖² dt {'falls' if checks['effort_falls_as_alpha_falls'] else 'changes'} "
-                     f"from {efforts[0]:.4g} to {efforts[-1]:.4g} N² s"
-                     + ("" if checks["effort_falls_as_alpha_falls"] else " (not monotonically)") + ", and the gain "
-                     "shift/sqrt(effort) " + ("grows" if checks["gain_grows_as_alpha_falls"] else "does not grow "
-                                                                                                   "monotonically")
-                     + (f" from {gains[0]:.3g} to {gains[-1]:.3g} m/(N s^½)" if ok_g else "") + ".")
+        parts.append(
+            (
+                "With the PD operator the equilibrium shift grows as alpha falls ("
+                if checks["shift_grows_as_alpha_falls"]
+                else "With the PD operator the equilibrium shift does NOT grow monotonically as alpha falls ("
+            )
+            + listing
+            + "), as 1/alpha, Theorem 1's manipulability index, predicts"
+            + ("" if checks["shift_grows_as_alpha_falls"] else " (not shown here)")
+            + "."
+        )
+        parts.append(
+            f"Its effort ∫‖F‖² dt {'falls' if checks['effort_falls_as_alpha_falls'] else 'changes'} "
+            f"from {efforts[0]:.4g} to {efforts[-1]:.4g} N² s"
+            + ("" if checks["effort_falls_as_alpha_falls"] else " (not monotonically)")
+            + ", and the gain "
+            "shift/sqrt(effort) "
+            + ("grows" if checks["gain_grows_as_alpha_falls"] else "does not grow monotonically")
+            + (f" from {gains[0]:.3g} to {gains[-1]:.3g} m/(N s^½)" if ok_g else "")
+            + "."
+        )
         zero = [r for r in dyn if r["alpha"] == 0.0]
         if zero and ok_g:
             checks["gain_largest_at_alpha_0"] = all(zero[0]["gain"] >= g for g in gains)
-            parts.append("At alpha = 0 (index 1/alpha = ∞: the gain from force to equilibrium shift is unbounded, "
-                         "any impulse leaves a permanent shift) the empirical gain is "
-                         + ("the largest of the sweep." if checks["gain_largest_at_alpha_0"] else
-                            "NOT the largest of the sweep."))
+            parts.append(
+                "At alpha = 0 (index 1/alpha = ∞: the gain from force to equilibrium shift is unbounded, "
+                "any impulse leaves a permanent shift) the empirical gain is "
+                + (
+                    "the largest of the sweep."
+                    if checks["gain_largest_at_alpha_0"]
+                    else "NOT the largest of the sweep."
+                )
+            )
     kin = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "kinematic"), key=lambda r: -r["KI"])
     if len(kin) >= 2:
         hi, lo = kin[0], kin[-1]
         checks["KI_lowers_shift"] = hi["mean_shift"] < lo["mean_shift"]
-        checks["KI_lowers_gain"] = (hi["gain"] is not None and lo["gain"] is not None and hi["gain"] < lo["gain"])
-        parts.append(f"Under the PI velocity servo (kinematic, alpha = 0) the integral action lowers the "
-                     f"manipulability: KI = {hi['KI']:g} shifts {hi['mean_shift']:.3f} m against "
-                     f"{lo['mean_shift']:.3f} m at KI = {lo['KI']:g}" if checks["KI_lowers_shift"] else
-                     f"Under the PI velocity servo (kinematic, alpha = 0) KI = {hi['KI']:g} does NOT shift less "
-                     f"({hi['mean_shift']:.3f} m) than KI = {lo['KI']:g} ({lo['mean_shift']:.3f} m)")
-        parts[-1] += (f" (gain {_g(hi['gain'], '.3g')} against {_g(lo['gain'], '.3g')} m/(N s^½))." if
-                      hi["gain"] is not None and lo["gain"] is not None else ".")
+        checks["KI_lowers_gain"] = hi["gain"] is not None and lo["gain"] is not None and hi["gain"] < lo["gain"]
+        parts.append(
+            f"Under the PI velocity servo (kinematic, alpha = 0) the integral action lowers the "
+            f"manipulability: KI = {hi['KI']:g} shifts {hi['mean_shift']:.3f} m against "
+            f"{lo['mean_shift']:.3f} m at KI = {lo['KI']:g}"
+            if checks["KI_lowers_shift"]
+            else f"Under the PI velocity servo (kinematic, alpha = 0) KI = {hi['KI']:g} does NOT shift less "
+            f"({hi['mean_shift']:.3f} m) than KI = {lo['KI']:g} ({lo['mean_shift']:.3f} m)"
+        )
+        parts[-1] += (
+            f" (gain {_g(hi['gain'], '.3g')} against {_g(lo['gain'], '.3g')} m/(N s^½))."
+            if hi["gain"] is not None and lo["gain"] is not None
+            else "."
+        )
     trained = sorted((r for r in rows if r["operator"] == "trained"), key=lambda r: -r["alpha"])
     for t in trained:
         pd = _find(rows, "pd", "dynamic", alpha=t["alpha"])
@@ -442,17 +596,25 @@ def summarise(rows: list[dict]) -> dict:
         better = t["mean_return"] > pd["mean_return"]
         less = t["mean_effort_l2"] < pd["mean_effort_l2"]
         checks[f"trained_beats_pd_at_alpha_{t['alpha']:g}"] = better
-        parts.append(f"At alpha = {t['alpha']:g} the trained operator earns a {'higher' if better else 'lower'} mean "
-                     f"return than PD ({t['mean_return']:.3f} vs {pd['mean_return']:.3f}) with "
-                     f"{'less' if less else 'more'} effort ({t['mean_effort_l2']:.4g} vs "
-                     f"{pd['mean_effort_l2']:.4g} N² s), ending {t['mean_final_distance']:.3f} m (vs "
-                     f"{pd['mean_final_distance']:.3f} m) from the target.")
+        parts.append(
+            f"At alpha = {t['alpha']:g} the trained operator earns a {'higher' if better else 'lower'} mean "
+            f"return than PD ({t['mean_return']:.3f} vs {pd['mean_return']:.3f}) with "
+            f"{'less' if less else 'more'} effort ({t['mean_effort_l2']:.4g} vs "
+            f"{pd['mean_effort_l2']:.4g} N² s), ending {t['mean_final_distance']:.3f} m (vs "
+            f"{pd['mean_final_distance']:.3f} m) from the target."
+        )
     bad = [r for r in rows if not r["all_ok"]]
     if bad:
-        parts.append("Cells with episodes that did not end 'ok': "
-                     + ", ".join(f"{r['controller']} alpha={r['alpha']:g}"
-                                 + ("" if r["KI"] is None else f" KI={r['KI']:g}")
-                                 + f" {r['operator']} ({r['statuses']})" for r in bad) + ".")
+        parts.append(
+            "Cells with episodes that did not end 'ok': "
+            + ", ".join(
+                f"{r['controller']} alpha={r['alpha']:g}"
+                + ("" if r["KI"] is None else f" KI={r['KI']:g}")
+                + f" {r['operator']} ({r['statuses']})"
+                for r in bad
+            )
+            + "."
+        )
     if not parts:
         parts.append("The grid has too few PD cells to check the paper's statements.")
     return {"checks": checks, "text": " ".join(parts)}
@@ -460,8 +622,12 @@ def summarise(rows: list[dict]) -> dict:
 
 # --- figures ------------------------------------------------------------------------------------------
 _COLOURS = {"zero": "0.45", "pd": "tab:blue", "proportional": "tab:orange", "trained": "tab:green"}
-_LABELS = {"zero": "zero", "pd": "PD (paper's human)", "proportional": "proportional (consensus)",
-           "trained": "trained (PPO)"}
+_LABELS = {
+    "zero": "zero",
+    "pd": "PD (paper's human)",
+    "proportional": "proportional (consensus)",
+    "trained": "trained (PPO)",
+}
 
 
 def _figure(size=(6.4, 4.2)):
@@ -475,8 +641,15 @@ def _figure(size=(6.4, 4.2)):
 
 
 def _save(fig, path: Path) -> None:
-    fig.text(0.995, 0.003, "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
-             ha="right", va="bottom", fontsize=6, color="0.4")
+    fig.text(
+        0.995,
+        0.003,
+        "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
+        ha="right",
+        va="bottom",
+        fontsize=6,
+        color="0.4",
+    )
     _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
 
 
@@ -487,15 +660,22 @@ def _alpha_axis(alphas: list[float]):
     if not pos:
         return (lambda a: 1.0), 1.0, None
     lo = min(pos)
-    x0 = lo / 10 ** 1.5
-    brk = lo / 10 ** 0.75
+    x0 = lo / 10**1.5
+    brk = lo / 10**0.75
     return (lambda a: x0 if a == 0 else a), x0, brk
 
 
-def _plot_vs_alpha(path: Path, rows: list[dict], key: str, std_key: str, ylabel: str, title: str, *,
-                   logy: bool, skip=()) -> bool:
-    dyn = [r for r in rows if r["controller"] == "dynamic" and r["operator"] not in skip and r[key] is not None
-           and (not logy or r[key] > 0)]
+def _plot_vs_alpha(
+    path: Path, rows: list[dict], key: str, std_key: str, ylabel: str, title: str, *, logy: bool, skip=()
+) -> bool:
+    dyn = [
+        r
+        for r in rows
+        if r["controller"] == "dynamic"
+        and r["operator"] not in skip
+        and r[key] is not None
+        and (not logy or r[key] > 0)
+    ]
     if not dyn:
         return False
     alphas = sorted({r["alpha"] for r in dyn})
@@ -507,13 +687,30 @@ def _plot_vs_alpha(path: Path, rows: list[dict], key: str, std_key: str, ylabel:
         c = _COLOURS.get(op, None)
         posr = [r for r in rs if r["alpha"] > 0]
         if posr:
-            ax.errorbar([r["alpha"] for r in posr], [r[key] for r in posr],
-                        yerr=[r[std_key] or 0.0 for r in posr], marker="o", ms=4, lw=1.4, capsize=2, color=c,
-                        label=_LABELS.get(op, op))
+            ax.errorbar(
+                [r["alpha"] for r in posr],
+                [r[key] for r in posr],
+                yerr=[r[std_key] or 0.0 for r in posr],
+                marker="o",
+                ms=4,
+                lw=1.4,
+                capsize=2,
+                color=c,
+                label=_LABELS.get(op, op),
+            )
         zr = [r for r in rs if r["alpha"] == 0]
         if zr:
-            ax.errorbar([x0], [zr[0][key]], yerr=[zr[0][std_key] or 0.0], marker="*", ms=10, capsize=2, color=c,
-                        ls="none", label=None if posr else _LABELS.get(op, op))
+            ax.errorbar(
+                [x0],
+                [zr[0][key]],
+                yerr=[zr[0][std_key] or 0.0],
+                marker="*",
+                ms=10,
+                capsize=2,
+                color=c,
+                ls="none",
+                label=None if posr else _LABELS.get(op, op),
+            )
             if posr:
                 ax.plot([x0, posr[0]["alpha"]], [zr[0][key], posr[0][key]], ls=":", lw=1.0, color=c)
     ax.set_xscale("log")
@@ -540,25 +737,35 @@ def _plot_ki(path: Path, rows: list[dict]) -> bool:
     KIs = sorted({r["KI"] for r in kin}, reverse=True)
     fig = _figure((9.6, 3.6))
     axes = fig.subplots(1, 3)
-    panels = [("mean_effort_l2", "std_effort_l2", "effort ∫‖F‖² dt (N² s)"),
-              ("mean_shift", "std_shift", "equilibrium shift (m)"),
-              ("gain", "std_gain", "gain shift/sqrt(effort) (m/(N s^½))")]
+    panels = [
+        ("mean_effort_l2", "std_effort_l2", "effort ∫‖F‖² dt (N² s)"),
+        ("mean_shift", "std_shift", "equilibrium shift (m)"),
+        ("gain", "std_gain", "gain shift/sqrt(effort) (m/(N s^½))"),
+    ]
     for ax, (key, std_key, label) in zip(axes, panels):
         for op in dict.fromkeys(r["operator"] for r in kin):
             rs = [r for r in kin if r["operator"] == op and r[key] is not None]
             if not rs or (key != "mean_shift" and op == "zero"):
                 continue
             rs.sort(key=lambda r: KIs.index(r["KI"]))
-            ax.errorbar([KIs.index(r["KI"]) for r in rs], [r[key] for r in rs],
-                        yerr=[r[std_key] or 0.0 for r in rs], marker="o", ms=4, capsize=2,
-                        color=_COLOURS.get(op), label=_LABELS.get(op, op))
+            ax.errorbar(
+                [KIs.index(r["KI"]) for r in rs],
+                [r[key] for r in rs],
+                yerr=[r[std_key] or 0.0 for r in rs],
+                marker="o",
+                ms=4,
+                capsize=2,
+                color=_COLOURS.get(op),
+                label=_LABELS.get(op, op),
+            )
         ax.set_xticks(range(len(KIs)), [f"{k:g}" for k in KIs])
         ax.set_xlabel("PI servo integral gain KI")
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[1].legend(fontsize=7)
-    fig.suptitle("Kinematic mode (alpha = 0, PI velocity servo): integral action lowers the manipulability",
-                 fontsize=10)
+    fig.suptitle(
+        "Kinematic mode (alpha = 0, PI velocity servo): integral action lowers the manipulability", fontsize=10
+    )
     _save(fig, path)
     return True
 
@@ -569,8 +776,11 @@ def _plot_trajectories(path: Path, cells: list[dict]) -> bool:
         return False
     dyn = sorted((c for c in pd if c["settings"]["controller"] == "dynamic"), key=lambda c: -c["settings"]["alpha"])
     kin = sorted((c for c in pd if c["settings"]["controller"] == "kinematic"), key=lambda c: -c["settings"]["KI"])
-    cols = [(title, group) for title, group in (("dynamic controller", dyn),
-                                                ("kinematic (alpha = 0, PI servo)", kin)) if group]
+    cols = [
+        (title, group)
+        for title, group in (("dynamic controller", dyn), ("kinematic (alpha = 0, PI servo)", kin))
+        if group
+    ]
     fig = _figure((5.6 * len(cols), 5.6))
     axes = np.atleast_2d(fig.subplots(2, len(cols), squeeze=False))
     for j, (title, group) in enumerate(cols):
@@ -589,8 +799,11 @@ def _plot_trajectories(path: Path, cells: list[dict]) -> bool:
             if k == 0:
                 ax.set_title(f"PD operator on robot 1, {title}", fontsize=9)
                 ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.suptitle(f"Consensus (mean end-effector position) under the PD operator, seed {pd[0]['settings']['seed']}; "
-                 f"the operator engages at t = {pd[0]['result']['engage_time']:g} s", fontsize=10)
+    fig.suptitle(
+        f"Consensus (mean end-effector position) under the PD operator, seed {pd[0]['settings']['seed']}; "
+        f"the operator engages at t = {pd[0]['result']['engage_time']:g} s",
+        fontsize=10,
+    )
     _save(fig, path)
     return True
 
@@ -599,15 +812,44 @@ def _figures(fig_dir: Path, rows: list[dict], cells: list[dict]) -> list[Path]:
     fig_dir.mkdir(parents=True, exist_ok=True)
     made = []
     plots = [
-        ("effort_vs_alpha.png", lambda p: _plot_vs_alpha(
-            p, rows, "mean_effort_l2", "std_effort_l2", "effort ∫‖F‖² dt (N² s)",
-            "Operator effort against alpha (dynamic controller)", logy=True, skip=("zero",))),
-        ("shift_vs_alpha.png", lambda p: _plot_vs_alpha(
-            p, rows, "mean_shift", "std_shift", "equilibrium shift ‖c − c(engagement)‖ (m)",
-            "Equilibrium shift against alpha (dynamic controller)", logy=False)),
-        ("gain_vs_alpha.png", lambda p: _plot_vs_alpha(
-            p, rows, "gain", "std_gain", "gain shift / sqrt(effort) (m/(N s^½))",
-            "Empirical manipulability against alpha (dynamic controller)", logy=True, skip=("zero",))),
+        (
+            "effort_vs_alpha.png",
+            lambda p: _plot_vs_alpha(
+                p,
+                rows,
+                "mean_effort_l2",
+                "std_effort_l2",
+                "effort ∫‖F‖² dt (N² s)",
+                "Operator effort against alpha (dynamic controller)",
+                logy=True,
+                skip=("zero",),
+            ),
+        ),
+        (
+            "shift_vs_alpha.png",
+            lambda p: _plot_vs_alpha(
+                p,
+                rows,
+                "mean_shift",
+                "std_shift",
+                "equilibrium shift ‖c − c(engagement)‖ (m)",
+                "Equilibrium shift against alpha (dynamic controller)",
+                logy=False,
+            ),
+        ),
+        (
+            "gain_vs_alpha.png",
+            lambda p: _plot_vs_alpha(
+                p,
+                rows,
+                "gain",
+                "std_gain",
+                "gain shift / sqrt(effort) (m/(N s^½))",
+                "Empirical manipulability against alpha (dynamic controller)",
+                logy=True,
+                skip=("zero",),
+            ),
+        ),
         ("kinematic_KI.png", lambda p: _plot_ki(p, rows)),
         ("trajectories.png", lambda p: _plot_trajectories(p, cells)),
     ]
@@ -622,15 +864,31 @@ def _require_matplotlib() -> None:
     try:
         import matplotlib  # noqa: F401
     except ImportError as exc:
-        raise ImportError("the figures need matplotlib: pip install 'consensus_env[plot]' "
-                          "(or pass figures=False / --no-figures)") from exc
+        raise ImportError(
+            "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
+        ) from exc
 
 
 # --- the sweep --------------------------------------------------------------------------------------
-def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local", address: str | None = None,
-              episodes: int | None = None, seed: int = 0, alphas=None, KIs=None, operators=None, duration=None,
-              target="paper", plant: str | None = None, configs=None, workers: int | None = None,
-              progress: bool = True, figures: bool = True) -> dict:
+def benchmark(
+    out_dir=DEFAULT_OUT,
+    *,
+    quick: bool = False,
+    backend: str = "local",
+    address: str | None = None,
+    episodes: int | None = None,
+    seed: int = 0,
+    alphas=None,
+    KIs=None,
+    operators=None,
+    duration=None,
+    target="paper",
+    plant: str | None = None,
+    configs=None,
+    workers: int | None = None,
+    progress: bool = True,
+    figures: bool = True,
+) -> dict:
     """Run the sweep into ``out_dir`` (resuming from its finished cells); return the results payload.
 
     ``quick``: the reduced grid :data:`QUICK` (its values are the defaults of ``alphas``, ``KIs``,
@@ -657,12 +915,17 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
 
     start = time.perf_counter()
     q = QUICK if quick else {}
-    cells, notes = grid(alphas=q.get("alphas", ALPHAS) if alphas is None else alphas,
-                        KIs=q.get("KIs", KIS) if KIs is None else KIs,
-                        operators=q.get("operators") if operators is None else operators,
-                        episodes=q.get("episodes", DEFAULT_EPISODES) if episodes is None else episodes,
-                        seed=seed, duration=q.get("duration") if duration is None else duration, target=target,
-                        plant=plant, configs=(("paper",) if quick else CONFIGS) if configs is None else tuple(configs))
+    cells, notes = grid(
+        alphas=q.get("alphas", ALPHAS) if alphas is None else alphas,
+        KIs=q.get("KIs", KIS) if KIs is None else KIs,
+        operators=q.get("operators") if operators is None else operators,
+        episodes=q.get("episodes", DEFAULT_EPISODES) if episodes is None else episodes,
+        seed=seed,
+        duration=q.get("duration") if duration is None else duration,
+        target=target,
+        plant=plant,
+        configs=(("paper",) if quick else CONFIGS) if configs is None else tuple(configs),
+    )
     backends.check_options(backend, workers, address)
     backends.check_output_dir(out_dir, "out_dir")
     if figures:
@@ -681,8 +944,10 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
     todo = [s for name, s in zip(names, cells) if name not in stored]
     computed: list[str] = []
 
-    with tqdm(total=len(cells), initial=len(stored), desc="benchmark", unit="cell", disable=not progress,
-              file=sys.stderr) as bar:
+    with tqdm(
+        total=len(cells), initial=len(stored), desc="benchmark", unit="cell", disable=not progress, file=sys.stderr
+    ) as bar:
+
         def on_done(settings: dict, data: dict) -> None:
             name = cell_name(settings)
             _atomic_write_text(cell_dir / f"{name}.json", json.dumps(data, allow_nan=False) + "\n")
@@ -699,27 +964,41 @@ def benchmark(out_dir=DEFAULT_OUT, *, quick: bool = False, backend: str = "local
     paper_rows = [r for r in rows if r["config"] == "paper"]
     paper_cells = [c for c in ordered if c["settings"]["config"] == "paper"]
     summary = summarise(paper_rows)
-    fig_paths = ([p.relative_to(out).as_posix() for p in _figures(out / "figures", paper_rows, paper_cells)]
-                 if figures else [])
+    fig_paths = (
+        [p.relative_to(out).as_posix() for p in _figures(out / "figures", paper_rows, paper_cells)] if figures else []
+    )
     s0 = cells[0]
     payload = {
-        "note": ("Manipulability benchmark of consensus_env (baselines.benchmark). The interaction graph "
-                 "(the paper's Fig. 1) and q0 are a documented reconstruction, not in the paper's text."),
-        "settings": {"quick": bool(quick), "configs": list(dict.fromkeys(s["config"] for s in cells)), "alphas": sorted({s["alpha"] for s in cells if s["controller"] == "dynamic"},
-                                                            reverse=True),
-                     "KIs": sorted({s["KI"] for s in cells if s["controller"] == "kinematic"}, reverse=True),
-                     "operators": list(dict.fromkeys(s["operator"] for s in cells)), "episodes": s0["episodes"],
-                     "seed": s0["seed"], "duration": ordered[0]["result"]["duration"], "target": s0["target"],
-                     "plant": ordered[0]["result"]["plant"],
-                     "engage_time": ordered[0]["result"]["engage_time"], "backend": backend, "address": address},
+        "note": (
+            "Manipulability benchmark of consensus_env (baselines.benchmark). The interaction graph "
+            "(the paper's Fig. 1) and q0 are a documented reconstruction, not in the paper's text."
+        ),
+        "settings": {
+            "quick": bool(quick),
+            "configs": list(dict.fromkeys(s["config"] for s in cells)),
+            "alphas": sorted({s["alpha"] for s in cells if s["controller"] == "dynamic"}, reverse=True),
+            "KIs": sorted({s["KI"] for s in cells if s["controller"] == "kinematic"}, reverse=True),
+            "operators": list(dict.fromkeys(s["operator"] for s in cells)),
+            "episodes": s0["episodes"],
+            "seed": s0["seed"],
+            "duration": ordered[0]["result"]["duration"],
+            "target": s0["target"],
+            "plant": ordered[0]["result"]["plant"],
+            "engage_time": ordered[0]["result"]["engage_time"],
+            "backend": backend,
+            "address": address,
+        },
         "units": {k: u for k, u in ROW_COLUMNS.items() if u},
         "notes": notes,
         "rows": rows,
         "summary": summary,
         "figures": fig_paths,
         "cells": {"computed": computed, "reused": [n for n in names if n not in computed]},
-        "wall_time": {"sweep": sweep_time, "total": time.perf_counter() - start,
-                      "cells": {n: stored[n]["wall_time"] for n in names}},
+        "wall_time": {
+            "sweep": sweep_time,
+            "total": time.perf_counter() - start,
+            "cells": {n: stored[n]["wall_time"] for n in names},
+        },
     }
     _atomic_write_text(out / "results.json", json.dumps(payload, indent=2, allow_nan=False) + "\n")
     _atomic_write_text(out / "results.csv", _csv_text(rows))
@@ -739,39 +1018,83 @@ def _arg_operators(text: str) -> tuple[str, ...]:
 def _arg_configs(text: str) -> tuple[str, ...]:
     configs = tuple(c.strip() for c in text.split(",") if c.strip())
     if not configs or any(c not in CONFIGURATIONS for c in configs):
-        raise argparse.ArgumentTypeError(f"configs must be a comma-separated list from {list(CONFIGURATIONS)}, "
-                                         f"got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"configs must be a comma-separated list from {list(CONFIGURATIONS)}, got {text!r}"
+        )
     return configs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env benchmark``."""
-    parser.add_argument("--quick", action="store_true",
-                        help="reduced grid: alpha in {10, 0.05, 0}, KI in {10, 0}, zero and PD operators, "
-                             "1 episode of 10 s (a smoke test; what CI runs)")
-    parser.add_argument("--out", metavar="DIR", default=DEFAULT_OUT,
-                        help=f"output directory; finished cells in DIR/cells are reused (default: {DEFAULT_OUT})")
-    parser.add_argument("--backend", choices=backends.BACKENDS, default="local",
-                        help="local: a process pool on this machine (default); ray: Ray tasks")
-    parser.add_argument("--address", metavar="ADDR", default=None,
-                        help="Ray cluster address (with --backend ray; default: start a local Ray instance)")
-    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=None,
-                        help=f"episodes (seeds) per cell (default {DEFAULT_EPISODES}; --quick: 1)")
-    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=0,
-                        help="seed of the first episode of every cell (default 0)")
-    parser.add_argument("--duration", type=arg_float("--duration", check_duration), default=None,
-                        help="episode length after the warm-up, s (default: the env's 30; --quick: 10)")
-    parser.add_argument("--target", type=arg_target("--target"), default="paper",
-                        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per seed) or X,Y in metres")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="reduced grid: alpha in {10, 0.05, 0}, KI in {10, 0}, zero and PD operators, "
+        "1 episode of 10 s (a smoke test; what CI runs)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=DEFAULT_OUT,
+        help=f"output directory; finished cells in DIR/cells are reused (default: {DEFAULT_OUT})",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=backends.BACKENDS,
+        default="local",
+        help="local: a process pool on this machine (default); ray: Ray tasks",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        default=None,
+        help="Ray cluster address (with --backend ray; default: start a local Ray instance)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=arg_int("--episodes", check_episodes),
+        default=None,
+        help=f"episodes (seeds) per cell (default {DEFAULT_EPISODES}; --quick: 1)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=arg_int("--seed", check_seed),
+        default=0,
+        help="seed of the first episode of every cell (default 0)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=arg_float("--duration", check_duration),
+        default=None,
+        help="episode length after the warm-up, s (default: the env's 30; --quick: 10)",
+    )
+    parser.add_argument(
+        "--target",
+        type=arg_target("--target"),
+        default="paper",
+        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per seed) or X,Y in metres",
+    )
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
-    parser.add_argument("--configs", type=_arg_configs, default=None,
-                        help=f"comma-separated configurations from {list(CONFIGURATIONS)} (default: {','.join(CONFIGS)}; "
-                             "--quick: paper); the robust one runs the zero and PD operators")
-    parser.add_argument("--operators", type=_arg_operators, default=None,
-                        help="comma-separated operators (default: zero,pd,proportional and trained where a "
-                             "model ships; --quick: zero,pd)")
-    parser.add_argument("--workers", type=arg_int("--workers", backends.check_workers), default=None,
-                        help=f"local worker processes (default: min({backends.MAX_WORKERS}, CPU count))")
+    parser.add_argument(
+        "--configs",
+        type=_arg_configs,
+        default=None,
+        help=f"comma-separated configurations from {list(CONFIGURATIONS)} (default: {','.join(CONFIGS)}; "
+        "--quick: paper); the robust one runs the zero and PD operators",
+    )
+    parser.add_argument(
+        "--operators",
+        type=_arg_operators,
+        default=None,
+        help="comma-separated operators (default: zero,pd,proportional and trained where a "
+        "model ships; --quick: zero,pd)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=arg_int("--workers", backends.check_workers),
+        default=None,
+        help=f"local worker processes (default: min({backends.MAX_WORKERS}, CPU count))",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip the PNGs (no matplotlib needed)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -782,11 +1105,22 @@ def run(args: argparse.Namespace) -> int:
     prog = "consensus-env benchmark"
     start = time.perf_counter()
     try:
-        payload = benchmark(args.out, quick=args.quick, backend=args.backend, address=args.address,
-                            episodes=args.episodes, seed=args.seed, duration=args.duration, target=args.target,
-                            plant=args.plant, configs=args.configs,
-                            operators=args.operators, workers=args.workers, progress=not args.no_progress,
-                            figures=not args.no_figures)
+        payload = benchmark(
+            args.out,
+            quick=args.quick,
+            backend=args.backend,
+            address=args.address,
+            episodes=args.episodes,
+            seed=args.seed,
+            duration=args.duration,
+            target=args.target,
+            plant=args.plant,
+            configs=args.configs,
+            operators=args.operators,
+            workers=args.workers,
+            progress=not args.no_progress,
+            figures=not args.no_figures,
+        )
     except (ImportError, ValueError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
@@ -795,13 +1129,16 @@ def run(args: argparse.Namespace) -> int:
     print(format_markdown(payload["rows"], payload["summary"]))
     out = Path(args.out)
     c = payload["cells"]
-    print(f"Wrote {out / 'results.csv'}, results.json, results.md"
-          + ("" if args.no_figures else " and figures/*.png")
-          + f" in {time.perf_counter() - start:.1f} s ({len(c['computed'])} cell(s) computed, "
-            f"{len(c['reused'])} reused from {out / 'cells'}).")
+    print(
+        f"Wrote {out / 'results.csv'}, results.json, results.md"
+        + ("" if args.no_figures else " and figures/*.png")
+        + f" in {time.perf_counter() - start:.1f} s ({len(c['computed'])} cell(s) computed, "
+        f"{len(c['reused'])} reused from {out / 'cells'})."
+    )
     bad = [r for r in payload["rows"] if not r["all_ok"]]
     if bad:
-        print(f"{prog}: {len(bad)} cell(s) have episodes that did not end 'ok' (see the status column)",
-              file=sys.stderr)
+        print(
+            f"{prog}: {len(bad)} cell(s) have episodes that did not end 'ok' (see the status column)", file=sys.stderr
+        )
         return 1
     return 0

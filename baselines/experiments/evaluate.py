@@ -73,12 +73,41 @@ from consensus_env.envs import GYM_ID
 from consensus_env.files import atomic_write_text
 from consensus_env.scenarios import CONTROLLERS, PLANTS
 
-from ..arguments import (PAPER_TARGET, arg_float, arg_int, arg_target, check_env_option, check_int, check_number,
-                         check_scenario_field, check_target, jsonable)
+from ..arguments import (
+    PAPER_TARGET,
+    arg_float,
+    arg_int,
+    arg_target,
+    check_env_option,
+    check_int,
+    check_number,
+    check_scenario_field,
+    check_target,
+    jsonable,
+)
 
-__all__ = ["evaluate", "run_episodes", "run_parallel_episodes", "make_operator", "summarise", "episode_gain",
-           "t_quantile", "confidence_interval", "compact", "check_episodes", "check_seed", "format_summary", "add_arguments", "run", "OPERATORS",
-           "METRICS", "MAX_NUM_ENVS", "DEFAULT_ALPHA", "PAPER_TARGET", "CONTROLLERS"]
+__all__ = [
+    "evaluate",
+    "run_episodes",
+    "run_parallel_episodes",
+    "make_operator",
+    "summarise",
+    "episode_gain",
+    "t_quantile",
+    "confidence_interval",
+    "compact",
+    "check_episodes",
+    "check_seed",
+    "format_summary",
+    "add_arguments",
+    "run",
+    "OPERATORS",
+    "METRICS",
+    "MAX_NUM_ENVS",
+    "DEFAULT_ALPHA",
+    "PAPER_TARGET",
+    "CONTROLLERS",
+]
 
 #: Operator names understood by :func:`evaluate` (and ``--operator``); ``"recording:DIR"``
 #: replays a recorded episode (:data:`RECORDING_PREFIX`).
@@ -95,8 +124,14 @@ DEFAULT_ALPHA = 10.0
 #: Confidence level of the ``ci95_*`` intervals.
 CONFIDENCE = 0.95
 
-_UNITS = {"return": "", "effort_l2": "N^2 s", "effort_l1": "N s", "final_distance": "m", "shift": "m",
-          "gain": "m/(N s^1/2)"}
+_UNITS = {
+    "return": "",
+    "effort_l2": "N^2 s",
+    "effort_l1": "N s",
+    "final_distance": "m",
+    "shift": "m",
+    "gain": "m/(N s^1/2)",
+}
 #: info keys read at an episode's last step (``failed`` and ``failure_price`` where the env has them).
 _FINAL_KEYS = ("effort_l2", "effort_l1", "distance", "shift_norm", "status", "clipped", "time", "max_gap", "target")
 
@@ -107,8 +142,10 @@ def _scenario_kwargs(alpha, controller, KI) -> dict:
     kwargs = dict(alpha=alpha, controller=controller)
     if KI is not None:
         if controller != "kinematic":
-            raise ValueError(f"KI (the PI servo's integral gain) applies only to controller='kinematic', "
-                             f"got KI={KI!r} with controller={controller!r}")
+            raise ValueError(
+                f"KI (the PI servo's integral gain) applies only to controller='kinematic', "
+                f"got KI={KI!r} with controller={controller!r}"
+            )
         kwargs["KI"] = KI
     return kwargs
 
@@ -158,7 +195,7 @@ def make_operator(operator, env, *, alpha: float, controller: str, model: str | 
     if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
         from consensus_env.recording import RecordedPolicy
 
-        return RecordedPolicy(operator[len(RECORDING_PREFIX):], env)
+        return RecordedPolicy(operator[len(RECORDING_PREFIX) :], env)
     if operator not in OPERATORS:
         raise ValueError(f"operator must be one of {OPERATORS} or a callable obs -> action, got {operator!r}")
     if model is not None and operator != "trained":
@@ -169,8 +206,10 @@ def make_operator(operator, env, *, alpha: float, controller: str, model: str | 
 
             return trained_policy(alpha, controller, model)
         except ImportError as exc:
-            raise ImportError(f"operator 'trained' needs baselines.policies.trained and stable-baselines3, the "
-                              f"'train' extra (pip install 'consensus_env[train]'): {exc}") from exc
+            raise ImportError(
+                f"operator 'trained' needs baselines.policies.trained and stable-baselines3, the "
+                f"'train' extra (pip install 'consensus_env[train]'): {exc}"
+            ) from exc
     from ..policies.scripted import make_policy
 
     return make_policy(operator, env)
@@ -282,7 +321,7 @@ def compact(result: dict) -> dict:
 def _ended_info(info: dict, b: int) -> dict:
     """The batched info that holds world ``b``'s last step: the ended episode's own
     (``final_info``) when the vector env reset the world within the same step, else ``info``."""
-    if "final_info" in info and bool(np.asarray(info.get("_final_info", ()))[b:b + 1].any()):
+    if "final_info" in info and bool(np.asarray(info.get("_final_info", ()))[b : b + 1].any()):
         return info["final_info"]
     return info
 
@@ -303,12 +342,26 @@ def _episode_record(seed: int, ret: float, f: dict) -> dict:
     failed = bool(f["failed"]) if "failed" in f else status != "ok"
     price = f.get("failure_price")
     target = f["target"]
-    return {"seed": int(seed), "return": float(ret), "effort_l2": effort_l2, "effort_l1": float(f["effort_l1"]),
-            "final_distance": float(f["distance"]), "shift": shift, "gain": episode_gain(shift, effort_l2),
-            "failed": failed, "failure_price": None if price is None else float(price), "status": status,
-            "clipped": int(f["clipped"]), "time": float(f["time"]), "max_gap": float(f["max_gap"]),
-            "target": ({a: [float(v) for v in t] for a, t in target.items()} if isinstance(target, Mapping)
-                       else [float(v) for v in target])}
+    return {
+        "seed": int(seed),
+        "return": float(ret),
+        "effort_l2": effort_l2,
+        "effort_l1": float(f["effort_l1"]),
+        "final_distance": float(f["distance"]),
+        "shift": shift,
+        "gain": episode_gain(shift, effort_l2),
+        "failed": failed,
+        "failure_price": None if price is None else float(price),
+        "status": status,
+        "clipped": int(f["clipped"]),
+        "time": float(f["time"]),
+        "max_gap": float(f["max_gap"]),
+        "target": (
+            {a: [float(v) for v in t] for a, t in target.items()}
+            if isinstance(target, Mapping)
+            else [float(v) for v in target]
+        ),
+    }
 
 
 def run_episodes(env, policy, seeds: list[int], trajectories: bool = False, bar=None) -> list[dict]:
@@ -329,8 +382,10 @@ def run_episodes(env, policy, seeds: list[int], trajectories: bool = False, bar=
     while not done.all():
         acts = np.asarray(policy(obs))
         if acts.shape != (B, 2):
-            raise ValueError(f"the operator returned actions of shape {acts.shape} for observations of shape "
-                             f"{np.shape(obs)}; expected ({B}, 2)")
+            raise ValueError(
+                f"the operator returned actions of shape {acts.shape} for observations of shape "
+                f"{np.shape(obs)}; expected ({B}, 2)"
+            )
         obs, rewards, terminated, truncated, info = env.step(acts)
         ended = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
         live = np.flatnonzero(~done)
@@ -371,8 +426,10 @@ def run_parallel_episodes(env, policy, seeds: list[int], bar=None) -> list[dict]
             live = [a for a in agents if not ended[a]]
             acts = np.asarray(policy(np.stack([obs[a] for a in live])), dtype=np.float32)
             if acts.shape != (len(live), 2):
-                raise ValueError(f"the operator returned actions of shape {acts.shape} for {len(live)} agents; "
-                                 f"expected ({len(live)}, 2)")
+                raise ValueError(
+                    f"the operator returned actions of shape {acts.shape} for {len(live)} agents; "
+                    f"expected ({len(live)}, 2)"
+                )
             obs, rew, term, trunc, info = env.step({a: acts[i] for i, a in enumerate(live)})
             for a in live:
                 ret[agents.index(a)] += float(rew[a])
@@ -382,12 +439,16 @@ def run_parallel_episodes(env, policy, seeds: list[int], bar=None) -> list[dict]
             if bar is not None:
                 bar.update(1)
         f = {k: float(np.mean([last[a][k] for a in agents])) for k in ("effort_l2", "effort_l1", "distance")}
-        f.update(clipped=max(int(last[a]["clipped"]) for a in agents),
-                 max_gap=max(float(last[a]["max_gap"]) for a in agents))
+        f.update(
+            clipped=max(int(last[a]["clipped"]) for a in agents), max_gap=max(float(last[a]["max_gap"]) for a in agents)
+        )
         first = last[agents[0]]
-        f.update(shift_norm=first["shift_norm"], status=next((last[a]["status"] for a in agents
-                                                              if last[a]["status"] != "ok"), first["status"]),
-                 time=first["time"], target={a: last[a]["target"] for a in agents})
+        f.update(
+            shift_norm=first["shift_norm"],
+            status=next((last[a]["status"] for a in agents if last[a]["status"] != "ok"), first["status"]),
+            time=first["time"],
+            target={a: last[a]["target"] for a in agents},
+        )
         if any("failed" in last[a] for a in agents):
             f["failed"] = any(bool(last[a].get("failed", False)) for a in agents)
         if any("failure_price" in last[a] for a in agents):
@@ -397,11 +458,25 @@ def run_parallel_episodes(env, policy, seeds: list[int], bar=None) -> list[dict]
 
 
 # --- the evaluation -----------------------------------------------------------------------------------
-def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, seeds=None,
-             alpha: float = DEFAULT_ALPHA, controller: str = "dynamic", KI: float | None = None,
-             target=PAPER_TARGET, operators: Mapping | None = None, num_envs: int | None = None,
-             model: str | None = None, trajectories: bool = False, progress: bool = False, record=None,
-             video=None, **env_kwargs) -> dict:
+def evaluate(
+    operator,
+    *,
+    episodes: int | None = None,
+    seed: int | None = None,
+    seeds=None,
+    alpha: float = DEFAULT_ALPHA,
+    controller: str = "dynamic",
+    KI: float | None = None,
+    target=PAPER_TARGET,
+    operators: Mapping | None = None,
+    num_envs: int | None = None,
+    model: str | None = None,
+    trajectories: bool = False,
+    progress: bool = False,
+    record=None,
+    video=None,
+    **env_kwargs,
+) -> dict:
     """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
 
     ``operator``: ``"zero"``, ``"pd"``, ``"proportional"``, ``"trained"`` (see
@@ -435,7 +510,7 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
     if recorded and episodes is None and seed is None and seeds is None:
         from consensus_env.recording import load_recording
 
-        seeds = load_recording(operator[len(RECORDING_PREFIX):]).seeds
+        seeds = load_recording(operator[len(RECORDING_PREFIX) :]).seeds
     seed_list = _check_seeds(episodes, seed, seeds)
     n = len(seed_list)
     if (record is not None or video is not None) and operators is not None:
@@ -444,7 +519,9 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
     tgt = check_target(target, allow_mapping=operators is not None)
     if operators is not None:
         if not isinstance(operators, Mapping) or not operators:
-            raise ValueError(f"operators must be None or a non-empty mapping agent name -> arm index, got {operators!r}")
+            raise ValueError(
+                f"operators must be None or a non-empty mapping agent name -> arm index, got {operators!r}"
+            )
         if num_envs is not None or trajectories:
             raise ValueError("num_envs and trajectories apply only to one operator (operators=None)")
         operators = dict(operators)
@@ -481,14 +558,15 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
             start = 0
             while start < n:
                 size = min(num_envs, n - start)
-                env = gymnasium.make_vec(GYM_ID, num_envs=size, vectorization_mode="vector_entry_point", target=tgt,
-                                         **scen, **env_kwargs)
+                env = gymnasium.make_vec(
+                    GYM_ID, num_envs=size, vectorization_mode="vector_entry_point", target=tgt, **scen, **env_kwargs
+                )
                 try:
                     if policy is None:
                         cfg = env.config
                         policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
                         bar = start_bar(n * cfg.max_agent_steps)
-                    chunk = seed_list[start:start + size]
+                    chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
                         policy.check_env(env)
                         policy.reset(chunk)
@@ -505,16 +583,33 @@ def evaluate(operator, *, episodes: int | None = None, seed: int | None = None, 
     sc = cfg.scenario
     statuses = [e["status"] for e in per_episode]
     settings = {
-        "operator": _operator_name(operator), "alpha": sc.alpha, "controller": sc.controller,
-        "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None, "plant": getattr(sc, "plant", "pymunk"),
-        "episodes": n, "seed": seed_list[0], "seeds": seed_list,
+        "operator": _operator_name(operator),
+        "alpha": sc.alpha,
+        "controller": sc.controller,
+        "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None,
+        "plant": getattr(sc, "plant", "pymunk"),
+        "episodes": n,
+        "seed": seed_list[0],
+        "seeds": seed_list,
         "target": tgt if isinstance(tgt, str) else jsonable(tgt),
-        "operators": operators, "duration": cfg.duration, "engage_time": cfg.engage_time,
-        "action_period": cfg.action_period, "max_force": cfg.max_force, "w_track": cfg.w_track,
-        "w_effort": cfg.w_effort, "model": model, "env_kwargs": jsonable(env_kwargs),
+        "operators": operators,
+        "duration": cfg.duration,
+        "engage_time": cfg.engage_time,
+        "action_period": cfg.action_period,
+        "max_force": cfg.max_force,
+        "w_track": cfg.w_track,
+        "w_effort": cfg.w_effort,
+        "model": model,
+        "env_kwargs": jsonable(env_kwargs),
     }
-    return {**settings, **summarise(per_episode), "units": dict(_UNITS), "statuses": statuses,
-            "all_ok": all(s == "ok" for s in statuses), "per_episode": per_episode}
+    return {
+        **settings,
+        **summarise(per_episode),
+        "units": dict(_UNITS),
+        "statuses": statuses,
+        "all_ok": all(s == "ok" for s in statuses),
+        "per_episode": per_episode,
+    }
 
 
 def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> None:
@@ -554,30 +649,44 @@ def format_summary(result: dict) -> str:
     r = result
     ki = f", KI = {r['KI']}" if r["controller"] == "kinematic" else ""
     plant = "" if r.get("plant", "pymunk") == "pymunk" else f", {r['plant']} plant"
-    tgt = r["target"] if r["target"] == "random" else (
-        f"({r['target'][0]:g}, {r['target'][1]:g}) m" if isinstance(r["target"], list) else str(r["target"]))
+    tgt = (
+        r["target"]
+        if r["target"] == "random"
+        else (f"({r['target'][0]:g}, {r['target'][1]:g}) m" if isinstance(r["target"], list) else str(r["target"]))
+    )
     seeds = r["seeds"]
-    span = (f"seeds {seeds[0]}..{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds)))
-            else f"seeds {seeds}")
+    span = (
+        f"seeds {seeds[0]}..{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds))) else f"seeds {seeds}"
+    )
     lines = [
         f"operator {r['operator']} on the {r['controller']} controller, alpha = {r['alpha']:g}{ki}{plant}",
-        f"{r['episodes']} episode(s), {span}, target {tgt}, "
-        f"{r['duration']:g} s after a {r['engage_time']:g} s warm-up",
+        f"{r['episodes']} episode(s), {span}, target {tgt}, {r['duration']:g} s after a {r['engage_time']:g} s warm-up",
     ]
-    rows = [("return", "return", ""), ("effort_l2", "effort  int |F|^2 dt", "N^2 s"),
-            ("effort_l1", "effort  int |F| dt", "N s"), ("final_distance", "final distance to target", "m"),
-            ("shift", "equilibrium shift", "m")]
+    rows = [
+        ("return", "return", ""),
+        ("effort_l2", "effort  int |F|^2 dt", "N^2 s"),
+        ("effort_l1", "effort  int |F| dt", "N s"),
+        ("final_distance", "final distance to target", "m"),
+        ("shift", "equilibrium shift", "m"),
+    ]
     for key, label, unit in rows:
-        lines.append(f"  {label:<26} {_f(r['mean_' + key]):>10} +- {_f(r['std_' + key]):<10} {unit:<6} "
-                     f"{_ci(r['ci95_' + key])}".rstrip())
-    lines.append(f"  {'gain  shift/sqrt(effort)':<26} {_f(r['gain']):>10} +- {_f(r['std_gain']):<10} m/(N s^1/2) "
-                 f"{_ci(r['ci95_gain'])}".rstrip()
-                 + ("" if r["gain_episodes"] == r["episodes"] else f"  ({r['gain_episodes']} episode(s) with effort)"))
+        lines.append(
+            f"  {label:<26} {_f(r['mean_' + key]):>10} +- {_f(r['std_' + key]):<10} {unit:<6} "
+            f"{_ci(r['ci95_' + key])}".rstrip()
+        )
+    lines.append(
+        f"  {'gain  shift/sqrt(effort)':<26} {_f(r['gain']):>10} +- {_f(r['std_gain']):<10} m/(N s^1/2) "
+        f"{_ci(r['ci95_gain'])}".rstrip()
+        + ("" if r["gain_episodes"] == r["episodes"] else f"  ({r['gain_episodes']} episode(s) with effort)")
+    )
     if r["episodes"] > 1:
         lines.append("  (brackets: 95% t confidence interval of the mean over the episodes)")
     counts = {s: r["statuses"].count(s) for s in dict.fromkeys(r["statuses"])}
-    lines.append("  status: " + ", ".join(f"{s} x{n}" for s, n in counts.items())
-                 + f"; failures: {r['failures']} of {r['episodes']}")
+    lines.append(
+        "  status: "
+        + ", ".join(f"{s} x{n}" for s, n in counts.items())
+        + f"; failures: {r['failures']} of {r['episodes']}"
+    )
     return "\n".join(lines)
 
 
@@ -597,30 +706,67 @@ def _check_duration(v):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env evaluate``."""
-    parser.add_argument("--operator", required=True, type=_arg_operator, metavar="OPERATOR",
-                        help=f"the operator policy: one of {', '.join(OPERATORS)}, or {RECORDING_PREFIX}DIR "
-                             "(a recorded episode, on its own settings and seeds)")
-    parser.add_argument("--alpha", required=True, type=arg_float("--alpha", _check_alpha),
-                        help="integral gain of eq. (6); 1/alpha is the manipulability index")
+    parser.add_argument(
+        "--operator",
+        required=True,
+        type=_arg_operator,
+        metavar="OPERATOR",
+        help=f"the operator policy: one of {', '.join(OPERATORS)}, or {RECORDING_PREFIX}DIR "
+        "(a recorded episode, on its own settings and seeds)",
+    )
+    parser.add_argument(
+        "--alpha",
+        required=True,
+        type=arg_float("--alpha", _check_alpha),
+        help="integral gain of eq. (6); 1/alpha is the manipulability index",
+    )
     parser.add_argument("--controller", choices=CONTROLLERS, default="dynamic", help="embedded controller")
-    parser.add_argument("--KI", type=arg_float("--KI", _check_KI), default=None,
-                        help="PI servo integral gain (kinematic controller only; default 10)")
+    parser.add_argument(
+        "--KI",
+        type=arg_float("--KI", _check_KI),
+        default=None,
+        help="PI servo integral gain (kinematic controller only; default 10)",
+    )
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
-    parser.add_argument("--episodes", type=arg_int("--episodes", check_episodes), default=None,
-                        help="episodes (default 10; a recording: its own)")
-    parser.add_argument("--seed", type=arg_int("--seed", check_seed), default=None,
-                        help="seed of the first episode; episode k uses seed + k (default 0; a recording: its own)")
-    parser.add_argument("--target", type=arg_target("--target"), default="paper",
-                        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres")
-    parser.add_argument("--duration", type=arg_float("--duration", _check_duration), default=None,
-                        help="episode length after the warm-up, s (default: the env's 30)")
-    parser.add_argument("--model", metavar="PATH", default=None,
-                        help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
-                             "load only files you trust)")
+    parser.add_argument(
+        "--episodes",
+        type=arg_int("--episodes", check_episodes),
+        default=None,
+        help="episodes (default 10; a recording: its own)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=arg_int("--seed", check_seed),
+        default=None,
+        help="seed of the first episode; episode k uses seed + k (default 0; a recording: its own)",
+    )
+    parser.add_argument(
+        "--target",
+        type=arg_target("--target"),
+        default="paper",
+        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres",
+    )
+    parser.add_argument(
+        "--duration",
+        type=arg_float("--duration", _check_duration),
+        default=None,
+        help="episode length after the warm-up, s (default: the env's 30)",
+    )
+    parser.add_argument(
+        "--model",
+        metavar="PATH",
+        default=None,
+        help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
+        "load only files you trust)",
+    )
     parser.add_argument("--out", metavar="FILE.json", default=None, help="also write the JSON result to this file")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    parser.add_argument("--record", metavar="DIR", default=None,
-                        help="also record the episodes (a Minari dataset in DIR, replayable with consensus-env replay)")
+    parser.add_argument(
+        "--record",
+        metavar="DIR",
+        default=None,
+        help="also record the episodes (a Minari dataset in DIR, replayable with consensus-env replay)",
+    )
     parser.add_argument("--video", metavar="DIR", default=None, help="also write one MP4 per episode into DIR")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -643,18 +789,31 @@ def run(args: argparse.Namespace) -> int:
         seeding = dict(episodes=10 if args.episodes is None else args.episodes, seed=args.seed or 0)
         if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
             seeding = {}  # the recorded seeds
-        result = evaluate(args.operator, alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target,
-                          model=args.model, progress=not args.no_progress, record=args.record, video=args.video,
-                          **seeding, **env_kwargs)
+        result = evaluate(
+            args.operator,
+            alpha=args.alpha,
+            controller=args.controller,
+            KI=args.KI,
+            target=args.target,
+            model=args.model,
+            progress=not args.no_progress,
+            record=args.record,
+            video=args.video,
+            **seeding,
+            **env_kwargs,
+        )
         if out is not None:
-            atomic_write_text(backends.prepare_output_file(out, "--out"),
-                              json.dumps(result, indent=1, allow_nan=False) + "\n")
+            atomic_write_text(
+                backends.prepare_output_file(out, "--out"), json.dumps(result, indent=1, allow_nan=False) + "\n"
+            )
     except ImportError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     except FileNotFoundError as exc:
-        print(f"{prog}: no trained operator for alpha={args.alpha:g}, controller={args.controller!r}: {exc}",
-              file=sys.stderr)
+        print(
+            f"{prog}: no trained operator for alpha={args.alpha:g}, controller={args.controller!r}: {exc}",
+            file=sys.stderr,
+        )
         return 2
     except ValueError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)

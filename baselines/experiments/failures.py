@@ -36,8 +36,18 @@ from consensus_env.scenarios import CONFIGURATIONS, PLANTS
 
 from ..policies.hostile import hostile_policies
 
-__all__ = ["failures", "run_task", "format_markdown", "trace", "format_trace", "CONFIGS", "OPERATORS", "NOISE",
-           "add_arguments", "run"]
+__all__ = [
+    "failures",
+    "run_task",
+    "format_markdown",
+    "trace",
+    "format_trace",
+    "CONFIGS",
+    "OPERATORS",
+    "NOISE",
+    "add_arguments",
+    "run",
+]
 
 #: The configurations compared: the paper's controller, and the robust options.
 CONFIGS = CONFIGURATIONS
@@ -48,11 +58,21 @@ OPERATORS = ("zero", "pd", *hostile_policies(1))
 FORMAT = 1
 
 
-def _settings(config: str, controller: str, alpha: float, KI, operator: str, episodes: int, seed: int,
-              plant: str, duration) -> dict:
-    return {"format": FORMAT, "config": config, "controller": controller, "alpha": float(alpha),
-            "KI": None if KI is None else float(KI), "operator": operator, "episodes": int(episodes),
-            "seed": int(seed), "plant": plant, "duration": duration}
+def _settings(
+    config: str, controller: str, alpha: float, KI, operator: str, episodes: int, seed: int, plant: str, duration
+) -> dict:
+    return {
+        "format": FORMAT,
+        "config": config,
+        "controller": controller,
+        "alpha": float(alpha),
+        "KI": None if KI is None else float(KI),
+        "operator": operator,
+        "episodes": int(episodes),
+        "seed": int(seed),
+        "plant": plant,
+        "duration": duration,
+    }
 
 
 def run_task(s: dict) -> dict:
@@ -67,18 +87,34 @@ def run_task(s: dict) -> dict:
         steps = round((s["duration"] or 30.0) / 0.05)
         op = hostile_policies(steps, seed=s["seed"])[op]
     start = time.perf_counter()
-    r = evaluate(op, seeds=list(range(s["seed"], s["seed"] + s["episodes"])), alpha=s["alpha"],
-                 controller=s["controller"], KI=s["KI"], target="random", num_envs=min(16, s["episodes"]),
-                 **env_kwargs)
+    r = evaluate(
+        op,
+        seeds=list(range(s["seed"], s["seed"] + s["episodes"])),
+        alpha=s["alpha"],
+        controller=s["controller"],
+        KI=s["KI"],
+        target="random",
+        num_envs=min(16, s["episodes"]),
+        **env_kwargs,
+    )
     eps = r["per_episode"]
-    return {"settings": s, "statuses": [e["status"] for e in eps], "returns": [e["return"] for e in eps],
-            "times": [e["time"] for e in eps], "wall_time": time.perf_counter() - start}
+    return {
+        "settings": s,
+        "statuses": [e["status"] for e in eps],
+        "returns": [e["return"] for e in eps],
+        "times": [e["time"] for e in eps],
+        "wall_time": time.perf_counter() - start,
+    }
 
 
 def _tasks(configs, episodes, seed, plant, duration, alphas, KIs):
     cells = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
-    return [_settings(c, ctl, a, k, op, episodes, seed, plant, duration)
-            for c in configs for ctl, a, k in cells for op in OPERATORS]
+    return [
+        _settings(c, ctl, a, k, op, episodes, seed, plant, duration)
+        for c in configs
+        for ctl, a, k in cells
+        for op in OPERATORS
+    ]
 
 
 def _name(s: dict) -> str:
@@ -98,8 +134,18 @@ def _summary(results: list[dict]) -> list[dict]:
     for r in results:
         s = r["settings"]
         key = (s["config"], s["controller"], s["alpha"], s["KI"])
-        row = rows.setdefault(key, {"config": s["config"], "controller": s["controller"], "alpha": s["alpha"],
-                                    "KI": s["KI"], "episodes": s["episodes"], "failures": {}, "pays": 0})
+        row = rows.setdefault(
+            key,
+            {
+                "config": s["config"],
+                "controller": s["controller"],
+                "alpha": s["alpha"],
+                "KI": s["KI"],
+                "episodes": s["episodes"],
+                "failures": {},
+                "pays": 0,
+            },
+        )
         failed = [st != "ok" for st in r["statuses"]]
         row["failures"][s["operator"]] = int(sum(failed))
         if key in zero and s["operator"] != "zero":
@@ -114,7 +160,9 @@ def format_markdown(rows: list[dict]) -> str:
         rs = [r for r in rows if r["config"] == config]
         ops = list(rs[0]["failures"])
         eps = rs[0]["episodes"]
-        out.append(f"**{config}** ({'the paper' + chr(39) + 's controller' if not CONFIGS[config] else ', '.join(f'{k}={v}' for k, v in CONFIGS[config].items())}); failed episodes out of {eps} per cell:")
+        out.append(
+            f"**{config}** ({'the paper' + chr(39) + 's controller' if not CONFIGS[config] else ', '.join(f'{k}={v}' for k, v in CONFIGS[config].items())}); failed episodes out of {eps} per cell:"
+        )
         out.append("")
         out.append("| controller | alpha | KI | " + " | ".join(ops) + " | all | pays |")
         out.append("|---|---|---|" + "---:|" * (len(ops) + 2))
@@ -123,18 +171,34 @@ def format_markdown(rows: list[dict]) -> str:
             ki = "-" if r["KI"] is None else f"{r['KI']:g}"
             total = sum(f for o, f in zip(ops, fails) if o != "zero")
             n_ops = len([o for o in ops if o != "zero"])
-            out.append(f"| {r['controller']} | {r['alpha']:g} | {ki} | " + " | ".join(str(f) for f in fails)
-                       + f" | {total}/{n_ops * eps} | {r['pays']} |")
+            out.append(
+                f"| {r['controller']} | {r['alpha']:g} | {ki} | "
+                + " | ".join(str(f) for f in fails)
+                + f" | {total}/{n_ops * eps} | {r['pays']} |"
+            )
         out.append("")
-    out.append("'all': failed episodes of the PD and hostile operators together; 'pays': failed episodes whose "
-               "return is at least the zero operator's on the same seed (the failure price makes it 0). Random "
-               f"targets, measurement noise {NOISE}.")
+    out.append(
+        "'all': failed episodes of the PD and hostile operators together; 'pays': failed episodes whose "
+        "return is at least the zero operator's on the same seed (the failure price makes it 0). Random "
+        f"targets, measurement noise {NOISE}."
+    )
     return "\n".join(out) + "\n"
 
 
-def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, configs=tuple(CONFIGS),
-             plant: str = "pymunk", duration=None, alphas=None, KIs=None, backend: str = "local",
-             workers: int | None = None, progress: bool = True) -> dict:
+def failures(
+    out_dir="failures_out",
+    *,
+    episodes: int = 15,
+    seed: int = 20_000,
+    configs=tuple(CONFIGS),
+    plant: str = "pymunk",
+    duration=None,
+    alphas=None,
+    KIs=None,
+    backend: str = "local",
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict:
     """Run the sweep (see the module docstring) into ``out_dir``; return the payload."""
     from tqdm.auto import tqdm
 
@@ -147,8 +211,9 @@ def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, 
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    tasks = _tasks(configs, episodes, seed, plant, duration, ALPHAS if alphas is None else alphas,
-                   KIS if KIs is None else KIs)
+    tasks = _tasks(
+        configs, episodes, seed, plant, duration, ALPHAS if alphas is None else alphas, KIS if KIs is None else KIs
+    )
     out = Path(out_dir)
     task_dir = out / "tasks"
     if out.exists() and not out.is_dir():
@@ -165,8 +230,10 @@ def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, 
             pass
     todo = [s for s in tasks if _name(s) not in done]
     start = time.perf_counter()
-    with tqdm(total=len(tasks), initial=len(done), desc="failures", unit="task", disable=not progress,
-              file=sys.stderr) as bar:
+    with tqdm(
+        total=len(tasks), initial=len(done), desc="failures", unit="task", disable=not progress, file=sys.stderr
+    ) as bar:
+
         def on_done(s, data):
             atomic_write_text(task_dir / f"{_name(s)}.json", json.dumps(data) + "\n")
             done[_name(s)] = data
@@ -175,18 +242,36 @@ def failures(out_dir="failures_out", *, episodes: int = 15, seed: int = 20_000, 
         backends.run_tasks(run_task, todo, on_done, backend=backend, workers=workers)
     results = [done[_name(s)] for s in tasks]
     rows = _summary(results)
-    payload = {"settings": {"episodes": episodes, "seed": seed, "configs": {c: {k: list(v) if isinstance(v, tuple)
-                                                                                else v for k, v in CONFIGS[c].items()}
-                                                                            for c in configs},
-                            "plant": plant, "noise": list(NOISE), "duration": duration, "operators": list(OPERATORS)},
-               "rows": rows, "wall_time": time.perf_counter() - start}
+    payload = {
+        "settings": {
+            "episodes": episodes,
+            "seed": seed,
+            "configs": {c: {k: list(v) if isinstance(v, tuple) else v for k, v in CONFIGS[c].items()} for c in configs},
+            "plant": plant,
+            "noise": list(NOISE),
+            "duration": duration,
+            "operators": list(OPERATORS),
+        },
+        "rows": rows,
+        "wall_time": time.perf_counter() - start,
+    }
     atomic_write_text(out / "failures.json", json.dumps(payload, indent=1) + "\n")
     atomic_write_text(out / "failures.md", format_markdown(rows))
     return payload
 
 
-def trace(operator: str, *, alpha: float, seed: int, controller: str = "dynamic", KI=None, config: str = "paper",
-          noise=NOISE, every: int = 10, **env_kwargs) -> list[dict]:
+def trace(
+    operator: str,
+    *,
+    alpha: float,
+    seed: int,
+    controller: str = "dynamic",
+    KI=None,
+    config: str = "paper",
+    noise=NOISE,
+    every: int = 10,
+    **env_kwargs,
+) -> list[dict]:
     """One episode of ``operator`` ("pd", "zero" or a hostile policy's name) on a random target,
     recording what can leave its physical range first, every ``every`` agent steps and at the
     end: the elbow angles' distance to the singular configurations 0 and pi, the smallest
@@ -212,7 +297,9 @@ def trace(operator: str, *, alpha: float, seed: int, controller: str = "dynamic"
         elif operator in ("pd", "zero", "proportional"):
             policy = make_policy(operator, env)
         else:
-            raise ValueError(f"operator must be 'pd', 'zero', 'proportional' or one of {list(hostile)}, got {operator!r}")
+            raise ValueError(
+                f"operator must be 'pd', 'zero', 'proportional' or one of {list(hostile)}, got {operator!r}"
+            )
         obs, info = env.reset(seed=seed)
         loop = env.task.loop
         ctl = loop.controller
@@ -221,12 +308,21 @@ def trace(operator: str, *, alpha: float, seed: int, controller: str = "dynamic"
             obs, _, term, trunc, info = env.step(policy(obs))
             if k % every == 0 or term or trunc:
                 q2 = loop.q[:, 1]
-                rows.append({"step": k + 1, "time": info["time"], "status": info["status"],
-                             "elbow_margin": float(np.min(np.minimum(np.abs(q2), np.abs(np.pi - np.abs(q2))))),
-                             "det_min": float(np.min(np.abs(ctl.det))), "theta_hat_min": float(ctl.theta_hat.min()),
-                             "vartheta_hat_max": float(np.abs(ctl.vartheta_hat).max()),
-                             "gap": float(np.max(loop.world.gap)), "torque_max": float(np.abs(loop.tau).max()),
-                             "return": info["return"], "target": info["target"].tolist()})
+                rows.append(
+                    {
+                        "step": k + 1,
+                        "time": info["time"],
+                        "status": info["status"],
+                        "elbow_margin": float(np.min(np.minimum(np.abs(q2), np.abs(np.pi - np.abs(q2))))),
+                        "det_min": float(np.min(np.abs(ctl.det))),
+                        "theta_hat_min": float(ctl.theta_hat.min()),
+                        "vartheta_hat_max": float(np.abs(ctl.vartheta_hat).max()),
+                        "gap": float(np.max(loop.world.gap)),
+                        "torque_max": float(np.abs(loop.tau).max()),
+                        "return": info["return"],
+                        "target": info["target"].tolist(),
+                    }
+                )
             if term or trunc:
                 break
     finally:
@@ -238,8 +334,10 @@ def format_trace(rows: list[dict]) -> str:
     head = "| step | t (s) | status | elbow to 0/pi (rad) | min abs det J_hat (m^2) | min theta_hat (m) | max abs vartheta_hat | gap (mm) | max abs tau (N m) |"
     lines = [head, "|" + "---:|" * 9]
     for r in rows:
-        lines.append(f"| {r['step']} | {r['time']:.2f} | {r['status']} | {r['elbow_margin']:.3f} | {r['det_min']:.3g} | "
-                     f"{r['theta_hat_min']:.3f} | {r['vartheta_hat_max']:.3g} | {1e3 * r['gap']:.3g} | {r['torque_max']:.3g} |")
+        lines.append(
+            f"| {r['step']} | {r['time']:.2f} | {r['status']} | {r['elbow_margin']:.3f} | {r['det_min']:.3g} | "
+            f"{r['theta_hat_min']:.3f} | {r['vartheta_hat_max']:.3g} | {1e3 * r['gap']:.3g} | {r['torque_max']:.3g} |"
+        )
     return "\n".join(lines)
 
 
@@ -255,8 +353,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--no-progress", action="store_true")
     trace_group = parser.add_argument_group("trace one episode instead of the sweep")
-    trace_group.add_argument("--trace", metavar="OPERATOR", default=None,
-                             help="pd, zero or a hostile policy (const0..const7, bang2, bang10, bang40, random)")
+    trace_group.add_argument(
+        "--trace",
+        metavar="OPERATOR",
+        default=None,
+        help="pd, zero or a hostile policy (const0..const7, bang2, bang10, bang40, random)",
+    )
     trace_group.add_argument("--alpha", type=float, default=10.0)
     trace_group.add_argument("--controller", default="dynamic")
     trace_group.add_argument("--KI", type=float, default=None)
@@ -267,8 +369,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     if args.trace is not None:
         try:
-            rows = trace(args.trace, alpha=args.alpha, seed=args.seed, controller=args.controller, KI=args.KI,
-                         config=args.trace_config, every=args.every, plant=args.plant)
+            rows = trace(
+                args.trace,
+                alpha=args.alpha,
+                seed=args.seed,
+                controller=args.controller,
+                KI=args.KI,
+                config=args.trace_config,
+                every=args.every,
+                plant=args.plant,
+            )
         except ValueError as exc:
             print(f"consensus-env failures: {exc}", file=sys.stderr)
             return 2
@@ -276,10 +386,17 @@ def run(args) -> int:
         print(format_trace(rows))
         return 0
     try:
-        payload = failures(args.out, episodes=2 if args.quick else args.episodes, seed=args.seed,
-                           configs=tuple(c for c in args.configs.split(",") if c), plant=args.plant,
-                           duration=5.0 if args.quick else args.duration, backend=args.backend,
-                           workers=args.workers, progress=not args.no_progress)
+        payload = failures(
+            args.out,
+            episodes=2 if args.quick else args.episodes,
+            seed=args.seed,
+            configs=tuple(c for c in args.configs.split(",") if c),
+            plant=args.plant,
+            duration=5.0 if args.quick else args.duration,
+            backend=args.backend,
+            workers=args.workers,
+            progress=not args.no_progress,
+        )
     except ValueError as exc:
         print(f"consensus-env failures: {exc}", file=sys.stderr)
         return 2

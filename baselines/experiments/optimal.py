@@ -37,15 +37,26 @@ import numpy as np
 
 from consensus_env import backends
 from consensus_env.envs import GYM_ID
+from consensus_env.envs.core import reward_residuals
 from consensus_env.scenarios import CONTROLLERS
 
 from ..arguments import check_int, check_number
-from consensus_env.envs.core import reward_residuals
-
 from ..policies.open_loop import ELAPSED, OpenLoopPolicy
 
-__all__ = ["default_blocks", "block_basis", "levenberg_marquardt", "OpenLoopPolicy", "OptimalResult", "optimise",
-           "phase_returns", "check_split", "add_arguments", "run", "ENV_ID", "ELAPSED"]
+__all__ = [
+    "default_blocks",
+    "block_basis",
+    "levenberg_marquardt",
+    "OpenLoopPolicy",
+    "OptimalResult",
+    "optimise",
+    "phase_returns",
+    "check_split",
+    "add_arguments",
+    "run",
+    "ENV_ID",
+    "ELAPSED",
+]
 
 #: The single-operator Gymnasium env the optimum is computed on.
 ENV_ID = GYM_ID
@@ -75,8 +86,16 @@ def block_basis(blocks: Sequence[tuple[int, int]], n_steps: int) -> np.ndarray:
     return B
 
 
-def levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray], p0: np.ndarray, *, step: float,
-                        iterations: int, damping: float = 1e-3, tries: int = 5, progress=None) -> tuple[np.ndarray, list]:
+def levenberg_marquardt(
+    residuals: Callable[[np.ndarray], np.ndarray],
+    p0: np.ndarray,
+    *,
+    step: float,
+    iterations: int,
+    damping: float = 1e-3,
+    tries: int = 5,
+    progress=None,
+) -> tuple[np.ndarray, list]:
     """Minimise ``||residuals(p)||^2`` from ``p0``.
 
     ``residuals`` maps a batch of parameter vectors (N, P) to residual vectors (N, M) (rows may
@@ -121,11 +140,11 @@ def levenberg_marquardt(residuals: Callable[[np.ndarray], np.ndarray], p0: np.nd
 
 @dataclass
 class OptimalResult:
-    forces: np.ndarray            # (T, 2) N, the optimised sequence
-    mean_return: float            # the env's return of the episode with it
-    effort_l2: float              # integral of ||F||^2 dt (N^2 s)
-    final_distance: float         # consensus to target at the end (m)
-    start: dict                   # the same for the starting sequence (the PD operator's)
+    forces: np.ndarray  # (T, 2) N, the optimised sequence
+    mean_return: float  # the env's return of the episode with it
+    effort_l2: float  # integral of ||F||^2 dt (N^2 s)
+    final_distance: float  # consensus to target at the end (m)
+    start: dict  # the same for the starting sequence (the PD operator's)
     history: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)
     phase_returns: dict | None = None  # {"split", "optimum": {before, after}, "pd": {...}} with optimise(split=)
@@ -134,9 +153,15 @@ class OptimalResult:
         return OpenLoopPolicy(self.forces, self.settings["max_force"])
 
     def summary(self) -> dict:
-        out = {"mean_return": self.mean_return, "effort_l2": self.effort_l2, "final_distance": self.final_distance,
-               "start": self.start, "iterations": len(self.history) - 1, "settings": self.settings,
-               "history": self.history}
+        out = {
+            "mean_return": self.mean_return,
+            "effort_l2": self.effort_l2,
+            "final_distance": self.final_distance,
+            "start": self.start,
+            "iterations": len(self.history) - 1,
+            "settings": self.settings,
+            "history": self.history,
+        }
         if self.phase_returns is not None:
             out["phase_returns"] = self.phase_returns
         return out
@@ -194,9 +219,17 @@ def _env_config(env_kwargs: dict):
         env.close()
 
 
-def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: float = 0.5,
-             blocks: Sequence[tuple[int, int]] | None = None, split: float | None = None, progress: bool = False,
-             **env_kwargs) -> OptimalResult:
+def optimise(
+    *,
+    alpha: float,
+    seed: int = 10_000,
+    iterations: int = 6,
+    step: float = 0.5,
+    blocks: Sequence[tuple[int, int]] | None = None,
+    split: float | None = None,
+    progress: bool = False,
+    **env_kwargs,
+) -> OptimalResult:
     """The open-loop optimal force sequence for the episode of ``seed`` (see the module docstring).
 
     ``env_kwargs`` are the env's options (w_effort, w_track, target, duration, controller, ...);
@@ -217,21 +250,27 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
         split = check_split(split, cfg.duration)
     step = check_number("step", step, positive=True)
     if step < 1e-5 * cfg.max_force:
-        raise ValueError(f"step must be >= 1e-5 * max_force = {1e-5 * cfg.max_force:g} N (the env sees float32 "
-                         f"actions), got {step!r}")
+        raise ValueError(
+            f"step must be >= 1e-5 * max_force = {1e-5 * cfg.max_force:g} N (the env sees float32 "
+            f"actions), got {step!r}"
+        )
     target = next(iter(cfg.target.values())) if isinstance(cfg.target, Mapping) else cfg.target
     if isinstance(target, str):
         raise ValueError(f"target must be fixed for an open-loop optimum, got target={target!r}")
     if cfg.scenario.noise is not None and any(cfg.scenario.noise):
-        raise ValueError(f"the open-loop optimum is for a deterministic episode: noise must be None, "
-                         f"got {cfg.scenario.noise!r}")
+        raise ValueError(
+            f"the open-loop optimum is for a deterministic episode: noise must be None, got {cfg.scenario.noise!r}"
+        )
     T = cfg.max_agent_steps
     if blocks is None:
         blocks = default_blocks(T)
     else:
         arr = np.asarray(blocks, dtype=object)
-        if arr.ndim != 2 or arr.shape[1] != 2 or not all(
-                isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in arr.ravel()):
+        if (
+            arr.ndim != 2
+            or arr.shape[1] != 2
+            or not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in arr.ravel())
+        ):
             raise ValueError(f"blocks must be a sequence of (start, stop) integer step pairs, got {blocks!r}")
         blocks = [(int(a), int(b)) for a, b in arr]
     B = block_basis(blocks, T)
@@ -280,8 +319,9 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
             bar.set_postfix(ret=f"{-row['cost']:.4f}")
 
     try:
-        p, history = levenberg_marquardt(residuals, np.zeros(B.shape[-1]), step=step, iterations=iterations,
-                                         progress=report)
+        p, history = levenberg_marquardt(
+            residuals, np.zeros(B.shape[-1]), step=step, iterations=iterations, progress=report
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -290,19 +330,40 @@ def optimise(*, alpha: float, seed: int = 10_000, iterations: int = 6, step: flo
     _, ret, effort, dist, ok = _episode(np.concatenate([F_start, F_best]), seed, env_kwargs, cfg.max_force)
     for h in history:
         h["return"] = -h.pop("cost")
-    settings = {"alpha": float(alpha), "seed": seed, "iterations": iterations, "step": step,
-                "blocks": [list(b) for b in blocks], "max_force": float(cfg.max_force), "w_track": cfg.w_track,
-                "w_effort": cfg.w_effort, "target": [float(v) for v in target], "env_kwargs":
-                {k: (list(v) if isinstance(v, tuple) else v) for k, v in env_kwargs.items()}}
-    result = OptimalResult(forces=F_best[0], mean_return=float(ret[1]), effort_l2=float(effort[1]),
-                           final_distance=float(dist[1]),
-                           start={"operator": "pd", "mean_return": float(ret[0]), "effort_l2": float(effort[0]),
-                                  "final_distance": float(dist[0])},
-                           history=history, settings=settings)
+    settings = {
+        "alpha": float(alpha),
+        "seed": seed,
+        "iterations": iterations,
+        "step": step,
+        "blocks": [list(b) for b in blocks],
+        "max_force": float(cfg.max_force),
+        "w_track": cfg.w_track,
+        "w_effort": cfg.w_effort,
+        "target": [float(v) for v in target],
+        "env_kwargs": {k: (list(v) if isinstance(v, tuple) else v) for k, v in env_kwargs.items()},
+    }
+    result = OptimalResult(
+        forces=F_best[0],
+        mean_return=float(ret[1]),
+        effort_l2=float(effort[1]),
+        final_distance=float(dist[1]),
+        start={
+            "operator": "pd",
+            "mean_return": float(ret[0]),
+            "effort_l2": float(effort[0]),
+            "final_distance": float(dist[0]),
+        },
+        history=history,
+        settings=settings,
+    )
     if split is not None:
-        result.phase_returns = {"split": split, **{
-            name: dict(zip(("before", "after"), phase_returns(pol, split, seed=seed, **env_kwargs)))
-            for name, pol in (("optimum", result.policy()), ("pd", pd))}}
+        result.phase_returns = {
+            "split": split,
+            **{
+                name: dict(zip(("before", "after"), phase_returns(pol, split, seed=seed, **env_kwargs)))
+                for name, pol in (("optimum", result.policy()), ("pd", pd))
+            },
+        }
     return result
 
 
@@ -344,10 +405,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=10_000, help="the episode's seed (default %(default)s)")
     parser.add_argument("--iterations", type=int, default=6, help="Levenberg-Marquardt iterations (default 6)")
     parser.add_argument("--out", default=None, metavar="FILE.json", help="also write the result, with the forces")
-    parser.add_argument("--split", type=float, default=None, metavar="SECONDS",
-                        help="also report the returns before and after this time (within the episode) of the "
-                             "optimum, of PD and of the shipped trained operator for alpha (if there is one and "
-                             "the train extra is installed)")
+    parser.add_argument(
+        "--split",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="also report the returns before and after this time (within the episode) of the "
+        "optimum, of PD and of the shipped trained operator for alpha (if there is one and "
+        "the train extra is installed)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -365,8 +431,14 @@ def run(args) -> int:
     try:
         if args.out:
             backends.check_output_file(args.out, "--out")
-        result = optimise(alpha=args.alpha, seed=args.seed, iterations=args.iterations, split=args.split,
-                          progress=not (args.no_progress or args.json), **kwargs)
+        result = optimise(
+            alpha=args.alpha,
+            seed=args.seed,
+            iterations=args.iterations,
+            split=args.split,
+            progress=not (args.no_progress or args.json),
+            **kwargs,
+        )
     except ValueError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
@@ -382,17 +454,23 @@ def run(args) -> int:
             before, after = phase_returns(trained, args.split, seed=args.seed, **result.settings["env_kwargs"])
             summary["phase_returns"]["trained"] = {"before": before, "after": after}
     if args.out:
-        atomic_write_bytes(backends.prepare_output_file(args.out, "--out"),
-                           (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode())
+        atomic_write_bytes(
+            backends.prepare_output_file(args.out, "--out"),
+            (json.dumps({**summary, "forces": result.forces.tolist()}, indent=1) + "\n").encode(),
+        )
     if args.json:
         print(json.dumps(summary))
     else:
         s = result.start
         print(f"open-loop optimum, alpha={args.alpha:g}, w_effort={result.settings['w_effort']:g}, seed {args.seed}:")
-        print(f"  return {result.mean_return:.4f}, effort_l2 {result.effort_l2:.1f} N^2 s, "
-              f"final distance {result.final_distance:.4f} m ({len(result.history) - 1} iterations)")
-        print(f"  PD (start): return {s['mean_return']:.4f}, effort_l2 {s['effort_l2']:.1f} N^2 s, "
-              f"final distance {s['final_distance']:.4f} m")
+        print(
+            f"  return {result.mean_return:.4f}, effort_l2 {result.effort_l2:.1f} N^2 s, "
+            f"final distance {result.final_distance:.4f} m ({len(result.history) - 1} iterations)"
+        )
+        print(
+            f"  PD (start): return {s['mean_return']:.4f}, effort_l2 {s['effort_l2']:.1f} N^2 s, "
+            f"final distance {s['final_distance']:.4f} m"
+        )
         for name, ph in summary.get("phase_returns", {}).items():
             if name != "split":
                 print(f"  {name}: return {ph['before']:.4f} up to {args.split:g} s, {ph['after']:.4f} after")

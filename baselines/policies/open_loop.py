@@ -47,7 +47,9 @@ class OpenLoopPolicy:
         k = np.rint(steps)
         tol = min(0.25, max(1e-3, 8 * T * 2.0**-24))  # the env's fraction is float32
         if np.any(np.abs(steps - k) > tol) or np.any(k > T - 1) or np.any(k < 0):
-            raise ValueError(f"the observation's elapsed fraction does not fall on one of the {T} steps of this "
-                             f"sequence: the env's episode length differs from the optimised one")
+            raise ValueError(
+                f"the observation's elapsed fraction does not fall on one of the {T} steps of this "
+                f"sequence: the env's episode length differs from the optimised one"
+            )
         k = k.astype(np.int64)
         return np.clip(self.forces[k] / self.max_force, -1.0, 1.0).astype(np.float32)

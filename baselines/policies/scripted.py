@@ -33,8 +33,8 @@ def _config_of(env):
 class _Scaled:
     """Conversions between normalised observations/actions and SI units."""
 
-    reach: float       # m per unit of position observation
-    max_force: float   # N per unit of action
+    reach: float  # m per unit of position observation
+    max_force: float  # N per unit of action
 
     @classmethod
     def for_env(cls, env, **kwargs):
@@ -45,9 +45,9 @@ class _Scaled:
         obs = np.asarray(obs, dtype=np.float64)
         if obs.shape[-1] < OBS.LOCAL_SIZE:
             raise ValueError(f"obs must have at least {OBS.LOCAL_SIZE} entries, got shape {obs.shape}")
-        own = obs[..., OBS.OWN_POSITION] * self.reach      # x - x_h (m)
-        vel = obs[..., OBS.OWN_VELOCITY] * VEL_SCALE       # x' (m/s)
-        cons = obs[..., OBS.CONSENSUS] * self.reach        # c - x_h (m)
+        own = obs[..., OBS.OWN_POSITION] * self.reach  # x - x_h (m)
+        vel = obs[..., OBS.OWN_VELOCITY] * VEL_SCALE  # x' (m/s)
+        cons = obs[..., OBS.CONSENSUS] * self.reach  # c - x_h (m)
         return own, vel, cons
 
     def _action(self, F):

@@ -26,8 +26,19 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ALGOS", "MODELS_DIR", "MAX_MODEL_BYTES", "METADATA_MEMBER", "TrainedPolicy", "trained_policy",
-           "shipped_models", "shipped_name", "read_model_zip", "read_metadata", "load_model"]
+__all__ = [
+    "ALGOS",
+    "MODELS_DIR",
+    "MAX_MODEL_BYTES",
+    "METADATA_MEMBER",
+    "TrainedPolicy",
+    "trained_policy",
+    "shipped_models",
+    "shipped_name",
+    "read_model_zip",
+    "read_metadata",
+    "load_model",
+]
 
 #: Algorithms a model file may hold.
 ALGOS = ("ppo", "sac")
@@ -94,8 +105,18 @@ def load_model(source, algo: str, *, label: str, **load_kwargs):
     cls = _algo_class(algo)
     try:
         return cls.load(io.BytesIO(source) if isinstance(source, bytes) else source, device="cpu", **load_kwargs)
-    except (AssertionError, KeyError, IndexError, TypeError, RuntimeError, ValueError, AttributeError, EOFError,
-            pickle.UnpicklingError, zipfile.BadZipFile) as e:
+    except (
+        AssertionError,
+        KeyError,
+        IndexError,
+        TypeError,
+        RuntimeError,
+        ValueError,
+        AttributeError,
+        EOFError,
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+    ) as e:
         raise ValueError(f"{label} is not a compatible {algo} model: {type(e).__name__}: {e}") from None
 
 
@@ -109,10 +130,17 @@ def shipped_models() -> dict:
         if m is None:
             continue
         meta = read_metadata(path)
-        found[path.stem] = {"path": str(path), "algo": m["algo"], "controller": m["controller"],
-                            "alpha": float(m["alpha"]), "KI": None if m["KI"] is None else float(m["KI"]),
-                            "bytes": path.stat().st_size, "command": meta.get("command"),
-                            "final_eval": meta.get("final_eval"), "pd_reference": meta.get("pd_reference")}
+        found[path.stem] = {
+            "path": str(path),
+            "algo": m["algo"],
+            "controller": m["controller"],
+            "alpha": float(m["alpha"]),
+            "KI": None if m["KI"] is None else float(m["KI"]),
+            "bytes": path.stat().st_size,
+            "command": meta.get("command"),
+            "final_eval": meta.get("final_eval"),
+            "pd_reference": meta.get("pd_reference"),
+        }
     return found
 
 
@@ -123,8 +151,11 @@ class TrainedPolicy:
     def __init__(self, model, path: Path, metadata: dict):
         self.model, self.path, self.metadata = model, path, metadata
         norm = metadata.get("obs_normalization")
-        self._norm = None if norm is None else (np.asarray(norm["mean"]), np.sqrt(np.asarray(norm["var"]) + norm["epsilon"]),
-                                                float(norm["clip_obs"]))
+        self._norm = (
+            None
+            if norm is None
+            else (np.asarray(norm["mean"]), np.sqrt(np.asarray(norm["var"]) + norm["epsilon"]), float(norm["clip_obs"]))
+        )
 
     def __call__(self, obs):
         obs = np.asarray(obs, dtype=np.float32)
@@ -140,8 +171,14 @@ class TrainedPolicy:
         return f"TrainedPolicy({str(self.path)!r})"
 
 
-def trained_policy(alpha: float | None = None, controller: str = "dynamic", path: str | os.PathLike | None = None,
-                   *, KI: float | None = None, algo: str = "ppo") -> TrainedPolicy:
+def trained_policy(
+    alpha: float | None = None,
+    controller: str = "dynamic",
+    path: str | os.PathLike | None = None,
+    *,
+    KI: float | None = None,
+    algo: str = "ppo",
+) -> TrainedPolicy:
     """A trained operator as a policy (see :class:`TrainedPolicy`).
 
     With ``path``: that file, and nothing else.  Without: the shipped model for ``algo``,
@@ -159,10 +196,13 @@ def trained_policy(alpha: float | None = None, controller: str = "dynamic", path
         path = MODELS_DIR / shipped_name(algo, controller, alpha, KI)
         if not path.is_file():
             have = sorted(shipped_models())
-            raise FileNotFoundError(f"no shipped {algo} operator for alpha={float(alpha):g} (controller={controller!r}"
-                                    + ("" if KI is None else f", KI={float(KI):g}") + f"): {path.name} is not in "
-                                    f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --algo {algo} "
-                                    f"--alpha {float(alpha):g} ... --ship` or pass path=")
+            raise FileNotFoundError(
+                f"no shipped {algo} operator for alpha={float(alpha):g} (controller={controller!r}"
+                + ("" if KI is None else f", KI={float(KI):g}")
+                + f"): {path.name} is not in "
+                f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --algo {algo} "
+                f"--alpha {float(alpha):g} ... --ship` or pass path="
+            )
     else:
         path = Path(path)
         if not path.is_file():

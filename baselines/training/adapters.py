@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from consensus_env.envs import GYM_ID
 
-__all__ = ["GymVectorVecEnv", "ParallelVecEnv", "make_vec_env", "make_shared_vec_env"]
+__all__ = ["SlotVecEnv", "GymVectorVecEnv", "ParallelVecEnv", "make_vec_env", "make_shared_vec_env"]
 
 
 def _item(v):
@@ -31,7 +31,7 @@ def _item(v):
     return v.item() if isinstance(v, np.generic) else v
 
 
-class _SlotVecEnv(VecEnv):
+class SlotVecEnv(VecEnv):
     """SB3 VecEnv whose env slots all share one observation and action space.  Subclasses
     implement ``reset`` and ``step_wait``; this base keeps episode statistics (the
     ``info["episode"]`` SB3's logger reads) and answers attribute queries."""
@@ -57,8 +57,11 @@ class _SlotVecEnv(VecEnv):
         ``terminal_obs`` only when the time limit cut it (truncated and not terminated)."""
         info["terminal_observation"] = terminal_obs
         info["TimeLimit.truncated"] = bool(truncated and not terminated)
-        info["episode"] = {"r": float(self._returns[slot]), "l": int(self._lengths[slot]),
-                           "t": round(time.perf_counter() - self._t0, 6)}
+        info["episode"] = {
+            "r": float(self._returns[slot]),
+            "l": int(self._lengths[slot]),
+            "t": round(time.perf_counter() - self._t0, 6),
+        }
         self._returns[slot] = 0.0
         self._lengths[slot] = 0
 
@@ -75,7 +78,7 @@ class _SlotVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
-class GymVectorVecEnv(_SlotVecEnv):
+class GymVectorVecEnv(SlotVecEnv):
     """A Gymnasium vector env in ``AutoresetMode.SAME_STEP`` as an SB3 VecEnv.  SB3 expects a
     finished slot to restart within the same step, which is SAME_STEP's contract: a world whose
     episode ends is reset at once and alone (the step returns its new first observation), and
@@ -85,8 +88,10 @@ class GymVectorVecEnv(_SlotVecEnv):
     def __init__(self, venv):
         mode = getattr(venv, "metadata", {}).get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
-            raise ValueError(f"GymVectorVecEnv needs a vector env with autoreset_mode=AutoresetMode.SAME_STEP, "
-                             f"got autoreset_mode={mode!r}")
+            raise ValueError(
+                f"GymVectorVecEnv needs a vector env with autoreset_mode=AutoresetMode.SAME_STEP, "
+                f"got autoreset_mode={mode!r}"
+            )
         self.venv = venv
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
 
@@ -107,8 +112,11 @@ class GymVectorVecEnv(_SlotVecEnv):
         if dones.any():
             final_info, final_obs = info["final_info"], info["final_obs"]
             for b in np.flatnonzero(dones):
-                infos[b] = {k: _item(v[b]) for k, v in final_info.items()
-                            if not k.startswith("_") and final_info.get("_" + k, np.ones(self.num_envs, bool))[b]}
+                infos[b] = {
+                    k: _item(v[b])
+                    for k, v in final_info.items()
+                    if not k.startswith("_") and final_info.get("_" + k, np.ones(self.num_envs, bool))[b]
+                }
                 self._episode_end(b, infos[b], np.asarray(final_obs[b]), bool(terminated[b]), bool(truncated[b]))
         return obs, np.asarray(rewards, dtype=np.float32), dones, infos
 
@@ -116,7 +124,7 @@ class GymVectorVecEnv(_SlotVecEnv):
         self.venv.close()
 
 
-class ParallelVecEnv(_SlotVecEnv):
+class ParallelVecEnv(SlotVecEnv):
     """Copies of a PettingZoo ParallelEnv as one SB3 VecEnv with parameter sharing: slot
     ``m * A + i`` is agent ``i`` of copy ``m``.  All agents need the same spaces and must end
     their episodes together (true of ``consensus_env.parallel_env``: a failure terminates every
@@ -144,7 +152,7 @@ class ParallelVecEnv(_SlotVecEnv):
         for m, env in enumerate(self.envs):
             opts = self._options[m * A] or None
             obs, _ = env.reset(seed=self._seeds[m * A], options=opts)
-            self._obs[m * A:(m + 1) * A] = [obs[a] for a in self.agents]
+            self._obs[m * A : (m + 1) * A] = [obs[a] for a in self.agents]
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0
@@ -187,8 +195,13 @@ def make_vec_env(n_envs: int, **env_kwargs) -> GymVectorVecEnv:
 
     import consensus_env  # noqa: F401  (registers the env)
 
-    venv = gymnasium.make_vec(GYM_ID, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                              autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+    venv = gymnasium.make_vec(
+        GYM_ID,
+        num_envs=n_envs,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        **env_kwargs,
+    )
     return GymVectorVecEnv(venv)
 
 
@@ -197,5 +210,4 @@ def make_shared_vec_env(operators: Mapping, n_envs: int, **env_kwargs) -> Parall
     ``n_envs * len(operators)`` slots: one shared policy acts for every agent (parameter sharing)."""
     import consensus_env
 
-    return ParallelVecEnv([consensus_env.parallel_env(operators=dict(operators), **env_kwargs)
-                           for _ in range(n_envs)])
+    return ParallelVecEnv([consensus_env.parallel_env(operators=dict(operators), **env_kwargs) for _ in range(n_envs)])

@@ -19,8 +19,16 @@ from .config import TrainConfig
 __all__ = ["TrainingCallback", "CSV_COLUMNS", "evaluate_policy"]
 
 #: Columns of ``learning_curve.csv`` (one row per evaluation).
-CSV_COLUMNS = ("timesteps", "mean_return", "std_return", "mean_effort_l2", "std_effort_l2",
-               "mean_final_distance", "std_final_distance", "train_return")
+CSV_COLUMNS = (
+    "timesteps",
+    "mean_return",
+    "std_return",
+    "mean_effort_l2",
+    "std_effort_l2",
+    "mean_final_distance",
+    "std_final_distance",
+    "train_return",
+)
 
 
 def evaluate_policy(policy: Callable, cfg: TrainConfig) -> dict:
@@ -36,8 +44,7 @@ class TrainingCallback(BaseCallback):
     ``transform_obs`` maps env observations to the policy's input (the observation
     normalisation of the training env, if any)."""
 
-    def __init__(self, cfg: TrainConfig, on_eval: Callable, progress: bool,
-                 transform_obs: Callable | None = None):
+    def __init__(self, cfg: TrainConfig, on_eval: Callable, progress: bool, transform_obs: Callable | None = None):
         super().__init__(verbose=0)
         self.cfg, self.on_eval, self.progress = cfg, on_eval, progress
         self.transform_obs = transform_obs
@@ -59,16 +66,24 @@ class TrainingCallback(BaseCallback):
         summary = evaluate_policy(self._policy, self.cfg)
         recent = [ep["r"] for ep in self.model.ep_info_buffer or ()]
         train_return = float(np.mean(recent)) if recent else float("nan")
-        self.rows.append({"timesteps": t, **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
-                          "train_return": train_return, "failures": summary["failures"]})
+        self.rows.append(
+            {
+                "timesteps": t,
+                **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
+                "train_return": train_return,
+                "failures": summary["failures"],
+            }
+        )
         self.on_eval(self.rows)
         if self._bar is not None:
-            self._bar.set_postfix(eval_return=f"{summary['mean_return']:.3f}",
-                                  effort=f"{summary['mean_effort_l2']:.0f}", refresh=False)
+            self._bar.set_postfix(
+                eval_return=f"{summary['mean_return']:.3f}", effort=f"{summary['mean_effort_l2']:.0f}", refresh=False
+            )
 
     def _on_training_start(self):
         if self.progress:
             from tqdm import tqdm
+
             self._bar = tqdm(total=self.total, unit="step", desc="train", dynamic_ncols=True, file=sys.stderr)
         self._evaluate()
 

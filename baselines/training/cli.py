@@ -22,8 +22,9 @@ from ..policies.trained import ALGOS, MAX_MODEL_BYTES, MODELS_DIR, shipped_name
 from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, TrainConfig
 
 if importlib.util.find_spec("stable_baselines3") is None:  # the CLI turns this into "install the extra"
-    raise ModuleNotFoundError("consensus-env train needs stable-baselines3: pip install 'consensus_env[train]'",
-                              name="stable_baselines3")
+    raise ModuleNotFoundError(
+        "consensus-env train needs stable-baselines3: pip install 'consensus_env[train]'", name="stable_baselines3"
+    )
 
 __all__ = ["add_arguments", "config_from_args", "run"]
 
@@ -63,50 +64,92 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timesteps", type=int, required=True, help="agent steps to train for (all env slots)")
     parser.add_argument("--seed", type=int, required=True, help="seed of the model and of the training envs")
     parser.add_argument("--out", default=None, help="run directory (default runs/<run name>)")
-    parser.add_argument("--target", type=_target, default=None, metavar="X,Y|random",
-                        help="the operators' target (default: the env's, (2.6, 0.9))")
+    parser.add_argument(
+        "--target",
+        type=_target,
+        default=None,
+        metavar="X,Y|random",
+        help="the operators' target (default: the env's, (2.6, 0.9))",
+    )
     parser.add_argument("--w-track", type=float, default=None, help="reward weight of tracking (default: the env's)")
     parser.add_argument("--w-effort", type=float, default=None, help="reward weight of effort (default: the env's)")
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
-    parser.add_argument("--operators", type=_arms, default=None, metavar="ARMS",
-                        help="comma-separated arm indices: train one shared policy for several operators "
-                             "on the PettingZoo env (default: one operator on arm 0, the Gymnasium env)")
-    parser.add_argument("--n-envs", type=int, default=None,
-                        help=f"env copies (default {d.n_envs}; 2 with --operators)")
+    parser.add_argument(
+        "--operators",
+        type=_arms,
+        default=None,
+        metavar="ARMS",
+        help="comma-separated arm indices: train one shared policy for several operators "
+        "on the PettingZoo env (default: one operator on arm 0, the Gymnasium env)",
+    )
+    parser.add_argument("--n-envs", type=int, default=None, help=f"env copies (default {d.n_envs}; 2 with --operators)")
     parser.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="held-out episodes per evaluation")
     parser.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first held-out evaluation seed")
     parser.add_argument("--n-evals", type=int, default=d.n_evals, help="evaluations during training")
     parser.add_argument("--learning-rate", type=float, default=d.learning_rate)
-    parser.add_argument("--lr-schedule", choices=LR_SCHEDULES, default=d.lr_schedule,
-                        help="constant, or linear decay to 0 over the training")
+    parser.add_argument(
+        "--lr-schedule",
+        choices=LR_SCHEDULES,
+        default=d.lr_schedule,
+        help="constant, or linear decay to 0 over the training",
+    )
     parser.add_argument("--gamma", type=float, default=d.gamma)
     parser.add_argument("--net-arch", type=_arch, default=d.net_arch, metavar="W,W", help="hidden layer widths")
     parser.add_argument("--log-std-init", type=float, default=d.log_std_init, help="initial log std of the actions")
     parser.add_argument("--n-steps", type=int, default=d.n_steps, help="PPO rollout length per env copy")
     parser.add_argument("--batch-size", type=int, default=d.batch_size)
     parser.add_argument("--gae-lambda", type=float, default=d.gae_lambda, help="PPO's GAE lambda")
-    parser.add_argument("--sde-sample-freq", type=int, default=d.sde_sample_freq,
-                        help="> 0: generalised state-dependent exploration (gSDE), noise redrawn every N steps")
-    parser.add_argument("--normalize-reward", action=argparse.BooleanOptionalAction, default=d.normalize_reward,
-                        help="scale rewards by a running estimate of the return's std (training only)")
-    parser.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=d.normalize_obs,
-                        help="normalise observations with running statistics (shipped inside the model zip)")
-    parser.add_argument("--init", default=None, metavar="MODEL.zip",
-                        help="warm-start from this model (same algo; fine-tuning): its network and action std, "
-                             "this command's other settings. A pickle: only files you trust")
+    parser.add_argument(
+        "--sde-sample-freq",
+        type=int,
+        default=d.sde_sample_freq,
+        help="> 0: generalised state-dependent exploration (gSDE), noise redrawn every N steps",
+    )
+    parser.add_argument(
+        "--normalize-reward",
+        action=argparse.BooleanOptionalAction,
+        default=d.normalize_reward,
+        help="scale rewards by a running estimate of the return's std (training only)",
+    )
+    parser.add_argument(
+        "--normalize-obs",
+        action=argparse.BooleanOptionalAction,
+        default=d.normalize_obs,
+        help="normalise observations with running statistics (shipped inside the model zip)",
+    )
+    parser.add_argument(
+        "--init",
+        default=None,
+        metavar="MODEL.zip",
+        help="warm-start from this model (same algo; fine-tuning): its network and action std, "
+        "this command's other settings. A pickle: only files you trust",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--ship", action="store_true",
-                        help="copy the model to baselines/models/<algo>_<controller>_alpha<A>.zip (must be < 2 MB)")
+    parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy the model to baselines/models/<algo>_<controller>_alpha<A>.zip (must be < 2 MB)",
+    )
 
 
 def config_from_args(args) -> TrainConfig:
     """The :class:`TrainConfig` of parsed ``consensus-env train`` arguments."""
     env_kwargs = {k: getattr(args, k) for k in CLI_ENV_OPTIONS if getattr(args, k) is not None}
     n_envs = args.n_envs or (TrainConfig.n_envs if args.operators is None else 2)
-    return TrainConfig(algo=args.algo, alpha=args.alpha, controller=args.controller, KI=args.KI,
-                       timesteps=args.timesteps, seed=args.seed, n_envs=n_envs, eval_episodes=args.eval_episodes,
-                       eval_seed=args.eval_seed, operators=args.operators, env_kwargs=env_kwargs,
-                       **{k: getattr(args, k) for k in HYPERPARAMETERS})
+    return TrainConfig(
+        algo=args.algo,
+        alpha=args.alpha,
+        controller=args.controller,
+        KI=args.KI,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        n_envs=n_envs,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        operators=args.operators,
+        env_kwargs=env_kwargs,
+        **{k: getattr(args, k) for k in HYPERPARAMETERS},
+    )
 
 
 def run(args) -> int:
@@ -124,13 +167,19 @@ def run(args) -> int:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     f, pd = result["final_eval"], result["pd_reference"]
-    print(f"{result['run_name']}: {result['timesteps_done']} steps in {result['train_seconds']:.0f} s "
-          f"({result['steps_per_second']:.0f} steps/s)")
-    print(f"  held-out seeds {result['eval_seeds'][0]}..{result['eval_seeds'][-1]}: "
-          f"return {f['mean_return']:.4f} ± {f['std_return']:.4f}, effort_l2 {f['mean_effort_l2']:.1f}, "
-          f"final distance {f['mean_final_distance']:.4f} m")
-    print(f"  PD operator:  return {pd['mean_return']:.4f} ± {pd['std_return']:.4f}, effort_l2 "
-          f"{pd['mean_effort_l2']:.1f}, final distance {pd['mean_final_distance']:.4f} m")
+    print(
+        f"{result['run_name']}: {result['timesteps_done']} steps in {result['train_seconds']:.0f} s "
+        f"({result['steps_per_second']:.0f} steps/s)"
+    )
+    print(
+        f"  held-out seeds {result['eval_seeds'][0]}..{result['eval_seeds'][-1]}: "
+        f"return {f['mean_return']:.4f} ± {f['std_return']:.4f}, effort_l2 {f['mean_effort_l2']:.1f}, "
+        f"final distance {f['mean_final_distance']:.4f} m"
+    )
+    print(
+        f"  PD operator:  return {pd['mean_return']:.4f} ± {pd['std_return']:.4f}, effort_l2 "
+        f"{pd['mean_effort_l2']:.1f}, final distance {pd['mean_final_distance']:.4f} m"
+    )
     for name, p in result["files"].items():
         print(f"  {name}: {p}")
     if args.ship:
@@ -139,8 +188,9 @@ def run(args) -> int:
         if size >= MAX_MODEL_BYTES:
             print(f"{prog}: not shipped: {src} is {size} bytes (limit {MAX_MODEL_BYTES})", file=sys.stderr)
             return 1
-        dest = backends.prepare_output_file(MODELS_DIR / shipped_name(args.algo, args.controller, args.alpha, args.KI),
-                                            "ship")
+        dest = backends.prepare_output_file(
+            MODELS_DIR / shipped_name(args.algo, args.controller, args.alpha, args.KI), "ship"
+        )
         atomic_write_bytes(dest, src.read_bytes())
         print(f"  shipped: {dest} ({size} bytes)")
     return 0

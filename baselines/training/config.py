@@ -19,8 +19,7 @@ from consensus_env.envs.registration import PZ_ID
 
 from ..policies.trained import ALGOS
 
-__all__ = ["TrainConfig", "ALGOS", "LR_SCHEDULES", "CLI_ENV_OPTIONS", "EVAL_SEED", "HYPERPARAMETERS",
-           "split_kwargs"]
+__all__ = ["TrainConfig", "ALGOS", "LR_SCHEDULES", "CLI_ENV_OPTIONS", "EVAL_SEED", "HYPERPARAMETERS", "split_kwargs"]
 
 #: Env options the ``consensus-env train`` command line takes, with their flags.
 CLI_ENV_OPTIONS = {"target": "--target", "w_track": "--w-track", "w_effort": "--w-effort", "plant": "--plant"}
@@ -87,7 +86,9 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
-        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init") + (("KI",) if self.KI is not None else ()):
+        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init") + (
+            ("KI",) if self.KI is not None else ()
+        ):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
@@ -107,8 +108,10 @@ class TrainConfig:
             object.__setattr__(self, "KI", float(self.KI))
         overlap = set(self.train_seeds) & set(self.eval_seeds)
         if overlap:
-            raise ValueError(f"training seeds {self.train_seeds[0]}..{self.train_seeds[-1]} overlap the held-out "
-                             f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed")
+            raise ValueError(
+                f"training seeds {self.train_seeds[0]}..{self.train_seeds[-1]} overlap the held-out "
+                f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed"
+            )
         if self.operators is not None:
             object.__setattr__(self, "operators", dict(self.operators))
         if self.init is not None:
@@ -158,23 +161,40 @@ class TrainConfig:
         if set(self.env_kwargs) - set(CLI_ENV_OPTIONS):
             return None
         default = TrainConfig()
-        parts = ["consensus-env train", f"--algo {self.algo}", f"--alpha {self.alpha:g}",
-                 f"--timesteps {self.timesteps}", f"--seed {self.seed}"]
+        parts = [
+            "consensus-env train",
+            f"--algo {self.algo}",
+            f"--alpha {self.alpha:g}",
+            f"--timesteps {self.timesteps}",
+            f"--seed {self.seed}",
+        ]
         if self.controller != default.controller:
             parts.append(f"--controller {self.controller}")
         if self.KI is not None:
             parts.append(f"--KI {self.KI:g}")
         if self.operators is not None:
             parts.append("--operators " + ",".join(str(a) for a in self.operators.values()))
-        flags = {"n_envs": "--n-envs", "eval_episodes": "--eval-episodes", "eval_seed": "--eval-seed",
-                 "n_evals": "--n-evals", "learning_rate": "--learning-rate", "lr_schedule": "--lr-schedule",
-                 "gamma": "--gamma",
-                 "log_std_init": "--log-std-init", "n_steps": "--n-steps", "batch_size": "--batch-size",
-                 "gae_lambda": "--gae-lambda", "sde_sample_freq": "--sde-sample-freq"}
+        flags = {
+            "n_envs": "--n-envs",
+            "eval_episodes": "--eval-episodes",
+            "eval_seed": "--eval-seed",
+            "n_evals": "--n-evals",
+            "learning_rate": "--learning-rate",
+            "lr_schedule": "--lr-schedule",
+            "gamma": "--gamma",
+            "log_std_init": "--log-std-init",
+            "n_steps": "--n-steps",
+            "batch_size": "--batch-size",
+            "gae_lambda": "--gae-lambda",
+            "sde_sample_freq": "--sde-sample-freq",
+        }
         for name, flag in flags.items():
             if getattr(self, name) != getattr(default, name):
-                parts.append(f"{flag} {getattr(self, name):.12g}" if isinstance(getattr(self, name), float)
-                             else f"{flag} {getattr(self, name)}")
+                parts.append(
+                    f"{flag} {getattr(self, name):.12g}"
+                    if isinstance(getattr(self, name), float)
+                    else f"{flag} {getattr(self, name)}"
+                )
         if self.net_arch != default.net_arch:
             parts.append("--net-arch " + ",".join(str(w) for w in self.net_arch))
         for name in ("normalize_obs", "normalize_reward"):
@@ -197,8 +217,21 @@ class TrainConfig:
         return d
 
 
-HYPERPARAMETERS = ("n_evals", "learning_rate", "lr_schedule", "gamma", "gae_lambda", "net_arch", "log_std_init",
-                   "n_steps", "batch_size", "normalize_obs", "normalize_reward", "sde_sample_freq", "init")
+HYPERPARAMETERS = (
+    "n_evals",
+    "learning_rate",
+    "lr_schedule",
+    "gamma",
+    "gae_lambda",
+    "net_arch",
+    "log_std_init",
+    "n_steps",
+    "batch_size",
+    "normalize_obs",
+    "normalize_reward",
+    "sde_sample_freq",
+    "init",
+)
 
 
 def split_kwargs(kwargs: dict) -> tuple[dict, dict]:

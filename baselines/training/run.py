@@ -73,7 +73,6 @@ Only the ``train`` extra (stable-baselines3) is needed; torch and SB3 are import
 so that ``consensus-env --help`` stays fast.
 """
 
-
 from __future__ import annotations
 
 import csv
@@ -108,8 +107,7 @@ def _pd_reference(cfg: TrainConfig) -> dict:
     from ..policies.scripted import PDPolicy
     from .callbacks import evaluate_policy
 
-    pd = PDPolicy.for_env(consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0},
-                                                      **cfg.env_options()))
+    pd = PDPolicy.for_env(consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0}, **cfg.env_options()))
     return evaluate_policy(pd, cfg)
 
 
@@ -128,8 +126,9 @@ def make_training_env(cfg: TrainConfig):
     if cfg.normalize_obs or cfg.normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        env = VecNormalize(env, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma,
-                           clip_reward=REWARD_CLIP)
+        env = VecNormalize(
+            env, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward, gamma=cfg.gamma, clip_reward=REWARD_CLIP
+        )
     return env
 
 
@@ -152,8 +151,9 @@ def _png_bytes(rows, reference: dict, title: str) -> bytes:
     t = np.array([r["timesteps"] for r in rows], dtype=float)
     fig = Figure(figsize=(9, 3.6), layout="constrained")
     FigureCanvasAgg(fig)
-    for ax, key, label in zip(fig.subplots(1, 2), ("return", "effort_l2"),
-                              ("mean eval return", "mean effort_l2 (N$^2$ s)")):
+    for ax, key, label in zip(
+        fig.subplots(1, 2), ("return", "effort_l2"), ("mean eval return", "mean effort_l2 (N$^2$ s)")
+    ):
         m = np.array([r[f"mean_{key}"] for r in rows])
         s = np.array([r[f"std_{key}"] for r in rows])
         ax.plot(t, m, marker="o", ms=3, label="trained (deterministic)")
@@ -185,9 +185,14 @@ def _versions() -> dict:
 
     import consensus_env
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
-            "consensus_env": consensus_env.__version__}
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "consensus_env": consensus_env.__version__,
+    }
 
 
 # --- training -------------------------------------------------------------------------------------
@@ -213,18 +218,24 @@ def _init_bytes(cfg: TrainConfig) -> bytes:
     if algo is not None and algo != cfg.algo:
         raise ValueError(f"init: {path} is a {algo} model, but algo={cfg.algo!r}")
     if cfg.normalize_obs or "obs_normalization" in meta:
-        raise ValueError("init: warm starts with observation normalisation (normalize_obs) are not supported: "
-                         "the running statistics would restart and no longer match the network")
+        raise ValueError(
+            "init: warm starts with observation normalisation (normalize_obs) are not supported: "
+            "the running statistics would restart and no longer match the network"
+        )
     if bool(saved.get("use_sde", False)) != (cfg.sde_sample_freq > 0):
-        raise ValueError(f"init: {path} was trained {'with' if saved.get('use_sde') else 'without'} gSDE; "
-                         f"sde_sample_freq={cfg.sde_sample_freq} must match")
+        raise ValueError(
+            f"init: {path} was trained {'with' if saved.get('use_sde') else 'without'} gSDE; "
+            f"sde_sample_freq={cfg.sde_sample_freq} must match"
+        )
     config = meta.get("config", {})
     for name in ("net_arch", "log_std_init"):  # the network and its action std come from the file
         if name in config:
             theirs = tuple(config[name]) if name == "net_arch" else float(config[name])
             if theirs != getattr(cfg, name):
-                raise ValueError(f"init: {name}={getattr(cfg, name)!r} differs from the model's {theirs!r}; "
-                                 f"a warm start keeps the model's network (leave {name} at {theirs!r})")
+                raise ValueError(
+                    f"init: {name}={getattr(cfg, name)!r} differs from the model's {theirs!r}; "
+                    f"a warm start keeps the model's network (leave {name} at {theirs!r})"
+                )
     return data
 
 
@@ -235,8 +246,14 @@ def _sac_learning_starts(cfg: TrainConfig) -> int:
 def _load_init(cfg: TrainConfig, env, data: bytes):
     """The model in ``data`` (the bytes of ``cfg.init``), to be trained further with ``cfg``'s
     settings on ``env``."""
-    settings = {"learning_rate": _learning_rate(cfg), "gamma": cfg.gamma, "batch_size": cfg.batch_size,
-                "seed": cfg.seed, "use_sde": cfg.sde_sample_freq > 0, "sde_sample_freq": cfg.sde_sample_freq}
+    settings = {
+        "learning_rate": _learning_rate(cfg),
+        "gamma": cfg.gamma,
+        "batch_size": cfg.batch_size,
+        "seed": cfg.seed,
+        "use_sde": cfg.sde_sample_freq > 0,
+        "sde_sample_freq": cfg.sde_sample_freq,
+    }
     # pickled schedules are replaced (the saved closures need not unpickle across versions)
     custom = {"learning_rate": cfg.learning_rate, "lr_schedule": lambda _: 0.0}
     if cfg.algo == "ppo":
@@ -256,18 +273,41 @@ def _build_model(cfg: TrainConfig, env, init_data: bytes | None = None):
     if cfg.algo == "ppo":
         from stable_baselines3 import PPO
 
-        return PPO("MlpPolicy", env, learning_rate=lr, n_steps=cfg.n_steps,
-                   batch_size=cfg.batch_size, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
-                   use_sde=cfg.sde_sample_freq > 0, sde_sample_freq=cfg.sde_sample_freq, seed=cfg.seed, device="cpu", verbose=0,
-                   policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
-                                  "log_std_init": cfg.log_std_init})
+        return PPO(
+            "MlpPolicy",
+            env,
+            learning_rate=lr,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            gamma=cfg.gamma,
+            gae_lambda=cfg.gae_lambda,
+            use_sde=cfg.sde_sample_freq > 0,
+            sde_sample_freq=cfg.sde_sample_freq,
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+            policy_kwargs={
+                "net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
+                "log_std_init": cfg.log_std_init,
+            },
+        )
     from stable_baselines3 import SAC
 
-    return SAC("MlpPolicy", env, learning_rate=lr, buffer_size=cfg.timesteps,
-               batch_size=cfg.batch_size, gamma=cfg.gamma, use_sde=cfg.sde_sample_freq > 0,
-               sde_sample_freq=cfg.sde_sample_freq, learning_starts=_sac_learning_starts(cfg),
-               seed=cfg.seed, device="cpu", verbose=0,
-               policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init})
+    return SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=lr,
+        buffer_size=cfg.timesteps,
+        batch_size=cfg.batch_size,
+        gamma=cfg.gamma,
+        use_sde=cfg.sde_sample_freq > 0,
+        sde_sample_freq=cfg.sde_sample_freq,
+        learning_starts=_sac_learning_starts(cfg),
+        seed=cfg.seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
+    )
 
 
 def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
@@ -285,8 +325,12 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     init_data = None if cfg.init is None else _init_bytes(cfg)
     env = make_training_env(cfg)
     backends.prepare_output_dir(out, "out")
-    files = {"model": out / "model.zip", "csv": out / "learning_curve.csv", "png": out / "learning_curve.png",
-             "settings": out / "settings.json"}
+    files = {
+        "model": out / "model.zip",
+        "csv": out / "learning_curve.csv",
+        "png": out / "learning_curve.png",
+        "settings": out / "settings.json",
+    }
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # reproducible (and no faster with more threads for nets this small)
     try:
@@ -320,18 +364,38 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         "versions": _versions(),
     }
     if cfg.normalize_obs:  # the policy's input transform, shipped inside the model zip
-        settings["obs_normalization"] = {"mean": env.obs_rms.mean.tolist(), "var": env.obs_rms.var.tolist(),
-                                         "epsilon": float(env.epsilon), "clip_obs": float(env.clip_obs)}
+        settings["obs_normalization"] = {
+            "mean": env.obs_rms.mean.tolist(),
+            "var": env.obs_rms.var.tolist(),
+            "epsilon": float(env.epsilon),
+            "clip_obs": float(env.clip_obs),
+        }
     _save_model(model, files["model"], settings)
     atomic_write_bytes(files["png"], _png_bytes(rows, reference, cfg.run_name))
-    atomic_write_bytes(files["settings"], (json.dumps({**settings, "files": {k: str(v) for k, v in files.items()}},
-                                                 indent=2, sort_keys=True) + "\n").encode())
+    atomic_write_bytes(
+        files["settings"],
+        (
+            json.dumps({**settings, "files": {k: str(v) for k, v in files.items()}}, indent=2, sort_keys=True) + "\n"
+        ).encode(),
+    )
     return {**settings, "out": str(out), "files": {k: str(v) for k, v in files.items()}, "curve": rows}
 
 
-def train(algo: str = "ppo", *, alpha: float, controller: str = "dynamic", KI: float | None = None,
-          timesteps: int, seed: int, out=None, eval_episodes: int = TrainConfig.eval_episodes,
-          eval_seed: int = EVAL_SEED, n_envs: int = TrainConfig.n_envs, progress: bool = True, **kwargs) -> dict:
+def train(
+    algo: str = "ppo",
+    *,
+    alpha: float,
+    controller: str = "dynamic",
+    KI: float | None = None,
+    timesteps: int,
+    seed: int,
+    out=None,
+    eval_episodes: int = TrainConfig.eval_episodes,
+    eval_seed: int = EVAL_SEED,
+    n_envs: int = TrainConfig.n_envs,
+    progress: bool = True,
+    **kwargs,
+) -> dict:
     """Train one operator (``algo`` "ppo" or "sac") on the Gymnasium env ``consensus_env.envs.GYM_ID``.
 
     Seeded: ``set_random_seed(seed)``, the model's seed, and env slot ``i`` starts from seed
@@ -345,15 +409,38 @@ def train(algo: str = "ppo", *, alpha: float, controller: str = "dynamic", KI: f
     returns the settings, the final evaluation, the PD reference, the learning
     curve rows and the file paths."""
     hyper, env_kwargs = split_kwargs(kwargs)
-    cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
-                      n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, env_kwargs=env_kwargs, **hyper)
+    cfg = TrainConfig(
+        algo=algo,
+        alpha=alpha,
+        controller=controller,
+        KI=KI,
+        timesteps=timesteps,
+        seed=seed,
+        n_envs=n_envs,
+        eval_episodes=eval_episodes,
+        eval_seed=eval_seed,
+        env_kwargs=env_kwargs,
+        **hyper,
+    )
     return train_config(cfg, out, progress)
 
 
-def train_shared(algo: str = "ppo", *, operators: Mapping, alpha: float, controller: str = "dynamic",
-                 KI: float | None = None, timesteps: int, seed: int, out=None,
-                 eval_episodes: int = TrainConfig.eval_episodes, eval_seed: int = EVAL_SEED, n_envs: int = 2,
-                 progress: bool = True, **kwargs) -> dict:
+def train_shared(
+    algo: str = "ppo",
+    *,
+    operators: Mapping,
+    alpha: float,
+    controller: str = "dynamic",
+    KI: float | None = None,
+    timesteps: int,
+    seed: int,
+    out=None,
+    eval_episodes: int = TrainConfig.eval_episodes,
+    eval_seed: int = EVAL_SEED,
+    n_envs: int = 2,
+    progress: bool = True,
+    **kwargs,
+) -> dict:
     """Train one policy shared by every operator of ``consensus_env.parallel_env(operators=...)``
     (parameter sharing; ``n_envs`` env copies, ``n_envs * len(operators)`` SB3 env slots).
     Evaluation returns, efforts and distances are means over the agents.  Otherwise as
@@ -361,7 +448,18 @@ def train_shared(algo: str = "ppo", *, operators: Mapping, alpha: float, control
     if not isinstance(operators, Mapping) or not operators:
         raise ValueError(f"operators must be a non-empty mapping agent name -> arm index, got {operators!r}")
     hyper, env_kwargs = split_kwargs(kwargs)
-    cfg = TrainConfig(algo=algo, alpha=alpha, controller=controller, KI=KI, timesteps=timesteps, seed=seed,
-                      n_envs=n_envs, eval_episodes=eval_episodes, eval_seed=eval_seed, operators=operators,
-                      env_kwargs=env_kwargs, **hyper)
+    cfg = TrainConfig(
+        algo=algo,
+        alpha=alpha,
+        controller=controller,
+        KI=KI,
+        timesteps=timesteps,
+        seed=seed,
+        n_envs=n_envs,
+        eval_episodes=eval_episodes,
+        eval_seed=eval_seed,
+        operators=operators,
+        env_kwargs=env_kwargs,
+        **hyper,
+    )
     return train_config(cfg, out, progress)

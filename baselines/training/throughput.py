@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from .adapters import _SlotVecEnv, make_vec_env
+from .adapters import SlotVecEnv, make_vec_env
 
 __all__ = ["ZeroCostVecEnv", "training_throughput", "SETTINGS"]
 
@@ -22,7 +22,7 @@ __all__ = ["ZeroCostVecEnv", "training_throughput", "SETTINGS"]
 SETTINGS = ((8, 512, 256), (32, 512, 1024))
 
 
-class ZeroCostVecEnv(_SlotVecEnv):
+class ZeroCostVecEnv(SlotVecEnv):
     """``num_envs`` slots with the given spaces that cost nothing: zero observations and rewards,
     episodes of ``episode_steps`` steps (truncated)."""
 
@@ -62,8 +62,16 @@ def _ppo_rate(env, n_steps: int, batch_size: int, timesteps: int, seed: int = 0)
     torch.set_num_threads(1)
     try:
         venv = VecNormalize(env, norm_obs=False, norm_reward=True, clip_reward=REWARD_CLIP)
-        model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=batch_size, seed=seed, device="cpu", verbose=0,
-                    policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}})
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=n_steps,
+            batch_size=batch_size,
+            seed=seed,
+            device="cpu",
+            verbose=0,
+            policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+        )
         model.learn(n_steps * env.num_envs)  # warm-up rollout (imports, kernels compiled)
         t0 = time.perf_counter()
         model.learn(timesteps, reset_num_timesteps=False)
@@ -84,6 +92,15 @@ def training_throughput(*, plant: str = "analytic", rollouts: int = 2, settings=
         spaces = (env.observation_space, env.action_space)
         real = _ppo_rate(env, n_steps, batch, steps)
         zero = _ppo_rate(ZeroCostVecEnv(n_envs, *spaces), n_steps, batch, steps)
-        rows.append({"n_envs": n_envs, "n_steps": n_steps, "batch_size": batch, "plant": plant,
-                     "env_steps_per_s": real, "zero_cost_steps_per_s": zero, "ratio": real / zero})
+        rows.append(
+            {
+                "n_envs": n_envs,
+                "n_steps": n_steps,
+                "batch_size": batch,
+                "plant": plant,
+                "env_steps_per_s": real,
+                "zero_cost_steps_per_s": zero,
+                "ratio": real / zero,
+            }
+        )
     return rows

@@ -39,8 +39,17 @@ import numpy as np
 from .. import _kernels
 from ..links import LinkProcess
 from ..model import det2, jacobian, kinematic_regressor
-from .laws import (consensus_error, jacobian_rate_times, kinematic_adaptation, leakage, observer_rate, project,
-                   reference_acceleration, reference_velocity, sliding_star)
+from .laws import (
+    consensus_error,
+    jacobian_rate_times,
+    kinematic_adaptation,
+    leakage,
+    observer_rate,
+    project,
+    reference_acceleration,
+    reference_velocity,
+    sliding_star,
+)
 from .servos import SERVOS
 
 __all__ = ["Controller"]
@@ -68,8 +77,9 @@ class Controller:
         self.sigma, self.e_mod = sc.sigma, sc.e_mod
         self.robust = sc.sigma > 0 or sc.e_mod > 0
         self.torque_limit = sc.torque_limit
-        self.K, self.Gamma, self.Lambda, self.KP, self.KI = (np.asarray(getattr(sc, g)) for g in
-                                                               ("K", "Gamma", "Lambda", "KP", "KI"))
+        self.K, self.Gamma, self.Lambda, self.KP, self.KI = (
+            np.asarray(getattr(sc, g)) for g in ("K", "Gamma", "Lambda", "KP", "KI")
+        )
         self.links = None if net.is_paper else LinkProcess(net, B)
         self.history_initial = net.history == "initial"
         # padded neighbour tables (n, K) -> stacked for the copies with index offsets
@@ -105,20 +115,20 @@ class Controller:
         N = self.N
         self.k = np.zeros(self.B, dtype=np.int64)
         self.xo = np.zeros((N, 2))
-        self.int_s = np.zeros((N, 2))      # int s*_o
-        self.int_dxo = np.zeros((N, 2))    # int (x_o - x)
-        self.int_sq = np.zeros((N, 2))     # PI servo's int s
+        self.int_s = np.zeros((N, 2))  # int s*_o
+        self.int_dxo = np.zeros((N, 2))  # int (x_o - x)
+        self.int_sq = np.zeros((N, 2))  # PI servo's int s
         self.theta_hat = np.tile(self.theta_hat0, (self.B, 1))
         self.vartheta_hat = np.tile(self.vartheta_hat0, (self.B, 1))
-        self.hist = np.zeros((self.L, N, 2))       # x_o history
+        self.hist = np.zeros((self.L, N, 2))  # x_o history
         self.hist_rate = np.zeros((self.L, N, 2))  # x_o' history
         self.xo_rate = np.zeros((N, 2))
         self.qr_dot = np.zeros((N, 2))
         self.det = np.ones(N)
         Kn = self.nb.shape[1]
-        self.held_x = np.zeros((N, Kn, 2))     # per edge: value and rate of the held sample
+        self.held_x = np.zeros((N, Kn, 2))  # per edge: value and rate of the held sample
         self.held_rate = np.zeros((N, Kn, 2))
-        self.xo_init = np.zeros((N, 2))        # x_o(0), the "initial" history
+        self.xo_init = np.zeros((N, 2))  # x_o(0), the "initial" history
 
     def reset_copy(self, b: int, x0: np.ndarray) -> None:
         """Reset copy ``b`` (its arms' states) with ``x_o(0) = x0 + obs_offset``."""
@@ -222,11 +232,39 @@ class Controller:
         else:
             held, fresh = self._kheld, self._kfresh
         _kernels.controller_kernel(
-            np.ascontiguousarray(q), np.ascontiguousarray(dq), np.ascontiguousarray(x), self.k, self.n, self.L,
-            self.servo.kernel_mode, self.nb, self.w, self.d, self._kpar, self.theta_nominal, self.vartheta_nominal,
-            self.xo, self.int_s, self.int_dxo, self.int_sq, self.theta_hat, self.vartheta_hat, self.hist, self.hist_rate,
-            self.xo_rate, self.qr_dot, self._ktau, self._kdet,
-            general, self.history_initial, held, fresh, self.held_x, self.held_rate, self.xo_init)
+            np.ascontiguousarray(q),
+            np.ascontiguousarray(dq),
+            np.ascontiguousarray(x),
+            self.k,
+            self.n,
+            self.L,
+            self.servo.kernel_mode,
+            self.nb,
+            self.w,
+            self.d,
+            self._kpar,
+            self.theta_nominal,
+            self.vartheta_nominal,
+            self.xo,
+            self.int_s,
+            self.int_dxo,
+            self.int_sq,
+            self.theta_hat,
+            self.vartheta_hat,
+            self.hist,
+            self.hist_rate,
+            self.xo_rate,
+            self.qr_dot,
+            self._ktau,
+            self._kdet,
+            general,
+            self.history_initial,
+            held,
+            fresh,
+            self.held_x,
+            self.held_rate,
+            self.xo_init,
+        )
         self.det = self._kdet
         self.k += 1
         return self._ktau, self._kdet
@@ -251,15 +289,16 @@ class Controller:
         det = det2(J_hat)
         self.det = det
         safe = np.where(np.abs(det) >= self.det_min, det, np.where(det < 0, -self.det_min, self.det_min))
-        qr_dot, v = reference_velocity(J_hat, e, self.int_s, self.alpha, safe)            # eq. 6
+        qr_dot, v = reference_velocity(J_hat, e, self.int_s, self.alpha, safe)  # eq. 6
         dxo = self.xo - x
-        xo_rate = observer_rate(v, dxo, self.int_dxo, self.beta, self.lam)              # eq. 7
-        s_star = sliding_star(xo_rate, e)                                                # eq. 8
+        xo_rate = observer_rate(v, dxo, self.int_dxo, self.beta, self.lam)  # eq. 7
+        s_star = sliding_star(xo_rate, e)  # eq. 8
         Z = kinematic_regressor(q, qr_dot)
-        theta_rate = kinematic_adaptation(Z, dxo, self.Lambda)                           # eq. 14
+        theta_rate = kinematic_adaptation(Z, dxo, self.Lambda)  # eq. 14
         if self.robust:
-            theta_rate = theta_rate + leakage(self.theta_hat, self.theta_nominal, self.Lambda, self.sigma,
-                                              self.e_mod, np.linalg.norm(dxo, axis=-1))
+            theta_rate = theta_rate + leakage(
+                self.theta_hat, self.theta_nominal, self.Lambda, self.sigma, self.e_mod, np.linalg.norm(dxo, axis=-1)
+            )
         s = dq - qr_dot
         qr_ddot = None
         if self.servo.needs_reference_acceleration:
@@ -273,7 +312,7 @@ class Controller:
             dv = -de - self.alpha * s_star
             Jdot_qr = jacobian_rate_times(q, dq, self.theta_hat, theta_rate, qr_dot)
             qr_ddot = reference_acceleration(J_hat, safe, dv, Jdot_qr)
-        tau = self.servo.torque(self, q, dq, s, qr_dot, qr_ddot)                      # eq. 12-13 or PI
+        tau = self.servo.torque(self, q, dq, s, qr_dot, qr_ddot)  # eq. 12-13 or PI
         # forward-Euler integration of the kinematic loop's states (zero-order hold)
         dt = self.dt
         self.xo += dt * xo_rate

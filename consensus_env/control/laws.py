@@ -53,8 +53,9 @@ def consensus_error(xo: np.ndarray, xo_delayed: np.ndarray, w: np.ndarray) -> np
     return e
 
 
-def reference_velocity(J_hat: np.ndarray, e: np.ndarray, int_s: np.ndarray, alpha: float,
-                       det: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def reference_velocity(
+    J_hat: np.ndarray, e: np.ndarray, int_s: np.ndarray, alpha: float, det: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 6: ``q_r' = J_hat^{-1} {-e - alpha int s*_o}``. Returns ``(q_r', v)``."""
     v = -e - alpha * int_s
     return solve2(J_hat, v, det), v
@@ -70,8 +71,9 @@ def sliding_star(xo_rate: np.ndarray, e: np.ndarray) -> np.ndarray:
     return xo_rate + e
 
 
-def jacobian_rate_times(q: np.ndarray, dq: np.ndarray, theta_hat: np.ndarray, theta_hat_rate: np.ndarray,
-                        xi: np.ndarray) -> np.ndarray:
+def jacobian_rate_times(
+    q: np.ndarray, dq: np.ndarray, theta_hat: np.ndarray, theta_hat_rate: np.ndarray, xi: np.ndarray
+) -> np.ndarray:
     """``J_hat'(q, theta_hat) xi`` for a fixed vector ``xi``: the q-part plus ``Z(q, xi) theta_hat'``."""
     q1, q12 = q[..., 0], q[..., 0] + q[..., 1]
     dq1, dq12 = dq[..., 0], dq[..., 0] + dq[..., 1]
@@ -122,7 +124,9 @@ def project(estimate: np.ndarray, bounds) -> np.ndarray:
     return np.clip(estimate, bounds[0], bounds[1])
 
 
-def leakage(estimate: np.ndarray, nominal: np.ndarray, gain, sigma: float, nu: float, error_norm: np.ndarray) -> np.ndarray:
+def leakage(
+    estimate: np.ndarray, nominal: np.ndarray, gain, sigma: float, nu: float, error_norm: np.ndarray
+) -> np.ndarray:
     """Robust modification of an adaptive law (Ioannou and Sun, *Robust Adaptive Control*, Ch. 8):
 
         rate += -gain (sigma + nu ||e||) (estimate - nominal)

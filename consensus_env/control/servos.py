@@ -57,8 +57,9 @@ class AdaptiveTorqueServo(Servo):
         tau = saturate(torque_law(s, Y, ctl.vartheta_hat, ctl.K), ctl.torque_limit)
         rate = dynamic_adaptation(Y, s, ctl.Gamma)
         if ctl.robust:
-            rate = rate + leakage(ctl.vartheta_hat, ctl.vartheta_nominal, ctl.Gamma, ctl.sigma, ctl.e_mod,
-                                  np.linalg.norm(s, axis=-1))
+            rate = rate + leakage(
+                ctl.vartheta_hat, ctl.vartheta_nominal, ctl.Gamma, ctl.sigma, ctl.e_mod, np.linalg.norm(s, axis=-1)
+            )
         ctl.vartheta_hat[:] = project(ctl.vartheta_hat + ctl.dt * rate, ctl.vartheta_bounds)
         return tau
 

@@ -19,8 +19,9 @@ def check_action(agent: str, action) -> np.ndarray:
     except Exception:  # noqa: BLE001 - anything numpy cannot even wrap
         raise ValueError(f"action of {agent!r} must be a numeric array of shape (2,), got {action!r}") from None
     if arr.dtype == object or arr.dtype.kind not in "iuf":
-        raise ValueError(f"action of {agent!r} must be a real numeric array of shape (2,), got {action!r} "
-                         f"(dtype {arr.dtype})")
+        raise ValueError(
+            f"action of {agent!r} must be a real numeric array of shape (2,), got {action!r} (dtype {arr.dtype})"
+        )
     if arr.shape != (2,):
         raise ValueError(f"action of {agent!r} must have shape (2,), got shape {arr.shape}: {action!r}")
     arr = arr.astype(np.float64)
@@ -58,10 +59,16 @@ def global_state(task: OperatorTask, b: int = 0) -> np.ndarray:
     """All arms' positions and velocities, the consensus, every target and force, and time."""
     cfg, n = task.cfg, task.n
     L = cfg.reach
-    x = task.loop.x[b * n:(b + 1) * n] / L
-    dx = task.loop.dx[b * n:(b + 1) * n] / 2.0
-    parts = [x.ravel(), dx.ravel(), task.consensus()[b] / L, task.targets[b].ravel() / L,
-             (task.F[b] / cfg.max_force).ravel(), [task.steps[b] / cfg.max_agent_steps]]
+    x = task.loop.x[b * n : (b + 1) * n] / L
+    dx = task.loop.dx[b * n : (b + 1) * n] / 2.0
+    parts = [
+        x.ravel(),
+        dx.ravel(),
+        task.consensus()[b] / L,
+        task.targets[b].ravel() / L,
+        (task.F[b] / cfg.max_force).ravel(),
+        [task.steps[b] / cfg.max_agent_steps],
+    ]
     return np.clip(np.concatenate(parts), -10.0, 10.0).astype(np.float32)
 
 
@@ -81,6 +88,7 @@ class RenderMixin:
     def render(self):
         if self.render_mode is None:
             import gymnasium
+
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
         if not self._ready():

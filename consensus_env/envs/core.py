@@ -19,9 +19,23 @@ import numpy as np
 from ..scenarios import Scenario, paper_scenario
 from ..simulation import ClosedLoop
 
-__all__ = ["TaskConfig", "OperatorTask", "make_config", "SCENARIO_FIELDS", "OBS", "ObsLayout", "reward_terms",
-           "reward_residuals", "worst_step_cost", "FAILURE_MODES", "PAPER_TARGET", "DEFAULT_TARGET", "VEL_SCALE",
-           "MAX_ENGAGE_TIME", "MAX_EPISODE_DURATION"]
+__all__ = [
+    "TaskConfig",
+    "OperatorTask",
+    "make_config",
+    "SCENARIO_FIELDS",
+    "OBS",
+    "ObsLayout",
+    "reward_terms",
+    "reward_residuals",
+    "worst_step_cost",
+    "FAILURE_MODES",
+    "PAPER_TARGET",
+    "DEFAULT_TARGET",
+    "VEL_SCALE",
+    "MAX_ENGAGE_TIME",
+    "MAX_EPISODE_DURATION",
+]
 
 SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
 OBSERVE = ("local", "network")
@@ -33,8 +47,8 @@ DEFAULT_TARGET = PAPER_TARGET
 FAILURE_MODES = ("terminate", "truncate")
 
 # observation scaling (documented in the env docstrings)
-VEL_SCALE = 2.0     # m/s per unit
-POS_BOUND = 3.0     # |position / reach| bound
+VEL_SCALE = 2.0  # m/s per unit
+POS_BOUND = 3.0  # |position / reach| bound
 VEL_BOUND = 5.0
 
 
@@ -44,13 +58,13 @@ class ObsLayout:
     Positions are divided by the largest reach ``L``, velocities by :data:`VEL_SCALE`, forces
     by ``max_force``."""
 
-    OWN_POSITION = slice(0, 2)   #: own end-effector minus the agent's target, / L
-    OWN_VELOCITY = slice(2, 4)   #: own end-effector velocity, / VEL_SCALE
-    CONSENSUS = slice(4, 6)      #: consensus minus the target, / L
-    FORCE = slice(6, 8)          #: the agent's last force, / max_force
-    ELAPSED = 8                  #: elapsed fraction of the episode
-    LOCAL_SIZE = 9               #: entries of an observe="local" observation
-    NETWORK = slice(9, None)     #: observe="network": every arm's position minus the target, / L
+    OWN_POSITION = slice(0, 2)  #: own end-effector minus the agent's target, / L
+    OWN_VELOCITY = slice(2, 4)  #: own end-effector velocity, / VEL_SCALE
+    CONSENSUS = slice(4, 6)  #: consensus minus the target, / L
+    FORCE = slice(6, 8)  #: the agent's last force, / max_force
+    ELAPSED = 8  #: elapsed fraction of the episode
+    LOCAL_SIZE = 9  #: entries of an observe="local" observation
+    NETWORK = slice(9, None)  #: observe="network": every arm's position minus the target, / L
 
     @staticmethod
     def size(observe: str, n: int) -> int:
@@ -64,8 +78,9 @@ MAX_ENGAGE_TIME = 600.0
 MAX_EPISODE_DURATION = 3600.0
 
 
-def reward_residuals(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float,
-                     w_effort: float, dt_agent: float) -> tuple[np.ndarray, np.ndarray]:
+def reward_residuals(
+    consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float, w_effort: float, dt_agent: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The reward of one agent step as residuals ``(r_track, r_effort)``, each (..., 2), whose
     squared norms are the two cost terms:
 
@@ -77,8 +92,9 @@ def reward_residuals(consensus: np.ndarray, targets: np.ndarray, forces: np.ndar
     return np.sqrt(w_track * dt_agent) * (consensus - targets), np.sqrt(w_effort * dt_agent) * forces
 
 
-def reward_terms(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float, w_effort: float,
-                 dt_agent: float) -> tuple[np.ndarray, np.ndarray]:
+def reward_terms(
+    consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray, w_track: float, w_effort: float, dt_agent: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The reward of one agent step as its two terms ``(track, effort)`` (both <= 0):
 
         track = -w_track ||c - x_h||^2 dt_agent,   effort = -w_effort ||F||^2 dt_agent
@@ -88,7 +104,7 @@ def reward_terms(consensus: np.ndarray, targets: np.ndarray, forces: np.ndarray,
     return -np.sum(r_track**2, axis=-1), -np.sum(r_effort**2, axis=-1)
 
 
-def worst_step_cost(cfg: "TaskConfig", targets: np.ndarray) -> np.ndarray:
+def worst_step_cost(cfg: TaskConfig, targets: np.ndarray) -> np.ndarray:
     """The largest cost one agent step of a *surviving* episode can have, per target (..., 2):
 
         (w_track (R + ||x_h||)^2 + w_effort 2 max_force^2) dt_agent
@@ -107,8 +123,8 @@ class TaskConfig:
     """Validated settings of an operator task (see the env docstrings for meanings)."""
 
     scenario: Scenario
-    operators: tuple            # ((agent name, arm index), ...)
-    target: object              # (x, y) | "random" | {agent: (x, y) | "random"}
+    operators: tuple  # ((agent name, arm index), ...)
+    target: object  # (x, y) | "random" | {agent: (x, y) | "random"}
     engage_time: float
     action_period: float
     duration: float
@@ -117,7 +133,7 @@ class TaskConfig:
     w_track: float
     w_effort: float
     failure: str = "terminate"
-    failure_price: object = "bound"   # "bound" or a number >= 0 (reward units, per agent)
+    failure_price: object = "bound"  # "bound" or a number >= 0 (reward units, per agent)
 
     @property
     def agents(self) -> tuple:
@@ -163,7 +179,11 @@ class TaskConfig:
 
 
 def _number(name: str, value, *, positive: bool = False, nonneg: bool = False, at_most: float | None = None) -> float:
-    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool) or not np.isfinite(value):
+    if (
+        not isinstance(value, (int, float, np.integer, np.floating))
+        or isinstance(value, bool)
+        or not np.isfinite(value)
+    ):
         raise ValueError(f"{name} must be a finite number, got {value!r}")
     if positive and value <= 0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
@@ -175,18 +195,20 @@ def _number(name: str, value, *, positive: bool = False, nonneg: bool = False, a
 
 
 #: Upper bounds that keep every reward and info finite (and the task physical).
-MAX_FORCE_LIMIT = 1e6   # N
+MAX_FORCE_LIMIT = 1e6  # N
 WEIGHT_LIMIT = 1e6
-TARGET_LIMIT = 100.0    # m, per coordinate
+TARGET_LIMIT = 100.0  # m, per coordinate
 
 
 def _check_random_target(scenario: Scenario) -> None:
     """Raise if no point lies in the annulus random targets are drawn from (arms too short)."""
     lo, hi = _target_annulus(scenario)
     if not lo < hi:
-        raise ValueError(f"target='random' needs arms long enough for the target annulus: radius from "
-                         f"max|l1 - l2| + 0.9 = {lo:.3g} m to min(l1 + l2) - 0.6 = {hi:.3g} m is empty for these arms; "
-                         f"give a fixed target")
+        raise ValueError(
+            f"target='random' needs arms long enough for the target annulus: radius from "
+            f"max|l1 - l2| + 0.9 = {lo:.3g} m to min(l1 + l2) - 0.6 = {hi:.3g} m is empty for these arms; "
+            f"give a fixed target"
+        )
 
 
 def _target_annulus(scenario: Scenario) -> tuple[float, float]:
@@ -227,15 +249,30 @@ def normalise_target(target, agents) -> object:
     return _check_target("target", target)
 
 
-def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, action_period=0.05, duration=30.0,
-                max_force=40.0, observe="local", w_track=1.0, w_effort=1e-3, failure="terminate",
-                failure_price="bound", scenario=None, **scenario_fields) -> TaskConfig:
+def make_config(
+    *,
+    operators=None,
+    target=DEFAULT_TARGET,
+    engage_time=10.0,
+    action_period=0.05,
+    duration=30.0,
+    max_force=40.0,
+    observe="local",
+    w_track=1.0,
+    w_effort=1e-3,
+    failure="terminate",
+    failure_price="bound",
+    scenario=None,
+    **scenario_fields,
+) -> TaskConfig:
     """Validate the keyword arguments of an operator env.  Unknown names raise ValueError."""
     unknown = sorted(set(scenario_fields) - set(SCENARIO_FIELDS))
     if unknown:
-        raise ValueError(f"unknown keyword argument(s) {unknown}; env options are operators, target, engage_time, "
-                         f"action_period, duration, max_force, observe, w_track, w_effort, failure, failure_price, "
-                         f"scenario, render_mode, and the Scenario fields {list(SCENARIO_FIELDS)}")
+        raise ValueError(
+            f"unknown keyword argument(s) {unknown}; env options are operators, target, engage_time, "
+            f"action_period, duration, max_force, observe, w_track, w_effort, failure, failure_price, "
+            f"scenario, render_mode, and the Scenario fields {list(SCENARIO_FIELDS)}"
+        )
     if scenario is None:
         scenario = paper_scenario(**scenario_fields)
     elif not isinstance(scenario, Scenario):
@@ -277,17 +314,24 @@ def make_config(*, operators=None, target=DEFAULT_TARGET, engage_time=10.0, acti
     target = normalise_target(target, [a for a, _ in ops])
     if target == "random" or (isinstance(target, dict) and "random" in target.values()):
         _check_random_target(scenario)
-    return TaskConfig(scenario=scenario, operators=tuple(ops), target=target,
-                      engage_time=engage_time, action_period=action_period, duration=duration,
-                      max_force=_number("max_force", max_force, positive=True, at_most=MAX_FORCE_LIMIT),
-                      observe=observe,
-                      w_track=_number("w_track", w_track, nonneg=True, at_most=WEIGHT_LIMIT),
-                      w_effort=_number("w_effort", w_effort, nonneg=True, at_most=WEIGHT_LIMIT),
-                      failure=failure, failure_price=failure_price)
+    return TaskConfig(
+        scenario=scenario,
+        operators=tuple(ops),
+        target=target,
+        engage_time=engage_time,
+        action_period=action_period,
+        duration=duration,
+        max_force=_number("max_force", max_force, positive=True, at_most=MAX_FORCE_LIMIT),
+        observe=observe,
+        w_track=_number("w_track", w_track, nonneg=True, at_most=WEIGHT_LIMIT),
+        w_effort=_number("w_effort", w_effort, nonneg=True, at_most=WEIGHT_LIMIT),
+        failure=failure,
+        failure_price=failure_price,
+    )
 
 
 # --- warm-up cache ---------------------------------------------------------------------------------
-_WARMUP_CACHE: "OrderedDict[bytes, dict]" = OrderedDict()
+_WARMUP_CACHE: OrderedDict[bytes, dict] = OrderedDict()
 _WARMUP_CACHE_SIZE = 16
 
 
@@ -331,7 +375,7 @@ class OperatorTask:
         self.cfg = cfg = config
         self.B, self.A, self.n = copies, len(cfg.operators), cfg.scenario.n
         self.loop = ClosedLoop(cfg.scenario, seeds=[0] * copies)
-        self.arm_rows = (np.arange(copies)[:, None] * self.n + cfg.arms[None, :])  # (B, A)
+        self.arm_rows = np.arange(copies)[:, None] * self.n + cfg.arms[None, :]  # (B, A)
         self.noisy = cfg.scenario.noise is not None
         self.rngs: list[np.random.Generator | None] = [None] * copies
         self.targets = np.zeros((copies, self.A, 2))
@@ -340,8 +384,8 @@ class OperatorTask:
         self.effort_l2 = np.zeros((copies, self.A))
         self.effort_l1 = np.zeros((copies, self.A))
         self.clipped = np.zeros((copies, self.A), dtype=np.int64)
-        self.returns = np.zeros((copies, self.A))        # return so far, failure price included
-        self.price = np.zeros((copies, self.A))          # failure price charged on the last step
+        self.returns = np.zeros((copies, self.A))  # return so far, failure price included
+        self.price = np.zeros((copies, self.A))  # failure price charged on the last step
         self.failed = np.zeros(copies, dtype=bool)
         self.c0 = np.zeros((copies, 2))
         self._consensus: np.ndarray | None = None  # cache of consensus(), cleared when the loop moves
@@ -367,9 +411,11 @@ class OperatorTask:
         else:
             snap, gen = warmup_snapshot(cfg.scenario, cfg.engage_steps), noise_seed
         if snap["status"] != "ok":
-            raise ValueError(f"the closed loop fails during the {cfg.engage_time:g} s warm-up, before any operator "
-                             f"acts (status {snap['status']!r} at t = {snap['steps'] * cfg.scenario.dt:g} s): this "
-                             f"scenario is unstable on its own; change its gains, network or start")
+            raise ValueError(
+                f"the closed loop fails during the {cfg.engage_time:g} s warm-up, before any operator "
+                f"acts (status {snap['status']!r} at t = {snap['steps'] * cfg.scenario.dt:g} s): this "
+                f"scenario is unstable on its own; change its gains, network or start"
+            )
         self.loop.restore(b, snap, gen)
         self._consensus = None
         shared = draw_target(rng, cfg.scenario) if isinstance(target, str) else None
@@ -510,5 +556,7 @@ class OperatorTask:
     def info(self, b: int, a: int, track: float = 0.0, effort: float = 0.0) -> dict:
         """Agent ``a``'s info in world ``b`` (Python scalars; positions and forces as (2,) arrays)."""
         rows = self.batch_info(a, np.full(self.B, track), np.full(self.B, effort), worlds=[b])
-        return {key: (v[0].copy() if v.ndim > 1 else v[0].item() if v.dtype != object else str(v[0]))
-                for key, v in rows.items()}
+        return {
+            key: (v[0].copy() if v.ndim > 1 else v[0].item() if v.dtype != object else str(v[0]))
+            for key, v in rows.items()
+        }

@@ -30,8 +30,18 @@ import math
 
 import numpy as np
 
-__all__ = ["saturate", "coupling_force", "MouseCoupling", "KeyboardForce", "GamepadForce", "make_device",
-           "force_to_action", "DEVICES", "DEFAULT_STIFFNESS", "DEFAULT_DAMPING"]
+__all__ = [
+    "saturate",
+    "coupling_force",
+    "MouseCoupling",
+    "KeyboardForce",
+    "GamepadForce",
+    "make_device",
+    "force_to_action",
+    "DEVICES",
+    "DEFAULT_STIFFNESS",
+    "DEFAULT_DAMPING",
+]
 
 #: Virtual-coupling stiffness (N/m) and damping (N s/m) of the mouse device.
 DEFAULT_STIFFNESS = 60.0
@@ -58,8 +68,9 @@ def saturate(F, max_force: float) -> np.ndarray:
 
 def coupling_force(cursor, x, dx, *, k: float, d: float, max_force: float) -> np.ndarray:
     """The virtual coupling ``sat(k (cursor - x) - d dx, max_force)`` (N); points in metres."""
-    F = k * (np.asarray(cursor, dtype=np.float64) - np.asarray(x, dtype=np.float64)) \
-        - d * np.asarray(dx, dtype=np.float64)
+    F = k * (np.asarray(cursor, dtype=np.float64) - np.asarray(x, dtype=np.float64)) - d * np.asarray(
+        dx, dtype=np.float64
+    )
     return saturate(F, max_force)
 
 
@@ -97,8 +108,9 @@ class MouseCoupling(_Device):
 
     name = "mouse"
 
-    def __init__(self, max_force: float, to_task, *, k: float = DEFAULT_STIFFNESS, d: float = DEFAULT_DAMPING,
-                 inside=None):
+    def __init__(
+        self, max_force: float, to_task, *, k: float = DEFAULT_STIFFNESS, d: float = DEFAULT_DAMPING, inside=None
+    ):
         super().__init__(max_force)
         if not callable(to_task):
             raise ValueError(f"to_task must map a pixel to task-space metres, got {to_task!r}")
@@ -152,8 +164,16 @@ class KeyboardForce(_Device):
     def _directions(self):
         import pygame
 
-        return {pygame.K_LEFT: (-1, 0), pygame.K_a: (-1, 0), pygame.K_RIGHT: (1, 0), pygame.K_d: (1, 0),
-                pygame.K_UP: (0, 1), pygame.K_w: (0, 1), pygame.K_DOWN: (0, -1), pygame.K_s: (0, -1)}
+        return {
+            pygame.K_LEFT: (-1, 0),
+            pygame.K_a: (-1, 0),
+            pygame.K_RIGHT: (1, 0),
+            pygame.K_d: (1, 0),
+            pygame.K_UP: (0, 1),
+            pygame.K_w: (0, 1),
+            pygame.K_DOWN: (0, -1),
+            pygame.K_s: (0, -1),
+        }
 
     def handle(self, event) -> None:
         import pygame
@@ -214,8 +234,17 @@ class GamepadForce(_Device):
         return self.stick() * self.max_force
 
 
-def make_device(name: str, max_force: float, *, to_task=None, inside=None, joystick=None, k: float = DEFAULT_STIFFNESS,
-                d: float = DEFAULT_DAMPING, fraction: float = 0.5):
+def make_device(
+    name: str,
+    max_force: float,
+    *,
+    to_task=None,
+    inside=None,
+    joystick=None,
+    k: float = DEFAULT_STIFFNESS,
+    d: float = DEFAULT_DAMPING,
+    fraction: float = 0.5,
+):
     """A device by name: ``"mouse"``, ``"keyboard"`` or ``"gamepad"``."""
     if name == "mouse":
         return MouseCoupling(max_force, to_task, k=k, d=d, inside=inside)

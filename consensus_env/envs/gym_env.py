@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import gymnasium as gym
+import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -31,17 +31,25 @@ def _single_operator_config(robot, kwargs) -> TaskConfig:
 
 
 class OperatorEnv(_common.RenderMixin, gym.Env):
-    __doc__ = ("One operator pushing arm ``robot`` (default 0) of the paper's networked arms, as a "
-               "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v1``; everything below holds "
-               "with the single agent ``operator_0``; the keyword ``robot`` replaces ``operators``.\n" + ENV_DOC)
+    __doc__ = (
+        "One operator pushing arm ``robot`` (default 0) of the paper's networked arms, as a "
+        "Gymnasium env.\n\n    Registered as ``consensus_env/Operator-v1``; everything below holds "
+        "with the single agent ``operator_0``; the keyword ``robot`` replaces ``operators``.\n" + ENV_DOC
+    )
 
-    metadata = {"render_modes": list(_common.RENDER_MODES), "render_fps": 20, "name": "consensus_operator_v1",
-                "is_parallelizable": True}
+    metadata = {
+        "render_modes": list(_common.RENDER_MODES),
+        "render_fps": 20,
+        "name": "consensus_operator_v1",
+        "is_parallelizable": True,
+    }
 
     def __init__(self, render_mode=None, robot: int = 0, **kwargs):
         if "operators" in kwargs:
-            raise ValueError("OperatorEnv takes robot=<arm index>, not operators; use consensus_env.parallel_env "
-                             "for several operators")
+            raise ValueError(
+                "OperatorEnv takes robot=<arm index>, not operators; use consensus_env.parallel_env "
+                "for several operators"
+            )
         self.render_mode = _common.check_render_mode(render_mode)
         self.config = _single_operator_config(robot, kwargs)
         self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
@@ -80,8 +88,7 @@ class OperatorEnv(_common.RenderMixin, gym.Env):
         self._done = term or trunc
         if self.render_mode == "human":
             self.render()
-        return (task.observe()[0, 0], float(rewards[0, 0]), term, trunc,
-                task.info(0, 0, track[0, 0], effort[0, 0]))
+        return (task.observe()[0, 0], float(rewards[0, 0]), term, trunc, task.info(0, 0, track[0, 0], effort[0, 0]))
 
     def state(self) -> np.ndarray:
         """Global state (as the ParallelEnv's ``state()``)."""
@@ -136,8 +143,9 @@ class OperatorVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": 20}
     AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
-    def __init__(self, num_envs: int = 1, render_mode=None, robot: int = 0, autoreset_mode=AutoresetMode.NEXT_STEP,
-                 **kwargs):
+    def __init__(
+        self, num_envs: int = 1, render_mode=None, robot: int = 0, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs
+    ):
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
@@ -149,8 +157,9 @@ class OperatorVectorEnv(VectorEnv):
         except ValueError:
             mode = None
         if mode not in self.AUTORESET_MODES:
-            raise ValueError(f"autoreset_mode must be one of {[m.value for m in self.AUTORESET_MODES]}, "
-                             f"got {autoreset_mode!r}")
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in self.AUTORESET_MODES]}, got {autoreset_mode!r}"
+            )
         self.autoreset_mode = mode
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -204,8 +213,9 @@ class OperatorVectorEnv(VectorEnv):
         try:
             acts = np.asarray(actions)
         except (ValueError, TypeError):  # ragged nesting numpy cannot make an array of
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), one row per world, "
-                             f"got {actions!r}") from None
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 2), one row per world, got {actions!r}"
+            ) from None
         if acts.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
         acts = np.stack([_common.check_action(f"{AGENT}[{b}]", acts[b]) for b in range(self.num_envs)])
@@ -230,8 +240,9 @@ class OperatorVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
             final_obs = task.observe()[:, 0]
             for b in np.flatnonzero(ended):
-                infos = self._add_info(infos, {"final_obs": final_obs[b],
-                                               "final_info": task.info(b, 0, track[b, 0], effort[b, 0])}, b)
+                infos = self._add_info(
+                    infos, {"final_obs": final_obs[b], "final_info": task.info(b, 0, track[b, 0], effort[b, 0])}, b
+                )
                 task.reset_copy(b, self._rngs[b])
             self._autoreset[:] = False
             fresh = ended

@@ -151,8 +151,12 @@ ENV_DOC = r"""
 class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
     __doc__ = "Operators of the paper's networked arms, as a PettingZoo ParallelEnv.\n" + ENV_DOC
 
-    metadata = {"render_modes": list(_common.RENDER_MODES), "name": "consensus_operator_v1",
-                "is_parallelizable": True, "render_fps": 20}
+    metadata = {
+        "render_modes": list(_common.RENDER_MODES),
+        "name": "consensus_operator_v1",
+        "is_parallelizable": True,
+        "render_fps": 20,
+    }
 
     def __init__(self, render_mode=None, **kwargs):
         self.render_mode = _common.check_render_mode(render_mode)
@@ -203,8 +207,9 @@ class ConsensusOperatorParallelEnv(_common.RenderMixin, ParallelEnv):
         if self._task is None or self._np_random is None:
             raise RuntimeError("step() called before reset(): call reset() first")
         if not self.agents:
-            raise RuntimeError("step() called after the episode ended (all agents terminated or truncated): "
-                               "call reset()")
+            raise RuntimeError(
+                "step() called after the episode ended (all agents terminated or truncated): call reset()"
+            )
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         unknown = sorted(set(actions) - set(self.agents), key=str)

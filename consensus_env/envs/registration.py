@@ -33,8 +33,10 @@ def register_envs() -> None:
         import pettingzoo
     except ImportError:  # pragma: no cover
         return
-    registries = (("parallel", getattr(pettingzoo, "parallel_registry", None), "consensus_env.envs.parallel:parallel_env"),
-                  ("aec", getattr(pettingzoo, "aec_registry", None), "consensus_env.envs.parallel:env"))
+    registries = (
+        ("parallel", getattr(pettingzoo, "parallel_registry", None), "consensus_env.envs.parallel:parallel_env"),
+        ("aec", getattr(pettingzoo, "aec_registry", None), "consensus_env.envs.parallel:env"),
+    )
     for kind, registry, entry in registries:
         if registry is not None and PZ_ID not in registry:
             pettingzoo.register(kind, PZ_ID, entry_point=entry)

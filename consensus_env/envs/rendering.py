@@ -38,8 +38,18 @@ import numpy as np
 __all__ = ["Renderer", "Scene", "scene_from_task", "ARM_COLOURS", "TRACE_SECONDS", "ARROW_METRES"]
 
 #: Distinct colours of the arms (robot i + 1 uses entry i modulo the length).
-ARM_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
-               (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+ARM_COLOURS = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
 #: Simulated seconds of consensus history drawn as its trace.
 TRACE_SECONDS = 10.0
 #: Length in metres of the force arrow of a force of ``max_force``.
@@ -82,26 +92,26 @@ class Scene:
     ``return``; ``None`` where unknown) keyed by agent name in ``agents``.  ``world`` keys the
     consensus trace (one per world of a vector env)."""
 
-    q: np.ndarray                 # (n, 2) joint angles, rad
-    x: np.ndarray                 # (n, 2) end-effector positions, each in its own base frame, m
-    consensus: np.ndarray         # (2,)
+    q: np.ndarray  # (n, 2) joint angles, rad
+    x: np.ndarray  # (n, 2) end-effector positions, each in its own base frame, m
+    consensus: np.ndarray  # (2,)
     targets: dict
     forces: dict
     max_force: float
     time: float
     status: str
     shift_norm: float
-    agents: dict                  # agent name -> arm index
-    operators: dict               # agent name -> {"effort_l2", "effort_l1", "distance", "return"}
+    agents: dict  # agent name -> arm index
+    operators: dict  # agent name -> {"effort_l2", "effort_l1", "distance", "return"}
     alpha: float
     controller: str
     KI: object = None
     weights: np.ndarray | None = None
     delays: np.ndarray | None = None
     gamma: np.ndarray | None = None
-    failed: bool | None = None          # the closed loop failed (info "failed"; None if the env does not say)
+    failed: bool | None = None  # the closed loop failed (info "failed"; None if the env does not say)
     failure_price: float | None = None  # the price charged in the last reward when it failed
-    cursor: np.ndarray | None = None   # task-space point the virtual coupling pulls toward
+    cursor: np.ndarray | None = None  # task-space point the virtual coupling pulls toward
     notes: tuple = ()
     world: int = 0
     extra: dict = field(default_factory=dict)
@@ -122,22 +132,39 @@ def scene_from_task(task, b: int = 0, *, returns: dict | None = None, cursor=Non
         ret = info.get("return")
         if ret is None and returns is not None:
             ret = returns.get(name)
-        operators[name] = {"effort_l2": info["effort_l2"], "effort_l1": info["effort_l1"],
-                           "distance": info["distance"], "return": ret}
+        operators[name] = {
+            "effort_l2": info["effort_l2"],
+            "effort_l1": info["effort_l1"],
+            "distance": info["distance"],
+            "return": ret,
+        }
     arms = cfg.arms
     net = sc.network
     return Scene(
-        q=np.array(task.loop.q[b * n:(b + 1) * n]), x=np.array(task.loop.x[b * n:(b + 1) * n]),
+        q=np.array(task.loop.q[b * n : (b + 1) * n]),
+        x=np.array(task.loop.x[b * n : (b + 1) * n]),
         consensus=np.asarray(first["consensus"]),
         targets={int(arms[a]): np.array(task.targets[b, a]) for a in range(task.A)},
         forces={int(arms[a]): np.array(task.F[b, a]) for a in range(task.A)},
-        max_force=cfg.max_force, time=first["time"], status=first["status"], shift_norm=first["shift_norm"],
-        agents={name: int(arm) for name, arm in cfg.operators}, operators=operators,
-        alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None,
-        weights=np.asarray(net.weights), delays=np.asarray(net.delays), gamma=np.asarray(net.gamma),
-        failed=first.get("failed"), failure_price=first.get("failure_price"),
-        cursor=None if cursor is None else np.asarray(cursor, dtype=float), notes=tuple(notes), world=b,
-        extra=dict(extra or {}))
+        max_force=cfg.max_force,
+        time=first["time"],
+        status=first["status"],
+        shift_norm=first["shift_norm"],
+        agents={name: int(arm) for name, arm in cfg.operators},
+        operators=operators,
+        alpha=sc.alpha,
+        controller=sc.controller,
+        KI=sc.KI if sc.controller == "kinematic" else None,
+        weights=np.asarray(net.weights),
+        delays=np.asarray(net.delays),
+        gamma=np.asarray(net.gamma),
+        failed=first.get("failed"),
+        failure_price=first.get("failure_price"),
+        cursor=None if cursor is None else np.asarray(cursor, dtype=float),
+        notes=tuple(notes),
+        world=b,
+        extra=dict(extra or {}),
+    )
 
 
 def _fmt(v, spec: str = ".4g", unit: str = "") -> str:
@@ -171,7 +198,7 @@ class Renderer:
         self.reach = max(a.l1 + a.l2 for a in self.arms)
         self.view_px = min(h, w - 300)
         L = self.reach
-        self.view = (-0.35 * L, 1.05 * L, -0.5 * L, 0.9 * L)   # x_min, x_max, y_min, y_max (m)
+        self.view = (-0.35 * L, 1.05 * L, -0.5 * L, 0.9 * L)  # x_min, x_max, y_min, y_max (m)
         self.scale = self.view_px / (self.view[1] - self.view[0])  # pixels per metre
         self.last_hud: dict = {}
         self.last_hud_lines: list[str] = []
@@ -347,7 +374,7 @@ class Renderer:
         operated = {arm: name for name, arm in scene.agents.items()}
         x0, y0 = 8, 8
         box_w = 24 + max(font.size(f"robot {i + 1}  <- {operated.get(i, '')}")[0] for i in range(self.n))
-        box_w = max(box_w, font.size("o  consensus (trace: last %g s)" % TRACE_SECONDS)[0]) + 8
+        box_w = max(box_w, font.size(f"o  consensus (trace: last {TRACE_SECONDS:g} s)")[0]) + 8
         pg.draw.rect(surf, (255, 255, 255), (x0 - 4, y0 - 4, box_w, 18 * self.n + 48))
         pg.draw.rect(surf, AXIS, (x0 - 4, y0 - 4, box_w, 18 * self.n + 48), 1)
         for i in range(self.n):
@@ -356,7 +383,7 @@ class Renderer:
             label = f"robot {i + 1}" + (f"  <- {operated[i]}" if i in operated else "")
             surf.blit(font.render(label, True, TEXT), (x0 + 24, y))
         y = y0 + 18 * self.n + 6
-        surf.blit(font.render("o  consensus (trace: last %g s)" % TRACE_SECONDS, True, TEXT), (x0, y))
+        surf.blit(font.render(f"o  consensus (trace: last {TRACE_SECONDS:g} s)", True, TEXT), (x0, y))
         surf.blit(font.render("+  target      -> operator force", True, TEXT), (x0, y + 18))
 
     def _draw_side(self, surf, scene: Scene) -> None:
@@ -376,12 +403,16 @@ class Renderer:
         self._draw_graph(surf, scene, (x0 + 6, max(y + 8, h - 330), w - x0 - 12, min(330, h - y - 14)))
 
     def _hud(self, scene: Scene):
-        hud = {"time": float(scene.time), "alpha": float(scene.alpha), "controller": scene.controller,
-               "status": scene.status, "shift_norm": float(scene.shift_norm)}
+        hud = {
+            "time": float(scene.time),
+            "alpha": float(scene.alpha),
+            "controller": scene.controller,
+            "status": scene.status,
+            "shift_norm": float(scene.shift_norm),
+        }
         if scene.controller == "kinematic":
             hud["KI"] = scene.KI
-        lines = [(f"t = {_fmt(scene.time, '.2f')} s   status: {scene.status}",
-                  TEXT if scene.status == "ok" else BAD)]
+        lines = [(f"t = {_fmt(scene.time, '.2f')} s   status: {scene.status}", TEXT if scene.status == "ok" else BAD)]
         gains = f"alpha = {_fmt(scene.alpha)}   {scene.controller}"
         if scene.controller == "kinematic":
             gains += f"   KI = {_fmt(scene.KI)}"
@@ -439,8 +470,13 @@ class Renderer:
             self._arrow(surf, (110, 110, 120), start, end, width=2, head=9)
             if not uniform:  # near the receiving end, so that each label sits by its arrowhead
                 f = 0.72
-                labels.append((f"{W[i, j]:.2g}/{T[i, j]:.3g}s", start[0] + f * (end[0] - start[0]) - uy * 9,
-                               start[1] + f * (end[1] - start[1]) + ux * 9))
+                labels.append(
+                    (
+                        f"{W[i, j]:.2g}/{T[i, j]:.3g}s",
+                        start[0] + f * (end[0] - start[0]) - uy * 9,
+                        start[1] + f * (end[1] - start[1]) + ux * 9,
+                    )
+                )
         tiny = self._font(15)
         for text, mx, my in labels:  # after every arrow: no line crosses a label
             label = tiny.render(text, True, TEXT)

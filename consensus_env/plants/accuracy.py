@@ -85,8 +85,9 @@ def trajectory_errors(seeds=(0, 1, 2), substeps=(1, 2, DEFAULT_SUBSTEPS, 2 * DEF
                 p.step(tau)
                 ea = max(ea, float(np.abs(a.q - q).max()))
                 ep = max(ep, float(np.abs(p.q - q).max()))
-            out.append({"substeps": sub, "seed": seed, "analytic": ea, "pymunk": ep,
-                        "motion": float(np.abs(q - q0).max())})
+            out.append(
+                {"substeps": sub, "seed": seed, "analytic": ea, "pymunk": ep, "motion": float(np.abs(q - q0).max())}
+            )
     return out
 
 
@@ -143,19 +144,29 @@ def accuracy_report(quick: bool = False) -> dict:
 
 
 def format_report(rep: dict) -> str:
-    lines = ["| substeps | seed | motion (rad) | analytic error (rad) | pymunk error (rad) |", "|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| substeps | seed | motion (rad) | analytic error (rad) | pymunk error (rad) |",
+        "|---:|---:|---:|---:|---:|",
+    ]
     for r in rep["trajectory"]:
         lines.append(f"| {r['substeps']} | {r['seed']} | {r['motion']:.2f} | {r['analytic']:.1e} | {r['pymunk']:.1e} |")
     e = rep["energy"]
-    lines += ["", f"| kinetic-energy drift over {e['seconds']:g} s | analytic | pymunk |", "|---|---:|---:|",
-              f"| largest relative change | {e['analytic']:.1e} | {e['pymunk']:.1e} |", "",
-              "| preset | paper X | pymunk (X, Y) m | analytic (X, Y) m | largest difference (mm) |",
-              "|---|---:|---:|---:|---:|"]
+    lines += [
+        "",
+        f"| kinetic-energy drift over {e['seconds']:g} s | analytic | pymunk |",
+        "|---|---:|---:|",
+        f"| largest relative change | {e['analytic']:.1e} | {e['pymunk']:.1e} |",
+        "",
+        "| preset | paper X | pymunk (X, Y) m | analytic (X, Y) m | largest difference (mm) |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for r in rep["section_v"]:
         px = "-" if r["paper_x"] is None else f"{r['paper_x']:.4f}"
         pm, an = r["pymunk"], r["analytic"]
-        lines.append(f"| {r['preset']} | {px} | ({pm[0]:.4f}, {pm[1]:.4f}) | ({an[0]:.4f}, {an[1]:.4f}) | "
-                     f"{1e3 * r['difference']:.3f} |")
+        lines.append(
+            f"| {r['preset']} | {px} | ({pm[0]:.4f}, {pm[1]:.4f}) | ({an[0]:.4f}, {an[1]:.4f}) | "
+            f"{1e3 * r['difference']:.3f} |"
+        )
     return "\n".join(lines)
 
 

@@ -96,8 +96,9 @@ def derive_numpy(state, n, l1, l2, q, dq, x, dx, speed, rows=None) -> None:
         speed[rows.reshape(-1, n)[:, 0]] = spd
 
 
-def step_numpy(state, tau, force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
-               q, dq, x, dx, speed) -> None:
+def step_numpy(
+    state, tau, force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, q, dq, x, dx, speed
+) -> None:
     """One control period of every active group, in place: the numpy reference of the compiled
     kernel.
 
@@ -191,8 +192,9 @@ if _kernels.AVAILABLE:
         return (a3 * r0 - m12 * r1) * inv, (m11 * r1 - m12 * r0) * inv
 
     @_jit
-    def _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
-               q, dq, x, dx, speed):  # pragma: no cover - compiled
+    def _group(
+        b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work, q, dq, x, dx, speed
+    ):  # pragma: no cover - compiled
         """Integrate and derive the ``n`` arms of group ``b``: the equations of step_numpy.
 
         The substep loop is outside the loop over the group's arms, so the arms' independent
@@ -269,30 +271,126 @@ if _kernels.AVAILABLE:
             vy = (L1 * c1) * w1 + (L2 * c12) * w12
             q[i, 0], q[i, 1], dq[i, 0], dq[i, 1] = q1, q2, w1, w2
             x[i, 0], x[i, 1], dx[i, 0], dx[i, 1] = xx, xy, vx, vy
-            if not (np.isfinite(q1) and np.isfinite(q2) and np.isfinite(w1) and np.isfinite(w2) and np.isfinite(xx)
-                    and np.isfinite(xy) and np.isfinite(vx) and np.isfinite(vy)):
+            if not (
+                np.isfinite(q1)
+                and np.isfinite(q2)
+                and np.isfinite(w1)
+                and np.isfinite(w2)
+                and np.isfinite(xx)
+                and np.isfinite(xy)
+                and np.isfinite(vx)
+                and np.isfinite(vy)
+            ):
                 bad = True
             else:
                 spd = max(spd, abs(w1), abs(w2))
         speed[b] = np.nan if bad else spd
 
     @_jit
-    def step_serial(state, tau, force, has_force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
-                    q, dq, x, dx, speed):  # pragma: no cover - compiled
+    def step_serial(
+        state,
+        tau,
+        force,
+        has_force,
+        active,
+        n,
+        a1,
+        a2,
+        a3,
+        l1,
+        l2,
+        h,
+        substeps,
+        limits,
+        lo,
+        hi,
+        work,
+        q,
+        dq,
+        x,
+        dx,
+        speed,
+    ):  # pragma: no cover - compiled
         """One control period of every active group, one group after the other."""
         for b in range(active.shape[0]):
             if active[b]:
-                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
-                       q, dq, x, dx, speed)
+                _group(
+                    b,
+                    state,
+                    tau,
+                    force,
+                    has_force,
+                    n,
+                    a1,
+                    a2,
+                    a3,
+                    l1,
+                    l2,
+                    h,
+                    substeps,
+                    limits,
+                    lo,
+                    hi,
+                    work,
+                    q,
+                    dq,
+                    x,
+                    dx,
+                    speed,
+                )
 
     @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-    def step_parallel(state, tau, force, has_force, active, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi,
-                      work, q, dq, x, dx, speed):  # pragma: no cover - compiled
+    def step_parallel(
+        state,
+        tau,
+        force,
+        has_force,
+        active,
+        n,
+        a1,
+        a2,
+        a3,
+        l1,
+        l2,
+        h,
+        substeps,
+        limits,
+        lo,
+        hi,
+        work,
+        q,
+        dq,
+        x,
+        dx,
+        speed,
+    ):  # pragma: no cover - compiled
         """One control period of every active group, groups spread over numba's threads."""
         for b in numba.prange(active.shape[0]):
             if active[b]:
-                _group(b, state, tau, force, has_force, n, a1, a2, a3, l1, l2, h, substeps, limits, lo, hi, work,
-                       q, dq, x, dx, speed)
+                _group(
+                    b,
+                    state,
+                    tau,
+                    force,
+                    has_force,
+                    n,
+                    a1,
+                    a2,
+                    a3,
+                    l1,
+                    l2,
+                    h,
+                    substeps,
+                    limits,
+                    lo,
+                    hi,
+                    work,
+                    q,
+                    dq,
+                    x,
+                    dx,
+                    speed,
+                )
 else:  # pragma: no cover - depends on the installed extras
     step_serial = step_parallel = None
 
@@ -335,9 +433,18 @@ class AnalyticWorld:
     each group's largest ``|q'|`` (NaN if its state is not finite) and ``t`` its clock (s).
     """
 
-    def __init__(self, arms, q0, *, dt: float = 0.005, substeps: int = DEFAULT_SUBSTEPS,
-                 iterations: int = DEFAULT_ITERATIONS, elbow_limits: tuple | None = None,
-                 backend: str | None = None, parallel: bool = False):
+    def __init__(
+        self,
+        arms,
+        q0,
+        *,
+        dt: float = 0.005,
+        substeps: int = DEFAULT_SUBSTEPS,
+        iterations: int = DEFAULT_ITERATIONS,
+        elbow_limits: tuple | None = None,
+        backend: str | None = None,
+        parallel: bool = False,
+    ):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         if backend is None:
@@ -345,8 +452,10 @@ class AnalyticWorld:
         if backend not in ("numba", "numpy"):
             raise ValueError(f"backend must be None, 'numba' or 'numpy', got {backend!r}")
         if backend == "numba" and not _kernels.AVAILABLE:
-            raise ValueError("backend='numba' but the compiled kernels are unavailable (numba missing or "
-                             "CONSENSUS_ENV_KERNELS=numpy)")
+            raise ValueError(
+                "backend='numba' but the compiled kernels are unavailable (numba missing or "
+                "CONSENSUS_ENV_KERNELS=numpy)"
+            )
         arms = tuple(arms)
         p = stack_arms(arms)
         n = len(arms)
@@ -359,8 +468,12 @@ class AnalyticWorld:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
         if not isinstance(iterations, (int, np.integer)) or isinstance(iterations, bool) or iterations < 1:
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-        if not (isinstance(dt, (int, float, np.integer, np.floating)) and not isinstance(dt, bool)
-                and np.isfinite(dt) and dt > 0):
+        if not (
+            isinstance(dt, (int, float, np.integer, np.floating))
+            and not isinstance(dt, bool)
+            and np.isfinite(dt)
+            and dt > 0
+        ):
             raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
         if elbow_limits is not None:
             try:
@@ -448,8 +561,17 @@ class AnalyticWorld:
 
     def _read_group(self, b: int, sl: slice) -> None:
         l1, l2 = self._par[3], self._par[4]
-        derive_numpy(self._state[sl], self.n, l1[sl], l2[sl], self.q[sl], self.dq[sl], self.x[sl], self.dx[sl],
-                     self.speed[b:b + 1])
+        derive_numpy(
+            self._state[sl],
+            self.n,
+            l1[sl],
+            l2[sl],
+            self.q[sl],
+            self.dq[sl],
+            self.x[sl],
+            self.dx[sl],
+            self.speed[b : b + 1],
+        )
 
     def healthy(self, gap_limit: float, speed_limit: float) -> np.ndarray:
         """Per group: state finite and every joint speed within ``speed_limit`` (a NaN speed fails
@@ -489,12 +611,53 @@ class AnalyticWorld:
             has_force = force is not None
             if has_force and not force.flags.c_contiguous:
                 force = np.ascontiguousarray(force)
-            self._kernel(self._state, tau, force if has_force else self._nof, has_force, act, self.n,
-                         a1, a2, a3, l1, l2, self.h, self.substeps, self._limits, self._lo, self._hi,
-                         self._work, self.q, self.dq, self.x, self.dx, self.speed)
+            self._kernel(
+                self._state,
+                tau,
+                force if has_force else self._nof,
+                has_force,
+                act,
+                self.n,
+                a1,
+                a2,
+                a3,
+                l1,
+                l2,
+                self.h,
+                self.substeps,
+                self._limits,
+                self._lo,
+                self._hi,
+                self._work,
+                self.q,
+                self.dq,
+                self.x,
+                self.dx,
+                self.speed,
+            )
         else:
-            step_numpy(self._state, tau, force, act, self.n, a1, a2, a3, l1, l2, self.h, self.substeps,
-                       self._limits, self._lo, self._hi, self.q, self.dq, self.x, self.dx, self.speed)
+            step_numpy(
+                self._state,
+                tau,
+                force,
+                act,
+                self.n,
+                a1,
+                a2,
+                a3,
+                l1,
+                l2,
+                self.h,
+                self.substeps,
+                self._limits,
+                self._lo,
+                self._hi,
+                self.q,
+                self.dq,
+                self.x,
+                self.dx,
+                self.speed,
+            )
         if active is None:
             self.t += self.dt
         else:
@@ -505,9 +668,50 @@ class AnalyticWorld:
         ``tau`` (B*n, 2) and nothing else (no force, no mask, no clock)."""
         a1, a2, a3, l1, l2 = self._par
         if self._kernel is not None:
-            self._kernel(self._state, tau, self._nof, False, self._all, self.n, a1, a2, a3, l1, l2, self.h,
-                         self.substeps, self._limits, self._lo, self._hi, self._work, self.q, self.dq, self.x,
-                         self.dx, self.speed)
+            self._kernel(
+                self._state,
+                tau,
+                self._nof,
+                False,
+                self._all,
+                self.n,
+                a1,
+                a2,
+                a3,
+                l1,
+                l2,
+                self.h,
+                self.substeps,
+                self._limits,
+                self._lo,
+                self._hi,
+                self._work,
+                self.q,
+                self.dq,
+                self.x,
+                self.dx,
+                self.speed,
+            )
         else:
-            step_numpy(self._state, tau, None, self._all, self.n, a1, a2, a3, l1, l2, self.h, self.substeps,
-                       self._limits, self._lo, self._hi, self.q, self.dq, self.x, self.dx, self.speed)
+            step_numpy(
+                self._state,
+                tau,
+                None,
+                self._all,
+                self.n,
+                a1,
+                a2,
+                a3,
+                l1,
+                l2,
+                self.h,
+                self.substeps,
+                self._limits,
+                self._lo,
+                self._hi,
+                self.q,
+                self.dq,
+                self.x,
+                self.dx,
+                self.speed,
+            )
