@@ -7,7 +7,7 @@ simulated on pymunk arms, with operator environments for RL.
 
 from .envs import OperatorEnv, OperatorVectorEnv, env, parallel_env, register_envs
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
-from .network import PAPER_EDGES, Network
+from .network import PAPER_EDGES, Bernoulli, GilbertElliott, Jitter, Network, SwitchingNetwork
 from .scenarios import PAPER_Q0, PRESETS, ROBUST, Scenario, paper_scenario, preset, robust_scenario, tiled_scenario
 from .simulation import STATUSES, ClosedLoop, PDOperator, Trajectory, simulate
 
@@ -22,6 +22,10 @@ __all__ = [
     "PAPER_Q0",
     "PAPER_EDGES",
     "Network",
+    "SwitchingNetwork",
+    "Jitter",
+    "Bernoulli",
+    "GilbertElliott",
     "Scenario",
     "paper_scenario",
     "robust_scenario",

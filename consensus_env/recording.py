@@ -112,14 +112,14 @@ def encode(value, name: str = "value"):
         if not all(isinstance(k, str) for k in value):
             raise ValueError(f"{name} must have string keys to be recorded, got {list(value)!r}")
         return {k: encode(v, f"{name}[{k!r}]") for k, v in value.items()}
-    if isinstance(value, Network):
-        return {
-            "__Network__": {
-                "weights": encode(np.asarray(value.weights)),
-                "delays": encode(np.asarray(value.delays)),
-                "dt": value.dt,
-            }
-        }
+    if isinstance(value, Network):  # every model, with all its settings: its pickling recipe
+        rebuild, args = value.__reduce__()
+        kind = {v: k for k, v in _network_rebuilders().items()}.get(rebuild)
+        if kind is None:
+            raise ValueError(f"{name}={value!r} cannot be recorded: unknown network model {type(value).__name__}")
+        return {"__Network__": {"kind": kind, "args": encode(list(args), f"{name}.args")}}
+    if type(value) in _link_models().values():
+        return {"__link__": type(value).__name__, "fields": encode(dataclasses.asdict(value), name)}
     if isinstance(value, ArmParams):
         return {"__ArmParams__": {f.name: encode(getattr(value, f.name)) for f in dataclasses.fields(value)}}
     if isinstance(value, Scenario):
@@ -131,6 +131,18 @@ def encode(value, name: str = "value"):
     raise ValueError(
         f"{name}={value!r} cannot be recorded: not a number, string, sequence, mapping, Network, ArmParams or Scenario"
     )
+
+
+def _network_rebuilders() -> dict:
+    from . import network
+
+    return {"network": network._rebuild_network, "switching": network._rebuild_switching}
+
+
+def _link_models() -> dict:
+    from .network import Bernoulli, GilbertElliott, Jitter
+
+    return {c.__name__: c for c in (Jitter, Bernoulli, GilbertElliott)}
 
 
 def decode(data):
@@ -149,7 +161,11 @@ def decode(data):
         return tuple(decode(v) for v in data["__tuple__"])
     if "__Network__" in data:
         d = data["__Network__"]
-        return Network(decode(d["weights"]), decode(d["delays"]), dt=d["dt"])
+        if "kind" not in d:  # recordings of format 1: a constant-delay network
+            return Network(decode(d["weights"]), decode(d["delays"]), dt=d["dt"])
+        return _network_rebuilders()[d["kind"]](*decode(d["args"]))
+    if "__link__" in data:
+        return _link_models()[data["__link__"]](**decode(data["fields"]))
     if "__ArmParams__" in data:
         return ArmParams(**{k: decode(v) for k, v in data["__ArmParams__"].items()})
     if "__Scenario__" in data:

@@ -403,3 +403,41 @@ def test_both_configurations_are_reported(tmp_path):
     assert set(ce.ROBUST) <= set(bm.CONFIGURATIONS["robust"])
     with pytest.raises(ValueError, match="configs"):
         bm.benchmark(tmp_path / "c", configs=("sturdy",), progress=False, figures=False)
+
+
+def test_network_presets_run_one_network_per_sweep(tmp_path):
+    """--network runs every cell on one network preset; the cells are named after it."""
+    from consensus_env.network import Network
+
+    payload = bm.benchmark(
+        tmp_path / "b",
+        alphas=(0.05,),
+        KIs=(),
+        operators=("pd",),
+        episodes=1,
+        duration=0.5,
+        network="lossy",
+        configs=("paper",),
+        workers=1,
+        progress=False,
+        figures=False,
+    )
+    assert payload["settings"]["network"] == "lossy"
+    cell = json.loads((tmp_path / "b" / "cells" / "lossy-network_dynamic_alpha-0.05_pd.json").read_text())
+    assert cell["settings"]["network"] == "lossy"
+    paper = bm.benchmark(
+        tmp_path / "p",
+        alphas=(0.05,),
+        KIs=(),
+        operators=("pd",),
+        episodes=1,
+        duration=0.5,
+        configs=("paper",),
+        workers=1,
+        progress=False,
+        figures=False,
+    )
+    assert paper["rows"][0]["mean_effort_l2"] != payload["rows"][0]["mean_effort_l2"], "the network must matter"
+    assert Network.preset("lossy") != Network.preset("paper")
+    with pytest.raises(ValueError, match="preset"):
+        bm.benchmark(tmp_path / "c", network="wobbly", progress=False, figures=False)

@@ -268,3 +268,19 @@ def test_failed_episode_is_recorded_and_replays(tmp_path):
         assert hud["failure_price"] == info["failure_price"]
         assert any("FAILED" in line for line, _ in env.unwrapped._renderer.last_hud_lines)
     env.close()
+
+
+@pytest.mark.parametrize("preset", ["paper", "jitter", "lossy", "switching"])
+def test_every_network_model_is_recorded_with_all_its_settings(preset):
+    """A recording keeps the whole network model (history, jitter, loss, seed, switching), so a
+    replay runs on the recorded network, not on a constant-delay look-alike."""
+    import json
+
+    from consensus_env.network import Network
+    from consensus_env.recording import decode, encode
+
+    net = Network.preset(preset)
+    back = decode(json.loads(json.dumps(encode(net))))
+    assert back == net and type(back) is type(net)
+    sc = ce.paper_scenario(network=net)
+    assert decode(json.loads(json.dumps(encode(sc)))) == sc

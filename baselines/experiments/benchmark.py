@@ -68,6 +68,8 @@ import numpy as np
 
 from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text
+from consensus_env.network import PRESETS as NETWORK_PRESETS
+from consensus_env.network import Network
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
 from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field, check_target
@@ -186,10 +188,12 @@ def _settings(
     target,
     plant=None,
     config: str = "paper",
+    network: str = "paper",
 ) -> dict:
     return {
         "format": FORMAT,
         "config": config,
+        "network": network,
         "controller": controller,
         "alpha": float(alpha),
         "KI": None if KI is None else float(KI),
@@ -259,6 +263,7 @@ def grid(
     duration=None,
     target="paper",
     plant: str | None = None,
+    network: str = "paper",
 ) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs; operators in the
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
@@ -274,6 +279,7 @@ def grid(
     tgt = check_target(target)
     if plant is not None:
         paper_scenario(plant=plant)  # the Scenario owns the plant names: it rejects others
+    Network.preset(network)  # the network module owns the preset names: it rejects others
     if not alphas and not KIs:
         raise ValueError("the grid is empty: give at least one alpha or one KI")
     notes = []
@@ -299,7 +305,9 @@ def grid(
                     continue
                 if config != "paper" and op not in ROBUST_OPERATORS:
                     continue
-                cells.append(_settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config))
+                cells.append(
+                    _settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config, network)
+                )
     return cells, notes
 
 
@@ -307,8 +315,10 @@ def cell_name(s: dict) -> str:
     """File-name stem of a cell: ``dynamic_alpha-0.05_pd``, ``kinematic_alpha-0_KI-10_zero``,
     ``robust_dynamic_alpha-10_pd``."""
     name = (
-        "" if s.get("config", "paper") == "paper" else f"{s['config']}_"
-    ) + f"{s['controller']}_alpha-{s['alpha']:g}"
+        ("" if s.get("network", "paper") == "paper" else f"{s['network']}-network_")
+        + ("" if s.get("config", "paper") == "paper" else f"{s['config']}_")
+        + f"{s['controller']}_alpha-{s['alpha']:g}"
+    )
     if s["KI"] is not None:
         name += f"_KI-{s['KI']:g}"
     return f"{name}_{s['operator']}"
@@ -322,6 +332,8 @@ def run_cell(settings: dict) -> dict:
     if settings.get("plant") is not None:
         env_kwargs["plant"] = settings["plant"]
     env_kwargs.update(CONFIGURATIONS[settings.get("config", "paper")])
+    if settings.get("network", "paper") != "paper":
+        env_kwargs["network"] = Network.preset(settings["network"])
     result = evaluate(
         settings["operator"],
         episodes=settings["episodes"],
@@ -885,6 +897,7 @@ def benchmark(
     target="paper",
     plant: str | None = None,
     configs=None,
+    network: str = "paper",
     workers: int | None = None,
     progress: bool = True,
     figures: bool = True,
@@ -925,6 +938,7 @@ def benchmark(
         target=target,
         plant=plant,
         configs=(("paper",) if quick else CONFIGS) if configs is None else tuple(configs),
+        network=network,
     )
     backends.check_options(backend, workers, address)
     backends.check_output_dir(out_dir, "out_dir")
@@ -984,6 +998,7 @@ def benchmark(
             "duration": ordered[0]["result"]["duration"],
             "target": s0["target"],
             "plant": ordered[0]["result"]["plant"],
+            "network": network,
             "engage_time": ordered[0]["result"]["engage_time"],
             "backend": backend,
             "address": address,
@@ -1076,6 +1091,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
     parser.add_argument(
+        "--network",
+        choices=list(NETWORK_PRESETS),
+        default="paper",
+        help="the network preset (consensus_env.network.PRESETS): paper (constant 0.5 s delays), jitter, lossy or "
+        "switching; one network per run",
+    )
+    parser.add_argument(
         "--configs",
         type=_arg_configs,
         default=None,
@@ -1116,6 +1138,7 @@ def run(args: argparse.Namespace) -> int:
             target=args.target,
             plant=args.plant,
             configs=args.configs,
+            network=args.network,
             operators=args.operators,
             workers=args.workers,
             progress=not args.no_progress,
