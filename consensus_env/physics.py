@@ -27,7 +27,7 @@ __all__ = ["World", "DEFAULT_SUBSTEPS", "DEFAULT_ITERATIONS"]
 #: Substeps per control period by default: 0.5 ms substeps for the paper's 5 ms period.
 #: Measured against an RK4 integration of the analytic model: about 7e-4 rad after 1 s of
 #: constant joint torques up to 2 N m (the Sec. V regime; the error halves when the substeps
-#: double), and pivot gaps below 0.1 mm in every Sec. V run (tests/test_physics.py).
+#: double), and pivot gaps below 0.1 mm in every Sec. V run (tests/core/test_physics.py).
 DEFAULT_SUBSTEPS = 10
 #: Constraint-solver iterations (pymunk's default is 10).
 DEFAULT_ITERATIONS = 10

@@ -1,4 +1,13 @@
-"""Shared test configuration: headless plotting/rendering and common fixtures."""
+"""Shared test configuration: headless plotting/rendering, the layer markers and common fixtures.
+
+The tests are grouped by layer, one folder each, and every test is marked with its layer so that
+``pytest -m core`` (or ``envs``, ``baselines``, ``reliability``) runs one of them:
+
+* ``core``: the arm model, networks, control laws and kernels, the plants, Theorem 1, Sec. V;
+* ``envs``: the operator environments, their failure semantics, rendering, play and recording;
+* ``baselines``: policies, evaluation, the benchmark, the optimum, training;
+* ``reliability``: fuzzing, lifecycle, long runs, determinism across processes, speed.
+"""
 
 import os
 
@@ -13,3 +22,13 @@ import pytest  # noqa: E402
 def rng():
     """A fresh seeded generator per test (no global randomness)."""
     return np.random.default_rng(20240601)
+
+
+LAYERS = ("core", "envs", "baselines", "reliability")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        layer = item.path.parent.name
+        if layer in LAYERS:
+            item.add_marker(getattr(pytest.mark, layer))
