@@ -19,7 +19,7 @@ import consensus_env as ce  # noqa: E402
 from baselines.policies.scripted import PDPolicy  # noqa: E402
 from consensus_env.envs import GYM_ID  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STEPS = 50
 NUM = r"(-?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"
 

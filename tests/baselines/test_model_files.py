@@ -24,7 +24,7 @@ from baselines import sb3  # noqa: E402
 
 pytestmark = pytest.mark.train
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ALPHAS = (10.0, 0.05, 0.0, 0.123)
 
 # --- audit hook: record file opens and unpickling while a flag is set -------------------------------
