@@ -11,7 +11,10 @@ each a function returning plain numbers and a figure writer, shown in ``docs/net
   and the error of the mean-age heuristic
   (:meth:`~consensus_env.network.Network.mean_age_consensus`), for both delay histories;
 * :func:`switching_study` -- alpha = 0 on three graphs, none with a directed spanning tree, whose
-  union is the paper's graph (preset ``"switching"``, and random rounds).
+  union is the paper's graph (preset ``"switching"``, and random rounds);
+* :func:`effort_study` -- what each network preset costs the paper's PD operator: its effort
+  ``int ||F||^2 dt``, the shift it buys and the effort per squared metre of shift, against the
+  paper's network, at several alpha.
 
 Usage::
 
@@ -31,10 +34,10 @@ from .network import Bernoulli, Jitter, Network, SwitchingNetwork, _paper_split
 from .scenarios import PLANTS, paper_scenario
 from .simulation import PDOperator, simulate
 
-__all__ = ["alpha0_study", "alpha10_study", "switching_study", "STUDIES", "add_arguments", "run"]
+__all__ = ["alpha0_study", "alpha10_study", "switching_study", "effort_study", "STUDIES", "add_arguments", "run"]
 
 DEFAULT_OUT = "docs/img"
-STUDIES = ("alpha0", "alpha10", "switching")
+STUDIES = ("alpha0", "alpha10", "switching", "effort")
 
 
 def _spread(x: np.ndarray) -> np.ndarray:
@@ -266,6 +269,55 @@ def table_switching(res: dict) -> str:
     return "\n".join(lines)
 
 
+def effort_study(plant: str = "pymunk", duration: float = 40.0, alphas=(1.0, 0.05, 0.0), seed: int = 0) -> dict:
+    """The paper's PD operator (robot 1 toward x_h = (2.6, 0.9) from t = 10 s) on every network
+    preset of :data:`consensus_env.network.PRESETS`, for each alpha: the effort ``int ||F||^2
+    dt`` (N^2 s), the consensus shift since engagement (m) and the effort per squared metre of
+    shift (the price of moving the network), with its ratio to the paper's constant-delay network."""
+    from .network import PRESETS
+
+    op = PDOperator()
+    rows = []
+    for alpha in alphas:
+        base = None
+        for name in PRESETS:
+            sc = paper_scenario(alpha=alpha, plant=plant, network=Network.preset(name))
+            tr = simulate(sc, duration, op, seed=seed)
+            f2 = np.sum(tr.force[1:, op.robot] ** 2, axis=-1)
+            effort = float(np.sum(f2) * sc.dt)
+            c = tr.x.mean(axis=1)
+            k0 = int(round(op.start / sc.dt))
+            shift = float(np.hypot(*(c[-1] - c[min(k0, len(c) - 1)])))
+            per = effort / shift**2 if shift > 0 else float("inf")
+            if name == "paper":
+                base = per
+            rows.append(
+                {
+                    "alpha": alpha,
+                    "network": name,
+                    "status": tr.status,
+                    "effort_l2": effort,
+                    "shift": shift,
+                    "effort_per_shift2": per,
+                    "ratio": per / base if base else None,
+                }
+            )
+    return {"rows": rows, "duration": duration, "plant": plant}
+
+
+def table_effort(res: dict) -> str:
+    lines = [
+        "| alpha | network | status | effort ∫‖F‖² dt (N² s) | shift (m) | effort / shift² (N² s/m²) | vs paper |",
+        "|---:|---|---|---:|---:|---:|---:|",
+    ]
+    for r in res["rows"]:
+        lines.append(
+            f"| {r['alpha']:g} | {r['network']} | {r['status']} | {r['effort_l2']:.4g} | {r['shift']:.4f} | "
+            f"{r['effort_per_shift2']:.4g} | {r['ratio']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env networks``."""
     parser.add_argument("--study", action="append", choices=STUDIES, help="run only this study (repeatable)")
@@ -293,8 +345,12 @@ def run(args: argparse.Namespace) -> int:
             )
             res = alpha10_study(args.plant, 40.0 * scale, **kw)
             table, path = table_alpha10(res), plot_alpha10(res, out / "networks_alpha10.png")
-        else:
+        elif name == "switching":
             res = switching_study(args.plant, 120.0 * scale)
             table, path = table_switching(res), plot_switching(res, out / "networks_switching.png")
-        print(f"## {name} ({args.plant} plant, {time.perf_counter() - start:.0f} s)\n\n{table}\n\nfigure: {path}\n")
+        else:
+            res = effort_study(args.plant, 40.0 if not args.quick else 12.0)
+            table, path = table_effort(res), None
+        fig = "" if path is None else f"\n\nfigure: {path}"
+        print(f"## {name} ({args.plant} plant, {time.perf_counter() - start:.0f} s)\n\n{table}{fig}\n")
     return 0

@@ -596,3 +596,18 @@ def test_frozen_copy_keeps_its_link_process():
             solo.step()
     assert np.array_equal(vec.x[6:], solo.x)
     assert np.array_equal(vec.controller.links.held[6:], solo.controller.links.held)
+
+
+def test_effort_study_prices_every_preset_against_the_paper_network():
+    """The effort table of consensus-env networks: one row per (alpha, preset); the effort is the
+    integral of the PD operator's recorded force, so it equals the trajectory's own sum."""
+    from consensus_env.network import PRESETS
+    from consensus_env.networks_report import effort_study
+
+    res = effort_study(duration=11.0, alphas=(0.05,))
+    assert [r["network"] for r in res["rows"]] == list(PRESETS)
+    paper = res["rows"][0]
+    assert paper["ratio"] == 1.0 and paper["effort_l2"] > 0 and paper["shift"] > 0
+    tr = ce.simulate(ce.paper_scenario(alpha=0.05), 11.0, ce.PDOperator())
+    assert paper["effort_l2"] == pytest.approx(float(np.sum(tr.force[1:, 0] ** 2)) * 0.005, rel=1e-12)
+    assert len({r["effort_l2"] for r in res["rows"]}) == len(PRESETS), "every network must change the effort"
