@@ -19,6 +19,7 @@ nav:
   - Reproducing Sec. V: reproduce.md
   - The manipulability benchmark: benchmark.md
   - Trained operators: training.md
+  - Failures: failures.md
   - Networks: networks.md
   - Choosing a plant: plants.md
   - Playing, recording, replaying: play.md

@@ -72,6 +72,13 @@ def _relative_links(markdown: str) -> list[str]:
     return links
 
 
+#: The pages whose repository paths in code spans are checked too (the README and the pages this
+#: test's owner writes; the other pages' paths are their authors').
+PATH_CHECKED = ("README.md", "index.md", "environments.md", "reproduce.md", "benchmark.md", "training.md",
+                "speed.md", "guarantees.md", "api.md")
+_REPO_PATH = re.compile(r"`((?:consensus_env|baselines|tests|docs|examples)/[\w./-]+\.(?:py|md|png|zip))`")
+
+
 @pytest.mark.parametrize("path", _markdown_files(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_relative_links_point_at_existing_files(path):
     missing = []
@@ -80,6 +87,14 @@ def test_relative_links_point_at_existing_files(path):
         if not (path.parent / file).exists():
             missing.append(target)
     assert not missing, f"{path.relative_to(ROOT)} links to missing files: {missing}"
+
+
+@pytest.mark.parametrize("name", PATH_CHECKED)
+def test_repository_paths_named_in_the_pages_exist(name):
+    path = ROOT / name if name == "README.md" else DOCS / name
+    named = set(_REPO_PATH.findall(path.read_text(encoding="utf-8")))
+    missing = sorted(p for p in named if not (ROOT / p).exists())
+    assert not missing, f"{name} names files that do not exist: {missing}"
 
 
 def test_link_checker_sees_links_and_skips_code():
