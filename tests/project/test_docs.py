@@ -1,7 +1,7 @@
 """The documentation: the site builds in strict mode, every relative link resolves, the README
 keeps the two commands CI depends on, and the environments page carries the env's docstring.
 
-``python tests/test_docs.py`` rewrites the generated part of ``docs/environments.md`` from
+``python tests/project/test_docs.py`` rewrites the generated part of ``docs/environments.md`` from
 :data:`consensus_env.envs.parallel.ENV_DOC` (the docstring of both operator envs).
 """
 
@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 ENV_PAGE = DOCS / "environments.md"
-BEGIN = "<!-- BEGIN generated from consensus_env.envs.parallel.ENV_DOC by `python tests/test_docs.py`; do not edit -->"
+BEGIN = "<!-- BEGIN generated from consensus_env.envs.parallel.ENV_DOC by `python tests/project/test_docs.py`; do not edit -->"
 END = "<!-- END generated -->"
 
 #: The README's two commands, character for character (CI and the checks run them).
@@ -74,8 +74,17 @@ def _relative_links(markdown: str) -> list[str]:
 
 #: The pages whose repository paths in code spans are checked too (the README and the pages this
 #: test's owner writes; the other pages' paths are their authors').
-PATH_CHECKED = ("README.md", "index.md", "environments.md", "reproduce.md", "benchmark.md", "training.md",
-                "speed.md", "guarantees.md", "api.md")
+PATH_CHECKED = (
+    "README.md",
+    "index.md",
+    "environments.md",
+    "reproduce.md",
+    "benchmark.md",
+    "training.md",
+    "speed.md",
+    "guarantees.md",
+    "api.md",
+)
 _REPO_PATH = re.compile(r"`((?:consensus_env|baselines|tests|docs|examples)/[\w./-]+\.(?:py|md|png|zip))`")
 
 
@@ -132,7 +141,7 @@ def test_environments_page_carries_the_env_docstring():
     page = ENV_PAGE.read_text(encoding="utf-8")
     assert _generated_part(page) == environments_block(), (
         "docs/environments.md is out of date with consensus_env.envs.parallel.ENV_DOC: "
-        "run `python tests/test_docs.py` to regenerate it"
+        "run `python tests/project/test_docs.py` to regenerate it"
     )
 
 
