@@ -146,7 +146,8 @@ def shipped_models() -> dict:
 
 class TrainedPolicy:
     """A loaded SB3 operator as a policy: ``policy(obs)`` maps an observation (D,) or a batch
-    (B, D) to deterministic normalised forces (2,) or (B, 2), float32 in [-1, 1]."""
+    (B, D) to deterministic normalised forces (2,) or (B, 2), float32 in [-1, 1].  A batch is
+    evaluated row by row, so each row's action is the one its observation gets alone."""
 
     def __init__(self, model, path: Path, metadata: dict):
         self.model, self.path, self.metadata = model, path, metadata
@@ -161,6 +162,12 @@ class TrainedPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim not in (1, 2):
             raise ValueError(f"obs must have shape (D,) or (B, D), got {obs.shape}")
+        if obs.ndim == 2:  # row by row: torch's batched matmul rounds a row by its position in the batch,
+            # and a world's actions must not depend on the batch it is evaluated in
+            return np.stack([self._act(row) for row in obs]) if len(obs) else np.zeros((0, 2), np.float32)
+        return self._act(obs)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
         if self._norm is not None:  # as SB3's VecNormalize.normalize_obs with the training statistics
             mean, std, clip = self._norm
             obs = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)

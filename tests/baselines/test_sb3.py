@@ -654,3 +654,15 @@ def test_training_throughput_compares_against_a_zero_cost_env():
     (row,) = training_throughput(plant="pymunk", rollouts=1, settings=((2, 16, 16),), engage_time=0.5)
     assert row["env_steps_per_s"] > 0 and row["zero_cost_steps_per_s"] > 0
     assert row["ratio"] == pytest.approx(row["env_steps_per_s"] / row["zero_cost_steps_per_s"])
+
+
+def test_trained_policy_rows_do_not_depend_on_the_batch():
+    """Each row of a batch gets the action its observation gets alone (bit for bit), so a vector
+    env's world i scores as a single env with its seed."""
+    policy = sb3.trained_policy(alpha=10.0)
+    obs = np.random.default_rng(3).uniform(-1, 1, (7, 9)).astype(np.float32)
+    batch = policy(obs)
+    assert batch.shape == (7, 2) and batch.dtype == np.float32
+    for row, action in zip(obs, batch):
+        assert np.array_equal(policy(row), action)
+    assert np.array_equal(policy(np.repeat(obs[:1], 5, axis=0)), np.repeat(batch[:1], 5, axis=0))
