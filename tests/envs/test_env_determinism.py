@@ -1,4 +1,4 @@
-"""Determinism of the operator environments (issue 3): same seed -> bit-identical runs, different
+"""Determinism of the operator environments: same seed -> bit-identical runs, different
 seeds differ where randomness is on, ``reset(seed)`` equals a fresh env, pickle and deepcopy."""
 
 import os

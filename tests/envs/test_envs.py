@@ -1,7 +1,7 @@
-"""The operator environments (issue 3): API checkers, validation, lifecycle, reward, divergence,
+"""The operator environments: API checkers, validation, lifecycle, reward, divergence,
 the PD operator against ``simulate``, several operators, targets, rendering and metadata.
 
-Every expectation below comes from the documented contract (the env docstrings and issue 3) or
+Every expectation below comes from the documented contract (the env docstrings) or
 from closed forms recomputed here from the env's own state; no number is pasted from a run.
 """
 

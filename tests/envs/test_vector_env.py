@@ -1,4 +1,4 @@
-"""The batched vector env of ``consensus_env/Operator-v1`` (issue 3): same numbers as single envs
+"""The batched vector env of ``consensus_env/Operator-v1``: same numbers as single envs
 with seeds seed + i, NEXT_STEP autoreset, declared autoreset mode, action validation."""
 
 import os

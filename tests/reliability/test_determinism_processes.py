@@ -1,4 +1,4 @@
-"""Determinism across processes (issue 6): the same seed in two fresh Python interpreters gives
+"""Determinism across processes: the same seed in two fresh Python interpreters gives
 bit-identical trajectories, and the same as in the test process (which has already run other
 tests: warm-up caches are warm, pymunk spaces have come and gone, numpy's state is whatever it is).
 

@@ -1,4 +1,4 @@
-"""Property-based tests over actions (issue 6): NaN, inf, 1e300, negative zero, wrong shapes and
+"""Property-based tests over actions: NaN, inf, 1e300, negative zero, wrong shapes and
 dtypes (int, float16/32/64, bool, complex, object, strings), Python lists and tuples, missing
 and extra agents, for the PettingZoo ParallelEnv, the Gymnasium env and the vector env.
 

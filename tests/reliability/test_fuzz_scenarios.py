@@ -1,4 +1,4 @@
-"""Property-based tests over scenarios (issue 6): random digraphs (valid and invalid), delays
+"""Property-based tests over scenarios: random digraphs (valid and invalid), delays
 (including ones that are not whole control periods), gains from zero to absurd, noise, n from 1
 to 12 and random (also singular) starting configurations.
 
@@ -740,7 +740,7 @@ def test_singular_start_ends_singular_at_once(q2, controller):
     assert_trajectory_clean(traj, traj.scenario, 1.0)
 
 
-# --- the far-apart start (issue 6, third item) --------------------------------------------------------
+# --- the far-apart start -----------------------------------------------------------------------------
 FAR_APART = {
     "spread": np.array([[-2.5, 0.3], [1.0, 2.5], [3.0, 0.4], [0.0, 0.2], [-1.0, 2.9], [2.0, 1.0]]),
     "robot1-swung": np.array(PAPER_Q0) + np.array([[2.5, -1.0]] + [[0.0, 0.0]] * 5),

@@ -1,4 +1,4 @@
-"""Long run (issue 6): ten minutes of simulated time of the default scenario (Sec. V-B, alpha = 10)
+"""Long run: ten minutes of simulated time of the default scenario (Sec. V-B, alpha = 10)
 with the paper's PD operator from t = 10 s -- 120,000 control periods of ``ClosedLoop`` stepped in a
 plain loop.  Checked throughout: the run stays "ok", no NaN/inf anywhere in the loop's state, the
 largest pivot gap stays under 1 mm; memory stops growing once the delay buffers are full; and at
