@@ -1,4 +1,4 @@
-"""The examples of issue 3 run as scripts, print what they promise, and agree with an independent
+"""The examples run as scripts, print what they promise, and agree with an independent
 in-process run of the same settings."""
 
 import os

@@ -84,7 +84,7 @@ def test_final_mean_x_matches_paper(run, name):
     assert abs(traj.final_mean[0] - PAPER_X[name]) < 0.015
     # the arms reach consensus: all within a few mm of each other
     assert np.ptp(traj.x[-1], axis=0).max() < 0.01
-    # every pivot gap under 1 mm in all Sec. V scenarios (issue item 3)
+    # every pivot gap under 1 mm in all Sec. V scenarios
     assert traj.max_gap < 1e-3
 
 

@@ -1,4 +1,4 @@
-"""Lifecycle of the environments (issue 6): step before reset, step after the end of an episode,
+"""Lifecycle of the environments: step before reset, step after the end of an episode,
 agents after truncation, the vector env's NEXT_STEP autoreset, close twice, render after close,
 and reset after a diverged episode."""
 

@@ -5,7 +5,7 @@ largest pivot gap stays under 1 mm; memory stops growing once the delay buffers 
 the end the consensus still holds where the operator drove it.
 
 Expected end point: the paper's Sec. V-B value, final mean X = 2.1111 m at alpha = 10 (reached by
-t = 60 s).  Tolerance 0.015 m, the one issue 2 sets for the reproduced Sec. V-B/V-C values on the
+t = 60 s).  Tolerance 0.015 m, the tolerance of the reproduced Sec. V-B/V-C values on the
 reconstructed graph.  On top of that the consensus must not drift between t = 60 s and t = 600 s
 (by more than 1 mm): with alpha > 0 and the operator holding still, the equilibrium is fixed.
 """
@@ -27,7 +27,7 @@ STEPS = 120_000  # 600 s
 MINUTE = 12_000  # 60 s: memory baseline and the reference consensus
 CHECK_EVERY = 200
 PAPER_VB_ALPHA10_X = ce.PRESETS["V-B alpha=10"]["paper_x"]  # paper Sec. V-B, final mean X at alpha = 10
-X_TOL = 0.015  # issue 2's tolerance for the reproduced Sec. V-B values
+X_TOL = 0.015  # the tolerance of the reproduced Sec. V-B values
 SPREAD_TOL = 1e-2  # every arm within 1 cm of the mean
 DRIFT_TOL = 1e-3  # the consensus does not wander after t = 60 s
 GAP_LIMIT = 1e-3  # largest pivot gap, m
