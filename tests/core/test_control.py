@@ -317,7 +317,7 @@ def _reachable(obj, path="controller", seen=None, depth=0):
 
 def test_controller_does_not_hold_true_parameters():
     """The controller reads only measured q, q', x: nothing reachable from it is an ArmParams or an
-    array carrying the true theta or vartheta (DESIGN.md, issue item 5)."""
+    array carrying the true theta or vartheta."""
     sc = ce.paper_scenario()
     ctl = Controller(sc)
     true_theta, true_vartheta = theta_of(sc.arms), vartheta_of(sc.arms)
