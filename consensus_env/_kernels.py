@@ -16,6 +16,7 @@ when it is installed, the ``fast`` extra), ``numba``, or ``numpy``.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import numpy as np
 
@@ -104,6 +105,10 @@ def controller_parameters(ctl) -> np.ndarray:
     assert len(values) == len(PARAMETERS)
     return np.array(values, dtype=np.float64)
 
+
+# the compiled kernels, None without numba
+controller_kernel: Callable[..., None] | None
+read_kernel: Callable[..., None] | None
 
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)

@@ -63,7 +63,7 @@ class LinkProcess:
         self.loss = net.loss
         self.switching = net.switching
         self.order = getattr(net, "order", "sequence")
-        self.dwell = getattr(net, "dwell_steps", (1,))
+        self.dwell: tuple[int, ...] = getattr(net, "dwell_steps", (1,))
         self.w = np.zeros((self.N, K))
         self.held = np.full((self.N, K), -1, dtype=np.int64)
         self.fresh = np.zeros((self.N, K), dtype=np.bool_)
@@ -176,6 +176,7 @@ class LinkProcess:
                     if self.left[b] == 0:
                         self._next_graph(b, rng)
                 if walk:
+                    assert jit is not None  # walk implies a jitter
                     buf["walk"][b] = rng.integers(-jit.step, jit.step + 1, shape)
                 if ge:
                     buf["ge"][b] = rng.random(shape)

@@ -333,7 +333,7 @@ class Network:
             loss,
             (None if seed is None else int(seed)),
         )
-        self._members = ((W, steps),)
+        self._members: tuple[tuple[np.ndarray, np.ndarray], ...] = ((W, steps),)
         self._W.setflags(write=False)
         self._T.setflags(write=False)
         self._steps.setflags(write=False)
@@ -580,7 +580,7 @@ class Network:
         if self.switching:
             self._constant_only("mean_age_consensus")
         xo0 = self._check_xo0(xo0)
-        arrays = []
+        arrays: list[np.ndarray | None] = []
         for name, value, make in (
             ("ages", ages, lambda: self.mean_ages(periods, seed)),
             ("first", first, lambda: self.first_arrivals(runs, seed)),
@@ -820,6 +820,7 @@ class SwitchingNetwork(Network):
         if len(graphs) < 2:
             raise ValueError(f"graphs must hold at least two graphs, got {len(graphs)}")
         members, n = [], None
+        Tg: np.ndarray | float  # a graph's delays: a matrix, or one delay for every edge
         for g, item in enumerate(graphs):
             if isinstance(item, Network):
                 if item.switching or item.jitter is not None or item.loss is not None:

@@ -136,7 +136,9 @@ def switching_study(plant: str = "pymunk", duration: float = 120.0) -> dict:
         out["runs"][label] = dict(
             t=tr.t, spread=s, status=tr.status, final_spread=float(s[-1]), time_below_1mm=_settled(tr.t, s, 1e-3)
         )
-    out["joint_window"] = nets["switching, 1 s each in turn"].joint_window
+    switching = nets["switching, 1 s each in turn"]
+    assert isinstance(switching, SwitchingNetwork)  # the "switching" preset
+    out["joint_window"] = switching.joint_window
     return out
 
 

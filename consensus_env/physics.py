@@ -259,6 +259,7 @@ class World:
                     np.ascontiguousarray(self.base),
                 )
             tip, back1, back2, fwd1, base = self._kgeom
+            assert _kernels.read_kernel is not None  # compiled when AVAILABLE
             _kernels.read_kernel(
                 self._raw,
                 self._ca,

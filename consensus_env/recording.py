@@ -202,7 +202,7 @@ def versions() -> dict:
     """Versions of the packages a replay's numbers depend on."""
     import importlib.metadata as md
 
-    out = {"python": platform.python_version(), "machine": platform.machine()}
+    out: dict[str, str | None] = {"python": platform.python_version(), "machine": platform.machine()}
     for pkg in ("consensus_env", "numpy", "pymunk", "gymnasium", "pettingzoo", "minari", "numba"):
         try:
             out[pkg] = md.version(pkg)
@@ -290,7 +290,8 @@ class Recording:
 
 # --- recording a Gymnasium env -----------------------------------------------------------------------
 def _split_info(info: dict):
-    nums, strs = {}, {}
+    nums: dict[str, np.bool_ | np.ndarray] = {}
+    strs: dict[str, str] = {}
     for k, v in info.items():
         if isinstance(v, str):
             strs[k] = v
@@ -411,8 +412,13 @@ class Recorder(gym.Wrapper):
             "episodes": episodes_meta,
         }
 
-    def close(self) -> Path:
-        """Write the recording (if any episode has a step) and close the env; returns ``out_dir``."""
+    def close(self) -> None:
+        """Write the recording (if any episode has a step) and close the env (see :meth:`finish`)."""
+        self.finish()
+
+    def finish(self) -> Path:
+        """What :meth:`close` does, returning ``out_dir`` (``close`` returns None, as gymnasium's
+        ``Env.close`` does).  Once closed, a further call only returns ``out_dir``."""
         if self._closed:
             return self.out_dir
         self.end_episode("user")
@@ -698,7 +704,7 @@ def load_recording(path) -> Recording:
         with np.load(path / NPZ) as z:
             arrays = {k: z[k] for k in z.files}
         for e, meta in enumerate(side["episodes"]):
-            per = {f: {} for f in ("observations", "actions") + _STEP_FIELDS}
+            per: dict[str, dict[str, np.ndarray]] = {f: {} for f in ("observations", "actions") + _STEP_FIELDS}
             infos = {}
             for a in meta["agents"]:
                 p = f"ep{e}.{a}."
@@ -1025,9 +1031,10 @@ def write_video(frames, path, fps: float) -> Path:
         h, w = frames[0].shape[:2]
         pad = ((0, h % 2), (0, w % 2), (0, 0))  # H.264 4:2:0 needs even sizes
         try:
-            with imageio.get_writer(
+            writer = imageio.get_writer(
                 path, format="FFMPEG", mode="I", fps=float(fps), codec="libx264", macro_block_size=2, quality=7
-            ) as writer:
+            )
+            with writer:  # (entering returns the writer itself)
                 for f in frames:
                     writer.append_data(np.pad(f, pad, mode="edge"))
             return path
@@ -1094,6 +1101,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"check passed: {result.episodes} episode(s), {result.steps} steps equal the recording bit for bit")
         return 0
     d = result.first_difference
+    assert d is not None  # a failed check records its first difference
     agent = f", agent {d['agent']}" if d.get("agent") else ""
     print(
         f"check FAILED: first difference at episode {d['episode']}, step {d['step']}{agent}, field {d['field']}: "

@@ -227,6 +227,7 @@ class Scenario:
                 ) from exc
             if not np.all(np.asarray(vlo) < np.asarray(vhi)):
                 raise ValueError(f"vartheta_bounds must have low < high in every entry, got {self.vartheta_bounds!r}")
+            assert self.vartheta_hat0 is not None  # set above
             if np.any(self.vartheta_hat0 < np.asarray(vlo)) or np.any(self.vartheta_hat0 > np.asarray(vhi)):
                 raise ValueError(
                     f"vartheta_hat0 must lie inside vartheta_bounds={(vlo, vhi)}, got {self.vartheta_hat0.tolist()}"
@@ -297,6 +298,7 @@ def _frozen_array(name: str, value, shape) -> np.ndarray:
 
 def _gain(name: str, value, size: int, allow_zero: bool):
     """Validate a diagonal gain: scalar, or a length-``size`` diagonal. Returns float or tuple."""
+    vals: tuple[float, ...]
     if _is_real(value):
         vals = (float(value),)
     else:

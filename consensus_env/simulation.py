@@ -299,7 +299,10 @@ class ClosedLoop:
         self.steps[active] += 1
         good = w.healthy(sc.gap_limit, sc.speed_limit)
         if active.all() and good.all():
-            np.copyto(self.q, w.q), np.copyto(self.dq, w.dq), np.copyto(self.x, w.x), np.copyto(self.dx, w.dx)
+            np.copyto(self.q, w.q)
+            np.copyto(self.dq, w.dq)
+            np.copyto(self.x, w.x)
+            np.copyto(self.dx, w.dx)
             np.maximum(self._max_gap, w.gap, out=self._max_gap)
         else:
             ok = active & good

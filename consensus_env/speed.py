@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from . import _kernels
+from .envs.gym_env import OperatorEnv
 from .envs.registration import GYM_ID
 from .physics import World
 from .plants.analytic import AnalyticWorld
@@ -138,7 +139,9 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
     )
 
     # reset with the default warm-up (cached) against simulating that warm-up
-    engage = genv.unwrapped.config.engage_steps
+    unwrapped = genv.unwrapped
+    assert isinstance(unwrapped, OperatorEnv)  # what GYM_ID makes
+    engage = unwrapped.config.engage_steps
     rs = measure(lambda: genv.reset(), number=max(5, k // 50), repeats=reps)
     warm_loop = ClosedLoop(sc, seed=0)
     t0 = time.perf_counter()

@@ -200,6 +200,7 @@ class Controller:
     def _held(self, held: np.ndarray, before: np.ndarray | None) -> np.ndarray:
         """The held neighbour samples (N, K, 2); ``before`` (N, K, 2) or None (zeros) where none
         has arrived yet."""
+        assert self.links is not None  # only a link process holds samples
         none = self.links.held < 0
         if not none.any():
             return held

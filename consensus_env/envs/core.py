@@ -124,7 +124,8 @@ class TaskConfig:
 
     scenario: Scenario
     operators: tuple  # ((agent name, arm index), ...)
-    target: object  # (x, y) | "random" | {agent: (x, y) | "random"}
+    # (x, y) | "random" | {agent: (x, y) | "random"}
+    target: str | tuple[float, ...] | dict[str, str | tuple[float, ...]]
     engage_time: float
     action_period: float
     duration: float
@@ -221,7 +222,7 @@ def _whole_periods(name: str, value: float, dt: float, minimum: int) -> None:
         raise ValueError(f"{name}={value!r} must be a whole number (>= {minimum}) of control periods dt={dt}")
 
 
-def _check_target(name: str, t):
+def _check_target(name: str, t) -> str | tuple[float, ...]:
     if isinstance(t, (bytes, bytearray)):
         raise ValueError(f"{name} must be an (x, y) pair in metres or 'random', got {t!r}")
     if isinstance(t, str):
@@ -239,7 +240,7 @@ def _check_target(name: str, t):
     return arr
 
 
-def normalise_target(target, agents) -> object:
+def normalise_target(target, agents) -> str | tuple[float, ...] | dict[str, str | tuple[float, ...]]:
     if isinstance(target, Mapping):
         unknown = sorted(set(target) - set(agents))
         missing = sorted(set(agents) - set(target))
@@ -402,6 +403,7 @@ class OperatorTask:
         if target == "random" or (isinstance(target, dict) and "random" in target.values()):
             _check_random_target(cfg.scenario)  # before any work
         noise_seed = int(rng.integers(2**63 - 1))
+        gen: np.random.Generator | int  # the warm loop's noise generator, or a seed for a fresh one
         if self.noisy:  # the warm-up depends on the noise: run it in a loop of its own
             warm = ClosedLoop(cfg.scenario, seed=noise_seed)
             for _ in range(cfg.engage_steps):

@@ -119,7 +119,7 @@ class MouseCoupling(_Device):
         self.to_task = to_task
         self.inside = inside
         self.held = False
-        self.pos = None  # last cursor pixel seen in an event
+        self.pos: tuple[int, ...] | None = None  # last cursor pixel seen in an event
 
     def handle(self, event) -> None:
         import pygame

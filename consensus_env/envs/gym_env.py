@@ -55,7 +55,7 @@ class OperatorEnv(_common.RenderMixin, gym.Env):
         self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config))
         self.action_space = _common.action_space()
         self.observation_space = _common.observation_space(self.config)
-        self._task = None
+        self._task: OperatorTask | None = None
         self._renderer = None
         self._done = False
         self._started = False
@@ -165,7 +165,7 @@ class OperatorVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.config = _single_operator_config(robot, kwargs)
         self.metadata = dict(self.metadata, render_fps=_common.render_fps(self.config), autoreset_mode=mode)
-        self._task = None
+        self._task: OperatorTask | None = None
         self.single_action_space = _common.action_space()
         self.single_observation_space = _common.observation_space(self.config)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

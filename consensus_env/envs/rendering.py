@@ -32,8 +32,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import pygame
 
 __all__ = ["Renderer", "Scene", "scene_from_task", "ARM_COLOURS", "TRACE_SECONDS", "ARROW_METRES"]
 
@@ -203,9 +207,9 @@ class Renderer:
         self.last_hud: dict = {}
         self.last_hud_lines: list[str] = []
         self._traces: dict = {}
-        self._surface = None
+        self._surface: pygame.Surface | None = None
         self._window = None
-        self._clock = None
+        self._clock: pygame.time.Clock | None = None
         self._pg = None
         self._fonts: dict = {}
 
@@ -323,7 +327,7 @@ class Renderer:
         pg.draw.circle(surf, (30, 30, 30), base, 7)
         pg.draw.circle(surf, (250, 250, 250), base, 3)
 
-    def _arrow(self, surf, colour, start, end, width: int = 3, head: int = 12) -> None:
+    def _arrow(self, surf, colour, start, end, width: int = 3, head: float = 12) -> None:
         pg = self._pygame()
         dx, dy = end[0] - start[0], end[1] - start[1]
         length = math.hypot(dx, dy)
@@ -536,6 +540,7 @@ class Renderer:
         self.present()
         pg.event.pump()
         if os.environ.get("SDL_VIDEODRIVER") != "dummy":
+            assert self._clock is not None  # present() opened the window and its clock
             self._clock.tick(self.fps)
 
     def window_pixels(self) -> np.ndarray | None:

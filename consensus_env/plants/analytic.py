@@ -40,6 +40,8 @@ Implementations
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .. import _kernels
@@ -163,6 +165,10 @@ def step_numpy(
 #: polynomials (terms to d^7 and d^8: truncation below 1e-16 relative); larger increments,
 #: i.e. joint speeds beyond about 100 rad/s at the default substep, go through libm.
 SMALL_ANGLE = 0.05
+
+# the compiled plant steps, None without numba
+step_serial: Callable[..., None] | None
+step_parallel: Callable[..., None] | None
 
 if _kernels.AVAILABLE:
     import numba
@@ -609,7 +615,7 @@ class AnalyticWorld:
             if not tau.flags.c_contiguous:
                 tau = np.ascontiguousarray(tau)
             has_force = force is not None
-            if has_force and not force.flags.c_contiguous:
+            if force is not None and not force.flags.c_contiguous:
                 force = np.ascontiguousarray(force)
             self._kernel(
                 self._state,
