@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "require_matplotlib"]
 
 
 def atomic_write(path, write: Callable[[BinaryIO], object]) -> None:
@@ -43,3 +43,13 @@ def atomic_write_bytes(path, data: bytes) -> None:
 def atomic_write_text(path, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def require_matplotlib() -> None:
+    """ImportError saying how to get matplotlib, for commands that write figures."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:
+        raise ImportError(
+            "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
+        ) from exc

@@ -3,7 +3,7 @@
 Every function takes arrays whose leading axes are batch axes (typically ``(n,)`` arms) and a
 trailing axis of size 2 (joints or Cartesian coordinates).  Nothing here loops over arms.
 
-Symbols follow the paper and ``DESIGN.md``:
+Symbols follow the paper:
 
 * kinematic parameters ``theta = (l1, l2)`` enter the Jacobian linearly (Property 1):
   ``J(q) xi = Z(q, xi) theta``;

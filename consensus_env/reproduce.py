@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from . import backends
-from .files import atomic_write, atomic_write_text
+from .files import atomic_write, atomic_write_text, require_matplotlib
 from .scenarios import PLANTS, PRESETS, preset
 from .simulation import PDOperator, simulate
 
@@ -334,15 +334,6 @@ def _csv_text(rows: list[dict]) -> str:
 
 
 # --- figures ------------------------------------------------------------------------------------------
-def _require_matplotlib() -> None:
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError as exc:
-        raise ImportError(
-            "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
-        ) from exc
-
-
 def slug(name: str) -> str:
     """A file-name stem for a preset name: ``"V-B alpha=0.05"`` -> ``"v-b_alpha-0.05"``."""
     s = name.lower().replace("=", "-")
@@ -456,7 +447,7 @@ def reproduce(
     plant = _check_plant(plant)
     backends.check_output_dir(out_dir, "out_dir")
     if figures:
-        _require_matplotlib()
+        require_matplotlib()
     out = backends.prepare_output_dir(out_dir, "out_dir")
     fig_dir = out / "figures"
     if figures:

@@ -19,6 +19,9 @@ __all__ = ["ClosedLoop", "PDOperator", "Trajectory", "simulate", "STATUSES", "ma
 #: configuration between samples) end a run.
 STATUSES = ("ok", "diverged", "singular")
 
+#: The paper's operator target x_h of Sec. V-B (m): the PD human's, and the operator env's default.
+PAPER_TARGET = (2.6, 0.9)
+
 _TAU_LIMIT = 1e7  # N m; a torque beyond this is treated as divergence before it reaches pymunk
 #: Longest ``simulate`` run (s) and most recorded values (samples x arms) it allocates.
 MAX_DURATION = 3600.0
@@ -48,7 +51,7 @@ class PDOperator:
     """
 
     robot: int = 0
-    target: tuple = (2.6, 0.9)
+    target: tuple = PAPER_TARGET
     kd: float = 15.0
     kp: float = 30.0
     start: float = 10.0

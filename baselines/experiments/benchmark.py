@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
-from consensus_env.files import atomic_write, atomic_write_text
+from consensus_env.files import atomic_write, atomic_write_text, require_matplotlib
 from consensus_env.network import PRESETS as NETWORK_PRESETS
 from consensus_env.network import Network
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
@@ -872,15 +872,6 @@ def _figures(fig_dir: Path, rows: list[dict], cells: list[dict]) -> list[Path]:
     return made
 
 
-def _require_matplotlib() -> None:
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError as exc:
-        raise ImportError(
-            "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
-        ) from exc
-
-
 # --- the sweep --------------------------------------------------------------------------------------
 def benchmark(
     out_dir=DEFAULT_OUT,
@@ -943,7 +934,7 @@ def benchmark(
     backends.check_options(backend, workers, address)
     backends.check_output_dir(out_dir, "out_dir")
     if figures:
-        _require_matplotlib()
+        require_matplotlib()
     out = backends.prepare_output_dir(out_dir, "out_dir")
     cell_dir = backends.prepare_output_dir(out / "cells", "out_dir")
 

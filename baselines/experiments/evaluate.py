@@ -273,11 +273,22 @@ def confidence_interval(values, level: float = CONFIDENCE) -> list[float] | None
     n = len(arr)
     if n < 2:
         return None
-    mean = float(np.mean(arr))
-    half = t_quantile(0.5 + level / 2.0, n - 1) * float(np.std(arr, ddof=1)) / math.sqrt(n)
+    mean, sd = _mean(arr), _std(arr, ddof=1)
+    half = t_quantile(0.5 + level / 2.0, n - 1) * sd / math.sqrt(n)
     if not (math.isfinite(mean) and math.isfinite(half)):
         return None
     return [mean - half, mean + half]
+
+
+def _mean(arr: np.ndarray) -> float:
+    """The mean; exactly the value when every value is the same (``np.mean`` of three copies of a
+    number can differ from it in the last bit)."""
+    return float(arr[0]) if len(arr) and np.all(arr == arr[0]) else float(np.mean(arr))
+
+
+def _std(arr: np.ndarray, ddof: int = 0) -> float:
+    """The standard deviation; exactly 0 when every value is the same."""
+    return 0.0 if len(arr) and np.all(arr == arr[0]) else float(np.std(arr, ddof=ddof))
 
 
 def _stats(values) -> tuple[float | None, float | None, list | None]:
@@ -285,7 +296,7 @@ def _stats(values) -> tuple[float | None, float | None, list | None]:
     if not vals:
         return None, None, None
     arr = np.asarray(vals, dtype=np.float64)
-    mean, std = float(np.mean(arr)), float(np.std(arr))
+    mean, std = _mean(arr), _std(arr)
     return (mean if math.isfinite(mean) else None), (std if math.isfinite(std) else None), confidence_interval(arr)
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..scenarios import Scenario, paper_scenario
-from ..simulation import ClosedLoop
+from ..simulation import PAPER_TARGET, ClosedLoop
 
 __all__ = [
     "TaskConfig",
@@ -39,8 +39,6 @@ __all__ = [
 
 SCENARIO_FIELDS = tuple(f.name for f in fields(Scenario))
 OBSERVE = ("local", "network")
-#: The paper's operator target x_h of Sec. V-B (m), the env's default target.
-PAPER_TARGET = (2.6, 0.9)
 DEFAULT_TARGET = PAPER_TARGET
 #: What a closed-loop failure ("diverged", "singular") does to the episode: "terminate"
 #: (Operator-v1: terminated, priced) or "truncate" (Operator-v0: truncated, no price).
