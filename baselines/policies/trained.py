@@ -32,6 +32,7 @@ __all__ = [
     "MAX_MODEL_BYTES",
     "METADATA_MEMBER",
     "TrainedPolicy",
+    "deterministic_actions",
     "trained_policy",
     "shipped_models",
     "shipped_name",
@@ -144,6 +145,17 @@ def shipped_models() -> dict:
     return found
 
 
+def deterministic_actions(model, obs) -> np.ndarray:
+    """An SB3 model's deterministic actions for one observation (D,) or a batch (B, D), float32.
+    A batch is evaluated row by row: torch's batched matmul rounds a row by its position in the
+    batch, and a world's action must not depend on the batch it is evaluated in."""
+    obs = np.asarray(obs, dtype=np.float32)
+    if obs.ndim == 2:
+        rows = [np.asarray(model.predict(row, deterministic=True)[0], dtype=np.float32) for row in obs]
+        return np.stack(rows) if rows else np.zeros((0, 2), np.float32)
+    return np.asarray(model.predict(obs, deterministic=True)[0], dtype=np.float32)
+
+
 class TrainedPolicy:
     """A loaded SB3 operator as a policy: ``policy(obs)`` maps an observation (D,) or a batch
     (B, D) to deterministic normalised forces (2,) or (B, 2), float32 in [-1, 1].  A batch is
@@ -162,17 +174,13 @@ class TrainedPolicy:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim not in (1, 2):
             raise ValueError(f"obs must have shape (D,) or (B, D), got {obs.shape}")
-        if obs.ndim == 2:  # row by row: torch's batched matmul rounds a row by its position in the batch,
-            # and a world's actions must not depend on the batch it is evaluated in
-            return np.stack([self._act(row) for row in obs]) if len(obs) else np.zeros((0, 2), np.float32)
         return self._act(obs)
 
     def _act(self, obs: np.ndarray) -> np.ndarray:
         if self._norm is not None:  # as SB3's VecNormalize.normalize_obs with the training statistics
             mean, std, clip = self._norm
             obs = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
-        action, _ = self.model.predict(obs, deterministic=True)
-        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        return np.clip(deterministic_actions(self.model, obs), -1.0, 1.0)
 
     def __repr__(self):
         return f"TrainedPolicy({str(self.path)!r})"

@@ -14,6 +14,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ..experiments.evaluate import evaluate
+from ..policies.trained import deterministic_actions
 from .config import TrainConfig
 
 __all__ = ["TrainingCallback", "CSV_COLUMNS", "evaluate_policy"]
@@ -57,7 +58,7 @@ class TrainingCallback(BaseCallback):
     def _policy(self, obs):
         if self.transform_obs is not None:
             obs = self.transform_obs(obs)
-        return self.model.predict(obs, deterministic=True)[0]
+        return deterministic_actions(self.model, obs)
 
     def _evaluate(self):
         t = int(self.num_timesteps)
