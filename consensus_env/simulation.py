@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .control import Controller
 from .physics import World
 from .scenarios import Scenario
@@ -117,6 +118,17 @@ class ClosedLoop:
         self.tau = np.zeros((self.N, 2))
         self.xo0 = np.zeros((self.N, 2))
         self._det_sign = np.ones(self.N)
+        self._codes = np.zeros(self.B, dtype=np.int64)
+        # the analytic plant with the compiled kernels: one call per period (controller, checks, plant)
+        self._fused = None
+        if (
+            getattr(self.world, "fusable", False)
+            and _kernels.AVAILABLE
+            and self.controller.servo.kernel_mode is not None
+        ):
+            from .plants.analytic import fused_period
+
+            self._fused = fused_period
         for b, s in enumerate(seeds):
             self._reset_copy(b, s, rebuild=False)
 
@@ -260,27 +272,37 @@ class ClosedLoop:
         active = running
         if not active.any():
             return self._status_out()
-        n, B = self.n, self.B
+        n = self.n
         qm, dqm, xm = self._measure()
-        frozen = [] if active.all() else [(b, self.controller.snapshot(b)) for b in np.flatnonzero(~active)]
-        tau, det = self.controller.step(qm, dqm, xm)
-        for b, snap in frozen:  # stopped copies keep their controller state
-            self.controller.restore(b, snap)
-        # stop copies whose estimated Jacobian went singular (or changed sign since the last
-        # period: the elbow passed through a singular configuration between samples), whose
-        # torques ran away or whose controller state is no longer finite (NaN fails every
-        # comparison, so it counts as runaway)
         sc = self.scenario
-        sign = np.sign(det)
-        crossed = sign * self._det_sign < 0
-        self._det_sign[:] = sign
-        if B == 1:
-            fine = (bool(np.abs(det).min() >= sc.det_min) and not crossed.any(), bool(np.abs(tau).max() <= _TAU_LIMIT))
-            sing, runaway = np.array([not fine[0]]), np.array([fine[0] and not fine[1]])
+        w = self.world
+        if self._fused is not None and active.all():  # one compiled call: controller, checks, plant substeps
+            ctl = self.controller
+            ctrl_args = ctl.kernel_args(qm, dqm, xm)
+            stepped = self._fused(
+                ctrl_args,
+                w.kernel_args(ctl._ktau, F),
+                ctl._ktau,
+                ctl._kdet,
+                self._det_sign,
+                sc.det_min,
+                _TAU_LIMIT,
+                n,
+                (ctl.xo, ctl.int_s, ctl.int_dxo, ctl.int_sq, ctl.theta_hat),
+                ctl.vartheta_hat,
+                self._codes,
+            )
+            tau, _ = ctl.kernel_done()
+            if stepped:
+                w.kernel_done()
+                return self._finish_period(tau, F, active, stepped=True)
+            sing, runaway = self._codes == 1, self._codes == 2
         else:
-            sing = ((np.abs(det) < sc.det_min) | crossed).reshape(B, n).any(axis=1)
-            runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & ~sing
-        runaway |= ~self.controller.finite() & ~sing
+            frozen = [] if active.all() else [(b, self.controller.snapshot(b)) for b in np.flatnonzero(~active)]
+            tau, det = self.controller.step(qm, dqm, xm)
+            for b, snap in frozen:  # stopped copies keep their controller state
+                self.controller.restore(b, snap)
+            sing, runaway = self._failed_checks(tau, det)
         sing &= active
         runaway &= active
         if sing.any() or runaway.any():
@@ -291,14 +313,34 @@ class ClosedLoop:
             tau = np.where(keep, tau, 0.0)
             if F is not None:
                 F = np.where(keep, F, 0.0)
+        return self._finish_period(tau, F, active, stepped=False)
+
+    def _failed_checks(self, tau: np.ndarray, det: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per copy: (singular, runaway).  Singular: the estimated Jacobian's determinant is below
+        ``det_min`` or changed sign since the last period (the elbow passed through a singular
+        configuration between samples).  Runaway: a torque beyond the limit or a controller
+        state that is no longer finite (NaN fails every comparison, so it counts as runaway)."""
+        sc, n, B = self.scenario, self.n, self.B
+        sign = np.sign(det)
+        crossed = sign * self._det_sign < 0
+        self._det_sign[:] = sign
+        sing = ((np.abs(det) < sc.det_min) | crossed).reshape(B, n).any(axis=1)
+        runaway = ~(np.abs(tau) <= _TAU_LIMIT).reshape(B, n * 2).all(axis=1) & ~sing
+        runaway |= ~self.controller.finite() & ~sing
+        return sing, runaway
+
+    def _finish_period(self, tau: np.ndarray, F, active: np.ndarray, *, stepped: bool):
+        """Apply ``tau`` and ``F`` to the plant (unless the fused call ``stepped`` it already),
+        advance the clocks of the ``active`` copies and check the plant's health."""
+        sc, w = self.scenario, self.world
         self.tau[:] = tau
         if F is not None:
             self.force[:] = F
         elif self._forced:
             self.force[:] = 0.0
         self._forced = F is not None
-        w = self.world
-        w.step(tau, F, None if active.all() else active)
+        if not stepped:
+            w.step(tau, F, None if active.all() else active)
         self.steps[active] += 1
         good = w.healthy(sc.gap_limit, sc.speed_limit)
         if active.all() and good.all():

@@ -219,6 +219,12 @@ class Controller:
 
     def step_compiled(self, q, dq, x):
         """The compiled fast path of :meth:`step` (same equations as :meth:`step_reference`)."""
+        _kernels.controller_kernel(*self.kernel_args(q, dq, x))
+        return self.kernel_done()
+
+    def kernel_args(self, q, dq, x) -> tuple:
+        """The arguments of one call of the compiled kernel for measured ``q, q', x`` (the link
+        process, if any, advanced to this period); after the call, :meth:`kernel_done`."""
         if not hasattr(self, "_kpar"):
             self._kpar = _kernels.controller_parameters(self)
             self._ktau = np.zeros((self.N, 2))
@@ -227,12 +233,12 @@ class Controller:
                 self._kheld = np.zeros((1, 1), dtype=np.int64)
                 self._kfresh = np.zeros((1, 1), dtype=np.bool_)
         general = self.links is not None
-        if general:
+        if self.links is not None:
             self.links.advance(self.k)
             held, fresh = self.links.held, self.links.fresh
         else:
             held, fresh = self._kheld, self._kfresh
-        _kernels.controller_kernel(
+        return (
             np.ascontiguousarray(q),
             np.ascontiguousarray(dq),
             np.ascontiguousarray(x),
@@ -266,6 +272,9 @@ class Controller:
             self.held_rate,
             self.xo_init,
         )
+
+    def kernel_done(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bookkeeping after a call of the compiled kernel; returns ``(tau, det_J_hat)``."""
         self.det = self._kdet
         self.k += 1
         return self._ktau, self._kdet

@@ -169,6 +169,7 @@ SMALL_ANGLE = 0.05
 # the compiled plant steps, None without numba
 step_serial: Callable[..., None] | None
 step_parallel: Callable[..., None] | None
+fused_period: Callable[..., bool] | None
 
 if _kernels.AVAILABLE:
     import numba
@@ -397,8 +398,47 @@ if _kernels.AVAILABLE:
                     dx,
                     speed,
                 )
+
+    @_jit
+    def fused_period(ctrl_args, plant_args, tau, det, det_sign, det_min, tau_limit, n, states2, states3, codes):
+        """One whole control period of every world in one call: the controller kernel
+        (:func:`consensus_env._kernels.controller_kernel` with ``ctrl_args``), the closed loop's
+        checks of :meth:`consensus_env.simulation.ClosedLoop.advance` per world (code 1:
+        ``|det J_hat| < det_min`` or a sign change since the last period; code 2: a torque beyond
+        ``tau_limit`` or a controller state not finite: the (N, 2) arrays ``states2``, the (N, 3)
+        array ``states3``), and, when every world
+        passed, the plant's substeps (:func:`step_serial` with ``plant_args``).  Returns whether
+        the plant was stepped; otherwise the caller finishes the period (failed worlds stop)."""  # noqa: D401
+        _kernels.controller_kernel(*ctrl_args)
+        B = codes.shape[0]
+        passed = True
+        for b in range(B):
+            code = 0
+            for i in range(b * n, (b + 1) * n):
+                sgn = 1.0 if det[i] > 0.0 else (-1.0 if det[i] < 0.0 else (0.0 if det[i] == 0.0 else det[i]))
+                if abs(det[i]) < det_min or sgn * det_sign[i] < 0.0:
+                    code = 1
+                det_sign[i] = sgn
+            if code == 0:
+                for i in range(b * n, (b + 1) * n):
+                    for c in range(2):
+                        if not abs(tau[i, c]) <= tau_limit:
+                            code = 2
+                    for a in states2:
+                        if not (np.isfinite(a[i, 0]) and np.isfinite(a[i, 1])):
+                            code = 2
+                    for c in range(3):
+                        if not np.isfinite(states3[i, c]):
+                            code = 2
+            codes[b] = code
+            if code != 0:
+                passed = False
+        if passed:
+            step_serial(*plant_args)
+        return passed
+
 else:  # pragma: no cover - depends on the installed extras
-    step_serial = step_parallel = None
+    step_serial = step_parallel = fused_period = None
 
 
 # --- the plant ------------------------------------------------------------------------------------
@@ -668,6 +708,45 @@ class AnalyticWorld:
             self.t += self.dt
         else:
             self.t[act] += self.dt
+
+    @property
+    def fusable(self) -> bool:
+        """Whether :func:`fused_period` can run this plant's period (the compiled serial kernel)."""
+        return fused_period is not None and self._kernel is step_serial
+
+    def kernel_args(self, tau: np.ndarray, force: np.ndarray | None) -> tuple:
+        """The arguments of one call of the serial kernel stepping every group with ``tau`` and
+        ``force`` (contiguous (N, 2) arrays or None); after the call, :meth:`kernel_done`."""
+        a1, a2, a3, l1, l2 = self._par
+        has_force = force is not None
+        return (
+            self._state,
+            tau,
+            force if has_force else self._nof,
+            has_force,
+            self._all,
+            self.n,
+            a1,
+            a2,
+            a3,
+            l1,
+            l2,
+            self.h,
+            self.substeps,
+            self._limits,
+            self._lo,
+            self._hi,
+            self._work,
+            self.q,
+            self.dq,
+            self.x,
+            self.dx,
+            self.speed,
+        )
+
+    def kernel_done(self) -> None:
+        """The bookkeeping after a call of the kernel on every group: the clock."""
+        self.t += self.dt
 
     def step_bare(self, tau: np.ndarray) -> None:
         """The floor of the speed benchmark: one control period of every group with torques

@@ -505,3 +505,46 @@ def test_method_validation():
         w.step(np.zeros((12, 2)), force=np.zeros((12, 3)))
     with pytest.raises(ValueError, match="active"):
         w.step(np.zeros((12, 2)), active=[True])
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed (the 'fast' extra)")
+@pytest.mark.parametrize(
+    "changes",
+    [dict(), dict(controller="kinematic", alpha=0.05), dict(alpha=1.0, noise=(0.002, 0.005, 0.01))],
+    ids=["dynamic", "kinematic", "noisy-failing"],
+)
+def test_fused_period_equals_the_two_calls_bit_for_bit(changes):
+    """The analytic plant's one-call period (controller kernel, the closed loop's checks, plant
+    substeps) gives the same bits and statuses as the controller and the plant called apart,
+    including the periods where a world fails (a full pull toward the base in world 2)."""
+    sc = ce.paper_scenario(plant="analytic", **changes)
+    fused, apart = ce.ClosedLoop(sc, seeds=[0, 1, 2]), ce.ClosedLoop(sc, seeds=[0, 1, 2])
+    assert fused._fused is not None
+    apart._fused = None
+    F = np.zeros((18, 2))
+    F[0] = (10.0, -5.0)
+    F[12] = (-40.0, -40.0)
+    for _ in range(1500):
+        assert list(fused.step(F)) == list(apart.step(F))
+    for name in ("x", "dx", "q", "dq", "tau", "force"):
+        assert np.array_equal(getattr(fused, name), getattr(apart, name)), name
+    for name in ("xo", "int_s", "theta_hat", "vartheta_hat", "int_sq"):
+        assert np.array_equal(getattr(fused.controller, name), getattr(apart.controller, name)), name
+    assert np.array_equal(fused.steps, apart.steps)
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed (the 'fast' extra)")
+def test_fused_period_catches_a_fold_between_samples():
+    """The det J_hat sign guard runs inside the fused call too."""
+    q0 = np.array(ce.PAPER_Q0)
+    q0[0, 1] = np.pi - 0.02
+    sc = ce.paper_scenario(q0=q0, det_min=1e-9, alpha=1.0, plant="analytic")
+    loop = ce.ClosedLoop(sc)
+    assert loop._fused is not None
+    F = np.zeros((6, 2))
+    F[0] = -400.0 * loop.x[0] / np.linalg.norm(loop.x[0])
+    for _ in range(400):
+        status = loop.step(F)
+        if status != "ok":
+            break
+    assert status == "singular"
