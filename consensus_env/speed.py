@@ -347,18 +347,21 @@ def training_rows(quick: bool = False) -> list[dict]:
     :mod:`baselines.training.throughput`, imported only here)."""
     from baselines.training.throughput import training_throughput
 
-    return training_throughput(plant="analytic", rollouts=1 if quick else 3)
+    rollouts = 1 if quick else 3
+    return training_throughput(plant="analytic", rollouts=rollouts) + training_throughput(
+        plant="analytic", rollouts=rollouts, substeps=1
+    )
 
 
 def format_training(rows: list[dict]) -> str:
     lines = [
-        "| PPO (n_envs, n_steps, batch) | operator env, analytic plant (agent steps/s) | zero-cost env (steps/s) "
+        "| PPO (n_envs, n_steps, batch), plant substeps | operator env, analytic plant (agent steps/s) | zero-cost env (steps/s) "
         "| ratio | target |",
         "|---|---:|---:|---:|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['n_envs']}, {r['n_steps']}, {r['batch_size']} | {r['env_steps_per_s']:.0f} | "
+            f"| {r['n_envs']}, {r['n_steps']}, {r['batch_size']}, {r['substeps']} | {r['env_steps_per_s']:.0f} | "
             f"{r['zero_cost_steps_per_s']:.0f} | {r['ratio']:.2f} | >= 0.5: {'yes' if r['ratio'] >= 0.5 else 'NO'} |"
         )
     return "\n".join(lines)

@@ -75,6 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-effort", type=float, default=None, help="reward weight of effort (default: the env's)")
     parser.add_argument("--plant", choices=PLANTS, default=None, help="the arms' plant (default: the env's, pymunk)")
     parser.add_argument(
+        "--substeps",
+        type=int,
+        default=None,
+        help="plant steps per 5 ms control period (default: the scenario's 10); the analytic plant's RK4 is "
+        "accurate to 1e-11 rad at 1 (docs/plants.md), the fastest training setting",
+    )
+    parser.add_argument(
         "--operators",
         type=_arms,
         default=None,

@@ -22,7 +22,13 @@ from ..policies.trained import ALGOS
 __all__ = ["TrainConfig", "ALGOS", "LR_SCHEDULES", "CLI_ENV_OPTIONS", "EVAL_SEED", "HYPERPARAMETERS", "split_kwargs"]
 
 #: Env options the ``consensus-env train`` command line takes, with their flags.
-CLI_ENV_OPTIONS = {"target": "--target", "w_track": "--w-track", "w_effort": "--w-effort", "plant": "--plant"}
+CLI_ENV_OPTIONS = {
+    "target": "--target",
+    "w_track": "--w-track",
+    "w_effort": "--w-effort",
+    "plant": "--plant",
+    "substeps": "--substeps",
+}
 LR_SCHEDULES = ("constant", "linear")  # linear: from learning_rate down to 0 at the end of training
 #: First held-out evaluation seed (never used for training).
 EVAL_SEED = 10_000

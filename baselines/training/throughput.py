@@ -98,6 +98,7 @@ def training_throughput(*, plant: str = "analytic", rollouts: int = 2, settings=
                 "n_steps": n_steps,
                 "batch_size": batch,
                 "plant": plant,
+                "substeps": env_kwargs.get("substeps", 10),
                 "env_steps_per_s": real,
                 "zero_cost_steps_per_s": zero,
                 "ratio": real / zero,
