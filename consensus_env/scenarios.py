@@ -28,6 +28,7 @@ __all__ = [
     "ROBUST",
     "robust_scenario",
     "CONFIGURATIONS",
+    "PAPER_NOISE",
     "CONTROLLERS",
     "PLANTS",
 ]
@@ -358,6 +359,9 @@ def tiled_scenario(n: int, network: Network | None = None, **changes) -> Scenari
     ).replace(**changes)
 
 
+#: The paper's measurement noise of Sec. V-D: (sigma_q rad, sigma_dq rad/s, sigma_x m).
+PAPER_NOISE = (0.002, 0.005, 0.01)
+
 #: Named presets for the paper's Sec. V runs: (scenario changes, operator?) pairs.
 PRESETS: dict[str, dict] = {
     "V-A": dict(changes={}, operator=False, duration=40.0, paper_x=2.0837, paper_y=0.5645),
@@ -371,7 +375,7 @@ PRESETS: dict[str, dict] = {
         changes=dict(controller="kinematic", alpha=0.0, KI=0.0), operator=True, duration=60.0, paper_x=2.59
     ),
     "V-D noise": dict(
-        changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=(0.002, 0.005, 0.01)),
+        changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=PAPER_NOISE),
         operator=True,
         duration=60.0,
         paper_x=None,

@@ -317,10 +317,10 @@ def cell_name(s: dict) -> str:
     name = (
         ("" if s.get("network", "paper") == "paper" else f"{s['network']}-network_")
         + ("" if s.get("config", "paper") == "paper" else f"{s['config']}_")
-        + f"{s['controller']}_alpha-{s['alpha']:g}"
+        + f"{s['controller']}_alpha-{s['alpha']:.12g}"
     )
     if s["KI"] is not None:
-        name += f"_KI-{s['KI']:g}"
+        name += f"_KI-{s['KI']:.12g}"
     return f"{name}_{s['operator']}"
 
 

@@ -526,6 +526,10 @@ def evaluate(
     n = len(seed_list)
     if (record is not None or video is not None) and operators is not None:
         raise ValueError("record and video apply only to one operator (operators=None)")
+    if recorded and operators is not None:
+        raise ValueError("a recorded operator replays a single-operator recording: operators must be None")
+    if recorded and (record is not None or video is not None):
+        raise ValueError("a recorded operator is already recorded: record and video apply to live operators")
     scen = _scenario_kwargs(alpha, controller, KI)
     tgt = check_target(target, allow_mapping=operators is not None)
     if operators is not None:
@@ -628,9 +632,6 @@ def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> No
     from pathlib import Path
 
     from consensus_env import recording
-
-    if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
-        raise ValueError("a recorded operator is already recorded: record and video apply to live operators")
 
     def single(obs):
         return np.asarray(policy(np.asarray(obs)[None]))[0]

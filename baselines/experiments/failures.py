@@ -31,8 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
+from consensus_env.envs.core import make_config
 from consensus_env.files import atomic_write_text
-from consensus_env.scenarios import CONFIGURATIONS, PLANTS
+from consensus_env.scenarios import CONFIGURATIONS, PAPER_NOISE, PLANTS
 
 from ..policies.hostile import hostile_policies
 
@@ -51,8 +52,8 @@ __all__ = [
 
 #: The configurations compared: the paper's controller, and the robust options.
 CONFIGS = CONFIGURATIONS
-#: The paper's measurement noise of Sec. V-D: (q rad, q' rad/s, x m).
-NOISE = (0.002, 0.005, 0.01)
+#: The paper's measurement noise of Sec. V-D.
+NOISE = PAPER_NOISE
 #: Operators, in table order.
 OPERATORS = ("zero", "pd", *hostile_policies(1))
 FORMAT = 1
@@ -84,7 +85,7 @@ def run_task(s: dict) -> dict:
         env_kwargs["duration"] = s["duration"]
     op = s["operator"]
     if op not in ("zero", "pd"):
-        steps = round((s["duration"] or 30.0) / 0.05)
+        steps = make_config(**({} if s["duration"] is None else {"duration": s["duration"]})).max_agent_steps
         op = hostile_policies(steps, seed=s["seed"])[op]
     start = time.perf_counter()
     r = evaluate(
@@ -118,8 +119,8 @@ def _tasks(configs, episodes, seed, plant, duration, alphas, KIs):
 
 
 def _name(s: dict) -> str:
-    ki = "" if s["KI"] is None else f"_KI-{s['KI']:g}"
-    return f"{s['config']}_{s['controller']}_alpha-{s['alpha']:g}{ki}_{s['operator']}"
+    ki = "" if s["KI"] is None else f"_KI-{s['KI']:.12g}"
+    return f"{s['config']}_{s['controller']}_alpha-{s['alpha']:.12g}{ki}_{s['operator']}"
 
 
 def _summary(results: list[dict]) -> list[dict]:

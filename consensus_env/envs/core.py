@@ -310,10 +310,15 @@ def make_config(
             raise ValueError(f"failure_price must be 'bound' or a number >= 0, got {failure_price!r}")
     else:
         failure_price = _number("failure_price", failure_price, nonneg=True, at_most=1e12)
+        if failure == "truncate":
+            raise ValueError(
+                f"failure_price={failure_price!r} applies only to failure='terminate' (a truncated "
+                f"failure is not priced)"
+            )
     target = normalise_target(target, [a for a, _ in ops])
     if target == "random" or (isinstance(target, dict) and "random" in target.values()):
         _check_random_target(scenario)
-    return TaskConfig(
+    cfg = TaskConfig(
         scenario=scenario,
         operators=tuple(ops),
         target=target,
@@ -327,6 +332,19 @@ def make_config(
         failure=failure,
         failure_price=failure_price,
     )
+    far = np.full(2, TARGET_LIMIT)  # the farthest target any option accepts
+    with np.errstate(over="ignore"):
+        bound = cfg.max_agent_steps * worst_step_cost(cfg, far)
+    if not np.isfinite(bound) or bound > MAX_PRICE:
+        raise ValueError(
+            f"the arms' reach ({cfg.reach:g} m) and gap_limit ({scenario.gap_limit:g} m) make the failure price "
+            f"{bound:g}, beyond {MAX_PRICE:g}: rewards would not stay finite"
+        )
+    return cfg
+
+
+#: Largest failure price (reward units) a configuration may imply: rewards stay finite.
+MAX_PRICE = 1e200
 
 
 # --- warm-up cache ---------------------------------------------------------------------------------
@@ -392,14 +410,20 @@ class OperatorTask:
         self._reach = cfg.reach
 
     # --- reset ----------------------------------------------------------------------------------
-    def reset_copy(self, b: int, rng: np.random.Generator, options=None) -> None:
-        cfg = self.cfg
+    def episode_target(self, options=None):
+        """The target of an episode reset with ``options`` (validated; only "target" is read,
+        other keys are left to wrappers), checked before any work."""
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"options must be a mapping or None, got {options!r}")
-        options = dict(options or {})  # only "target" is read; other keys are left to wrappers
-        target = normalise_target(options["target"], self.cfg.agents) if "target" in options else cfg.target
+        options = dict(options or {})
+        target = normalise_target(options["target"], self.cfg.agents) if "target" in options else self.cfg.target
         if target == "random" or (isinstance(target, dict) and "random" in target.values()):
-            _check_random_target(cfg.scenario)  # before any work
+            _check_random_target(self.cfg.scenario)
+        return target
+
+    def reset_copy(self, b: int, rng: np.random.Generator, options=None) -> None:
+        cfg = self.cfg
+        target = self.episode_target(options)
         noise_seed = int(rng.integers(2**63 - 1))
         gen: np.random.Generator | int  # the warm loop's noise generator, or a seed for a fresh one
         if self.noisy:  # the warm-up depends on the noise: run it in a loop of its own
@@ -492,7 +516,7 @@ class OperatorTask:
         failed = (loop.status != "ok") & on
         self.failed |= failed
         self.price[on] = 0.0
-        timeout = self.steps >= cfg.max_agent_steps
+        timeout = (self.steps >= cfg.max_agent_steps) & on
         if cfg.failure == "truncate":
             terminated = np.zeros(self.B, dtype=bool)
             truncated = timeout | failed
@@ -501,7 +525,7 @@ class OperatorTask:
             truncated = timeout  # a failure on the last step is both (Gymnasium allows it)
             if failed.any():
                 self.price[failed] = self.failure_price(failed, self.returns[failed] + rewards[failed])
-                rewards = rewards - self.price
+                rewards[failed] -= self.price[failed]
         self.returns[on] += rewards[on]
         return rewards, track, effort, terminated, truncated
 

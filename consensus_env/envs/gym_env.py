@@ -198,7 +198,8 @@ class OperatorVectorEnv(VectorEnv):
         return seeds
 
     def reset(self, *, seed=None, options=None):
-        seeds = self._check_seeds(seed)  # every seed checked before any world is touched
+        seeds = self._check_seeds(seed)  # every seed, and the options, checked before any world is touched
+        self.task.episode_target(options)
         for b, s in enumerate(seeds):
             if s is not None or self._rngs[b] is None:
                 self._rngs[b], _ = seeding.np_random(s)

@@ -441,3 +441,9 @@ def test_network_presets_run_one_network_per_sweep(tmp_path):
     assert Network.preset("lossy") != Network.preset("paper")
     with pytest.raises(ValueError, match="preset"):
         bm.benchmark(tmp_path / "c", network="wobbly", progress=False, figures=False)
+
+
+def test_cells_of_close_settings_get_distinct_files():
+    cells, _ = bm.grid(alphas=(10.0, 10.00001), KIs=(1.0, 1.000001), operators=("zero",))
+    names = [bm.cell_name(s) for s in cells]
+    assert len(set(names)) == len(names) == 4

@@ -152,15 +152,75 @@ def test_vector_env_copies_and_validates_every_seed_first():
     for clone in (pickle.loads(pickle.dumps(venv)), copy.deepcopy(venv)):
         assert clone.num_envs == 3
     venv.reset(seed=10)
-    before = venv.task.loop.steps.copy(), venv.task.targets.copy()
     obs = venv.step(np.zeros((3, 2)))[0]
-    with pytest.raises(ValueError, match=r"seed\[2\]"):
-        venv.reset(seed=[1, 2, -1])
-    assert np.array_equal(venv.task.observe()[:, 0], obs), "a rejected reset must not touch any world"
+    states = [r.bit_generator.state for r in venv._rngs]
+    for bad in (dict(seed=[1, 2, -1]), dict(seed=[7, 8, 9], options={"target": "nowhere"})):
+        with pytest.raises(ValueError):
+            venv.reset(**bad)
+        assert np.array_equal(venv.task.observe()[:, 0], obs), "a rejected reset must not touch any world"
+        assert [r.bit_generator.state for r in venv._rngs] == states, "nor re-seed any world"
     clone = pickle.loads(pickle.dumps(venv))
     a, b = clone.reset(seed=4)[0], venv.reset(seed=4)[0]
     assert np.array_equal(a, b)
-    assert before[0].shape == (3,)
+
+
+@pytest.mark.parametrize("api", ["vector-next", "vector-same", "parallel-two-operators"])
+def test_a_failed_episode_returns_exactly_the_survivable_floor(api):
+    """Under the default price a failed episode returns -T * worst_step_cost (per agent, its own
+    target), in the vector env under both autoresets and with several operators."""
+    from gymnasium.vector import AutoresetMode
+
+    kw = dict(alpha=1.0, engage_time=1.0, duration=5.0)
+    pull = np.array([-1.0, -1.0], dtype=np.float32)
+    if api.startswith("vector"):
+        mode = AutoresetMode.NEXT_STEP if api == "vector-next" else AutoresetMode.SAME_STEP
+        env = ce.OperatorVectorEnv(num_envs=2, autoreset_mode=mode, **kw)
+        env.reset(seed=0)
+        ret = np.zeros(2)
+        for _ in range(env.config.max_agent_steps):
+            _, r, term, trunc, info = env.step(np.stack([pull, np.zeros(2, np.float32)]))
+            ret += r
+            if term[0]:
+                break
+        assert term[0] and not term[1]
+        last = info["final_info"] if api == "vector-same" else info
+        target = np.asarray(last["target"][0])
+        floor = env.config.max_agent_steps * worst_step_cost(env.config, target)
+        assert ret[0] == pytest.approx(-floor, rel=1e-12) and last["return"][0] == pytest.approx(ret[0], rel=1e-12)
+        return
+    env = ce.parallel_env(operators={"a": 0, "b": 3}, target={"a": (2.0, 1.0), "b": (10.0, -5.0)}, **kw)
+    env.reset(seed=0)
+    ret = {"a": 0.0, "b": 0.0}
+    while env.agents:
+        _, r, term, trunc, infos = env.step({"a": pull, "b": pull})
+        for k in ret:
+            ret[k] += r[k]
+    assert term["a"] and term["b"] and infos["a"]["failed"]
+    for name, target in (("a", (2.0, 1.0)), ("b", (10.0, -5.0))):
+        floor = env.config.max_agent_steps * worst_step_cost(env.config, np.array(target))
+        assert ret[name] == pytest.approx(-floor, rel=1e-12)
+
+
+def test_worst_step_cost_bounds_every_surviving_step():
+    """The bound the price rests on: no step of a surviving episode costs more, whatever the
+    hostile operator does."""
+    cfg = make_config(target="random", alpha=0.05, noise=(0.002, 0.005, 0.01), engage_time=1.0, duration=4.0)
+    steps = cfg.max_agent_steps
+    for policy in hostile_policies(steps, seed=1).values():
+        env = ce.OperatorEnv(
+            **{
+                **dict(alpha=0.05, target="random", engage_time=1.0, duration=4.0),
+                "noise": (0.002, 0.005, 0.01),
+                **ce.ROBUST,
+            }
+        )
+        obs, info = env.reset(seed=5)
+        bound = worst_step_cost(env.config, np.asarray(info["target"]))
+        while True:
+            obs, r, term, trunc, info = env.step(policy(obs))
+            assert -r <= bound
+            if term or trunc:
+                break
 
 
 @pytest.mark.parametrize(
@@ -208,3 +268,10 @@ def test_robust_options_are_validated():
         with pytest.raises(ValueError, match=name):
             ce.paper_scenario(**{name: value})
     assert OBS.ELAPSED == 8 and ce.OperatorEnv().observation_space.shape == (OBS.LOCAL_SIZE,)
+
+
+def test_a_price_that_would_not_stay_finite_is_refused():
+    with pytest.raises(ValueError, match="failure price"):
+        ce.OperatorEnv(gap_limit=1e200)
+    with pytest.raises(ValueError, match="failure_price"):
+        ce.OperatorEnv(failure="truncate", failure_price=5.0)
