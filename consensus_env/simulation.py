@@ -24,6 +24,10 @@ STATUSES = ("ok", "diverged", "singular")
 PAPER_TARGET = (2.6, 0.9)
 
 _TAU_LIMIT = 1e7  # N m; a torque beyond this is treated as divergence before it reaches pymunk
+#: From this many worlds on, the analytic plant spreads its worlds over numba's threads (it pays
+#: on 2 cores from a few dozen worlds; below, one compiled call per period runs controller,
+#: checks and plant together).  World i's numbers do not depend on it.
+PARALLEL_WORLDS = 32
 #: Longest ``simulate`` run (s) and most recorded values (samples x arms) it allocates.
 MAX_DURATION = 3600.0
 MAX_RECORDED = 2_000_000
@@ -38,7 +42,14 @@ def make_world(scenario: Scenario, copies: int = 1):
     if sc.plant == "analytic":
         from .plants.analytic import AnalyticWorld
 
-        return AnalyticWorld(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, elbow_limits=sc.elbow_limits)
+        return AnalyticWorld(
+            sc.arms,
+            q0,
+            dt=sc.dt,
+            substeps=sc.substeps,
+            elbow_limits=sc.elbow_limits,
+            parallel=copies >= PARALLEL_WORLDS and _kernels.AVAILABLE,
+        )
     return World(sc.arms, q0, dt=sc.dt, substeps=sc.substeps, iterations=sc.iterations, elbow_limits=sc.elbow_limits)
 
 

@@ -548,3 +548,22 @@ def test_fused_period_catches_a_fold_between_samples():
         if status != "ok":
             break
     assert status == "singular"
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed (the 'fast' extra)")
+def test_many_worlds_run_threaded_with_the_same_bits():
+    """From PARALLEL_WORLDS worlds on the plant runs over numba's threads; world i's numbers are
+    still those of a loop of its own."""
+    from consensus_env.simulation import PARALLEL_WORLDS
+
+    sc = ce.paper_scenario(plant="analytic", alpha=0.05)
+    many = ce.ClosedLoop(sc, seeds=list(range(PARALLEL_WORLDS)))
+    one = ce.ClosedLoop(sc, seed=3)
+    assert many.world._kernel is not one.world._kernel, "the batch must take the threaded kernel"
+    F = np.zeros((6 * PARALLEL_WORLDS, 2))
+    F[3 * 6] = (12.0, -4.0)
+    for _ in range(400):
+        many.step(F)
+        one.step(F[18:24])
+    assert np.array_equal(many.x[18:24], one.x) and np.array_equal(many.dq[18:24], one.dq)
+    assert np.array_equal(many.controller.vartheta_hat[18:24], one.controller.vartheta_hat)
