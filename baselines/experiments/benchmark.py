@@ -70,6 +70,7 @@ from consensus_env import backends
 from consensus_env.files import atomic_write, atomic_write_text, require_matplotlib
 from consensus_env.network import PRESETS as NETWORK_PRESETS
 from consensus_env.network import Network
+from consensus_env.recording import encode
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
 from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field, check_target
@@ -194,6 +195,9 @@ def _settings(
         "format": FORMAT,
         "config": config,
         "network": network,
+        # what the names stand for: a cell made before ROBUST or a preset changed is recomputed
+        "config_fields": encode(CONFIGURATIONS[config]),
+        "network_model": encode(Network.preset(network)),
         "controller": controller,
         "alpha": float(alpha),
         "KI": None if KI is None else float(KI),

@@ -33,6 +33,7 @@ import numpy as np
 from consensus_env import backends
 from consensus_env.envs.core import make_config
 from consensus_env.files import atomic_write_text
+from consensus_env.recording import encode
 from consensus_env.scenarios import CONFIGURATIONS, PAPER_NOISE, PLANTS
 
 from ..policies.hostile import hostile_policies
@@ -64,6 +65,7 @@ def _settings(
 ) -> dict:
     return {
         "format": FORMAT,
+        "config_fields": encode(CONFIGS[config]),
         "config": config,
         "controller": controller,
         "alpha": float(alpha),

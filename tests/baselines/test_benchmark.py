@@ -447,3 +447,18 @@ def test_cells_of_close_settings_get_distinct_files():
     cells, _ = bm.grid(alphas=(10.0, 10.00001), KIs=(1.0, 1.000001), operators=("zero",))
     names = [bm.cell_name(s) for s in cells]
     assert len(set(names)) == len(names) == 4
+
+
+def test_a_cell_knows_what_its_configuration_and_network_stand_for(tmp_path, monkeypatch):
+    """A stored cell is reused only if the configuration's fields and the network preset are
+    still the ones it ran with (not just their names)."""
+    kw = dict(alphas=(1.0,), KIs=(), operators=("zero",), episodes=1, duration=0.25, configs=("robust",))
+    calls = []
+    real = bm.run_cell
+    monkeypatch.setattr(bm, "run_cell", lambda s: calls.append(s) or real(s))
+    bm.benchmark(tmp_path / "b", workers=1, progress=False, figures=False, **kw)
+    bm.benchmark(tmp_path / "b", workers=1, progress=False, figures=False, **kw)
+    assert len(calls) == 1, "an unchanged cell is reused"
+    monkeypatch.setitem(bm.CONFIGURATIONS, "robust", {**bm.CONFIGURATIONS["robust"], "theta_bounds": (0.5, 5.0)})
+    bm.benchmark(tmp_path / "b", workers=1, progress=False, figures=False, **kw)
+    assert len(calls) == 2, "a changed configuration recomputes the cell"
