@@ -22,7 +22,7 @@ import pymunk.batch as pb
 from . import _kernels
 from .model import stack_arms
 
-__all__ = ["World", "DEFAULT_SUBSTEPS", "DEFAULT_ITERATIONS"]
+__all__ = ["World", "DEFAULT_SUBSTEPS", "DEFAULT_ITERATIONS", "check_plant_args", "check_elbow_limits"]
 
 #: Substeps per control period by default: 0.5 ms substeps for the paper's 5 ms period.
 #: Measured against an RK4 integration of the analytic model: about 7e-4 rad after 1 s of
@@ -43,6 +43,43 @@ def base_positions(arms) -> np.ndarray:
     reach = max(a.l1 + a.l2 for a in arms)
     spacing = 2.0 * reach + 1.0
     return np.stack([np.arange(len(arms)) * spacing, np.zeros(len(arms))], axis=1)
+
+
+def check_elbow_limits(value) -> tuple[float, float] | None:
+    """``None`` or a validated ``(low, high)`` elbow range in rad with ``-pi <= low < high <= pi``."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"elbow_limits must be None or (low, high) in rad, got {value!r}") from None
+    if not (-np.pi <= lo < hi <= np.pi):
+        raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {value!r}")
+    return lo, hi
+
+
+def check_plant_args(arms, q0, dt, substeps, iterations, elbow_limits):
+    """The validated arguments every plant takes: ``(arms, stacked params, q0 (B, n, 2), dt,
+    elbow_limits)``; ValueError naming the argument otherwise."""
+    arms = tuple(arms)
+    p = stack_arms(arms)
+    n = len(arms)
+    q0 = np.asarray(q0, dtype=float)
+    if q0.ndim == 2:
+        q0 = q0[None]
+    if q0.ndim != 3 or q0.shape[1:] != (n, 2) or q0.shape[0] < 1 or not np.all(np.isfinite(q0)):
+        raise ValueError(f"q0 must be a finite ({n}, 2) or (B, {n}, 2) array, got shape {q0.shape}")
+    for name, v in (("substeps", substeps), ("iterations", iterations)):
+        if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if not (
+        isinstance(dt, (int, float, np.integer, np.floating))
+        and not isinstance(dt, bool)
+        and np.isfinite(dt)
+        and dt > 0
+    ):
+        raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
+    return arms, p, q0, float(dt), check_elbow_limits(elbow_limits)
 
 
 class World:
@@ -84,25 +121,8 @@ class World:
         iterations: int = DEFAULT_ITERATIONS,
         elbow_limits: tuple | None = None,
     ):
-        arms = tuple(arms)
-        p = stack_arms(arms)
+        arms, p, q0, dt, elbow_limits = check_plant_args(arms, q0, dt, substeps, iterations, elbow_limits)
         n = len(arms)
-        q0 = np.asarray(q0, dtype=float)
-        if q0.ndim == 2:
-            q0 = q0[None]
-        if q0.ndim != 3 or q0.shape[1:] != (n, 2) or not np.all(np.isfinite(q0)):
-            raise ValueError(f"q0 must be a finite ({n}, 2) or (B, {n}, 2) array, got shape {q0.shape}")
-        if not isinstance(substeps, (int, np.integer)) or isinstance(substeps, bool) or substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        if not isinstance(iterations, (int, np.integer)) or isinstance(iterations, bool) or iterations < 1:
-            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-        if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
-        if elbow_limits is not None:
-            lo, hi = (float(v) for v in elbow_limits)
-            if not (-np.pi <= lo < hi <= np.pi):
-                raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {elbow_limits!r}")
-            elbow_limits = (lo, hi)
         self.elbow_limits = elbow_limits
         B = q0.shape[0]
         self.n, self.B, self.N = n, B, B * n

@@ -16,7 +16,7 @@ import numpy as np
 from .control.servos import CONTROLLERS
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import MIN_DT, Network
-from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS
+from .physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS, check_elbow_limits
 
 __all__ = [
     "Scenario",
@@ -206,14 +206,9 @@ class Scenario:
         if self.plant not in PLANTS:
             raise ValueError(f"plant must be one of {PLANTS}, got {self.plant!r}")
         if self.elbow_limits is not None:
-            try:
-                elo, ehi = (float(b) for b in self.elbow_limits)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"elbow_limits must be None or (low, high) in rad, got {self.elbow_limits!r}"
-                ) from None
-            if not (-np.pi <= elo < ehi <= np.pi):
-                raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {self.elbow_limits!r}")
+            limits = check_elbow_limits(self.elbow_limits)
+            assert limits is not None  # not None in, not None out
+            elo, ehi = limits
             q2 = self.q0[:, 1]
             if np.any(q2 < elo) or np.any(q2 > ehi):
                 raise ValueError(f"q0's elbow angles {q2.tolist()} must lie inside elbow_limits={(elo, ehi)}")

@@ -45,8 +45,8 @@ from collections.abc import Callable
 import numpy as np
 
 from .. import _kernels
-from ..model import stack_arms
-from ..physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS, base_positions
+from ..model import vartheta_of
+from ..physics import DEFAULT_ITERATIONS, DEFAULT_SUBSTEPS, base_positions, check_plant_args
 
 __all__ = ["AnalyticWorld", "step_numpy", "derive_numpy", "STATE_COLUMNS", "SMALL_ANGLE"]
 
@@ -502,33 +502,8 @@ class AnalyticWorld:
                 "backend='numba' but the compiled kernels are unavailable (numba missing or "
                 "CONSENSUS_ENV_KERNELS=numpy)"
             )
-        arms = tuple(arms)
-        p = stack_arms(arms)
+        arms, p, q0, dt, elbow_limits = check_plant_args(arms, q0, dt, substeps, iterations, elbow_limits)
         n = len(arms)
-        q0 = np.asarray(q0, dtype=float)
-        if q0.ndim == 2:
-            q0 = q0[None]
-        if q0.ndim != 3 or q0.shape[1:] != (n, 2) or q0.shape[0] < 1 or not np.all(np.isfinite(q0)):
-            raise ValueError(f"q0 must be a finite ({n}, 2) or (B, {n}, 2) array, got shape {q0.shape}")
-        if not isinstance(substeps, (int, np.integer)) or isinstance(substeps, bool) or substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        if not isinstance(iterations, (int, np.integer)) or isinstance(iterations, bool) or iterations < 1:
-            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-        if not (
-            isinstance(dt, (int, float, np.integer, np.floating))
-            and not isinstance(dt, bool)
-            and np.isfinite(dt)
-            and dt > 0
-        ):
-            raise ValueError(f"dt must be a finite positive number of seconds, got {dt!r}")
-        if elbow_limits is not None:
-            try:
-                lo, hi = (float(v) for v in elbow_limits)
-            except (TypeError, ValueError):
-                raise ValueError(f"elbow_limits must be None or (low, high) in rad, got {elbow_limits!r}") from None
-            if not (-np.pi <= lo < hi <= np.pi):
-                raise ValueError(f"elbow_limits must satisfy -pi <= low < high <= pi, got {elbow_limits!r}")
-            elbow_limits = (lo, hi)
         self.elbow_limits = elbow_limits
         B = q0.shape[0]
         self.n, self.B, self.N = n, B, B * n
@@ -539,9 +514,7 @@ class AnalyticWorld:
         self.h = self.dt / self.substeps
         self.base = base_positions(arms)
         N = self.N
-        a1 = p["I1"] + p["m1"] * p["lc1"] ** 2 + p["I2"] + p["m2"] * (p["l1"] ** 2 + p["lc2"] ** 2)
-        a2 = p["m2"] * p["l1"] * p["lc2"]
-        a3 = p["I2"] + p["m2"] * p["lc2"] ** 2
+        a1, a2, a3 = vartheta_of(arms).T  # Property 4's parameters, as the model defines them
         tile = lambda a: np.ascontiguousarray(np.tile(a, B))  # noqa: E731
         self._par = (tile(a1), tile(a2), tile(a3), tile(p["l1"]), tile(p["l2"]))
         self._limits = elbow_limits is not None
