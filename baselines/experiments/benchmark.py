@@ -73,8 +73,8 @@ from consensus_env.network import Network
 from consensus_env.recording import encode
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
-from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_int, check_scenario_field, check_target
-from .evaluate import METRICS, evaluate
+from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_scenario_field, check_target
+from .evaluate import METRICS, check_episodes, check_seed, evaluate
 
 __all__ = [
     "benchmark",
@@ -239,16 +239,6 @@ def _trained_alphas(alphas) -> tuple[tuple[float, ...], str, bool]:
         f"; none for alpha = {missing}" if missing else ""
     )
     return tuple(found), note, False
-
-
-def check_episodes(episodes) -> int:
-    """``episodes`` per cell: an integer >= 1."""
-    return check_int("episodes", episodes, 1)
-
-
-def check_seed(seed) -> int:
-    """The first seed of every cell: an integer >= 0."""
-    return check_int("seed", seed, 0)
 
 
 def check_duration(duration) -> float | None:
