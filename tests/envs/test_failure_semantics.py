@@ -71,7 +71,8 @@ def test_fixed_failure_price_and_bound_closed_form():
     assert term and info["failed"] and prices[-1] == 123.0 and all(p == 0.0 for p in prices[:-1])
     assert info["return"] == pytest.approx(total)
     cfg = make_config(target=(3.0, 4.0))
-    expected = (1.0 * (4.2 + 2 * 0.05 + 5.0) ** 2 + 1e-3 * 2 * 40.0**2) * 0.05
+    reach = max(a.l1 + a.l2 for a in ce.PAPER_ARMS)  # the consensus lies within it of every base
+    expected = (1.0 * (reach + 2 * cfg.scenario.gap_limit + 5.0) ** 2 + 1e-3 * 2 * 40.0**2) * 0.05
     assert worst_step_cost(cfg, np.array([3.0, 4.0])) == pytest.approx(expected, rel=1e-12)
     with pytest.raises(ValueError, match="failure_price"):
         ce.OperatorEnv(failure_price=-1.0)
