@@ -228,7 +228,7 @@ def forced_equilibrium(
             raise ValueError(
                 f"forces={F[np.any(F != 0, axis=1)].tolist()} on arms {np.flatnonzero(np.any(F != 0, axis=1)).tolist()} "
                 f"would move the consensus to {np.round(c, 4).tolist()}, outside an arm's workspace: no rest point "
-                f"(the pushed arm is dragged to its boundary)"
+                f"(the loop drags the arms to a workspace boundary)"
             )
         return q
 
@@ -251,7 +251,18 @@ def forced_equilibrium(
                 e = np.zeros(2)
                 e[j] = h
                 D[:, j] = ((image(c + e) - (c + e)) - r) / h
-            c = c - np.linalg.solve(D, r)
+            step = np.linalg.solve(D, r)
+            for _ in range(40):  # backtracking: stay inside the workspaces, reduce the residual
+                trial = c - step
+                if rest_pose(sc, trial) is not None and np.max(np.abs(image(trial) - trial)) < np.max(np.abs(r)):
+                    break
+                step = step / 2
+            else:
+                pose(c - step)  # no admissible step: the fixed point lies outside a workspace
+                raise ValueError(
+                    f"the rest point's fixed point made no progress from {c.tolist()} (max_iter={max_iter})"
+                )
+            c = c - step
         else:
             raise ValueError(f"max_iter={max_iter}: the fixed point of the rest point did not converge")
     q = pose(c)
