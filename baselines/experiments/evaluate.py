@@ -3,13 +3,15 @@
     consensus-env evaluate --operator {zero,pd,proportional,trained,recording:DIR} --alpha A
         [--controller dynamic|kinematic] [--KI K] [--plant pymunk|analytic] [--episodes N] [--seed S]
         [--target paper|random|X,Y] [--duration T] [--model PATH] [--out FILE.json] [--json]
-        [--record DIR] [--video DIR]
+        [--record DIR] [--video DIR] [--against OPERATOR]
 
 or from Python::
 
-    from baselines.experiments.evaluate import evaluate
+    from baselines.experiments.evaluate import evaluate, paired_difference
     result = evaluate("pd", episodes=4, seed=0, alpha=0.05)
     result["mean_shift"], result["ci95_shift"], result["gain"]
+    trained = evaluate("trained", episodes=4, seed=0, alpha=0.05)
+    paired_difference(trained, result)["metrics"]["return"]  # mean, std, ci95, n, better, ...
 
 :func:`evaluate` is the one evaluation of the package: the command line, the benchmark's cells
 and the training runs' learning curves (held-out seeds, the PD reference) all call it and get
@@ -55,6 +57,18 @@ It also has the settings (``operator``, ``alpha``, ``controller``, ``KI``, ``pla
 ``duration`` etc.), ``returns`` (one per episode), ``failures`` (how many episodes failed),
 ``statuses`` (one per episode, "ok", "diverged" or "singular"), ``all_ok``, ``units`` and
 ``per_episode``.
+
+Paired comparison.  Two operators evaluated on the same seeds meet the same targets (and
+noise), so their per-seed differences are far less noisy than the difference of two means:
+:func:`paired_difference` gives, per metric, the mean difference ``result - reference``, its
+95 % Student-t confidence interval and on how many seeds ``result`` is better (higher return,
+lower effort, lower final distance).  ``consensus-env evaluate --against pd`` also evaluates PD
+on the same seeds and settings and prints both summaries and the paired block (its ``--json``
+and ``--out`` output adds ``against``, PD's result, and ``paired``).
+
+``operator="trained"`` loads the shipped model of the evaluated cell (alpha, controller, and for
+the kinematic controller the PI servo's KI, the scenario's 10 when ``KI`` is None) through
+:func:`baselines.policies.trained.trained_policy`, or the file ``model``.
 """
 
 from __future__ import annotations
@@ -95,6 +109,8 @@ __all__ = [
     "episode_gain",
     "t_quantile",
     "confidence_interval",
+    "paired_difference",
+    "format_paired",
     "compact",
     "check_episodes",
     "check_seed",
@@ -103,6 +119,8 @@ __all__ = [
     "run",
     "OPERATORS",
     "METRICS",
+    "BETTER",
+    "PAIRED_METRICS",
     "MAX_NUM_ENVS",
     "DEFAULT_ALPHA",
     "PAPER_TARGET",
@@ -181,13 +199,14 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
 
 
 # --- operators ----------------------------------------------------------------------------------------
-def make_operator(operator, env, *, alpha: float, controller: str, model: str | None = None):
+def make_operator(operator, env, *, alpha: float, controller: str, model: str | None = None, KI: float | None = None):
     """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
-    itself if it is callable.  ``"trained"`` loads the shipped PPO operator of ``(alpha,
-    controller)`` (or the model file ``model``) through
-    :func:`baselines.policies.trained.trained_policy`; raises ImportError if stable-baselines3
-    is missing, FileNotFoundError if no model matches and ValueError if ``model`` is not an SB3
-    model zip."""
+    itself if it is callable.  ``"trained"`` loads the shipped operator of the cell ``(alpha,
+    controller, KI)`` (``KI``: the kinematic controller's PI integral gain, None for the dynamic
+    controller; or the model file ``model``) through
+    :func:`baselines.policies.trained.trained_policy`; raises ImportError if the module (or, for
+    an SB3 model, stable-baselines3) is missing, FileNotFoundError if no model matches and
+    ValueError if ``model`` is not a model file."""
     if callable(operator):
         if model is not None:
             raise ValueError("model applies only to operator='trained'")
@@ -204,15 +223,22 @@ def make_operator(operator, env, *, alpha: float, controller: str, model: str | 
         try:
             from ..policies.trained import trained_policy
 
-            return trained_policy(alpha, controller, model)
+            return trained_policy(alpha, controller, model, KI=KI)
         except ImportError as exc:
             raise ImportError(
-                f"operator 'trained' needs baselines.policies.trained and stable-baselines3, the "
-                f"'train' extra (pip install 'consensus_env[train]'): {exc}"
+                f"operator 'trained' needs baselines.policies.trained (and, for an SB3 model, "
+                f"stable-baselines3: the 'train' extra, pip install 'consensus_env[train]'): {exc}"
             ) from exc
     from ..policies.scripted import make_policy
 
     return make_policy(operator, env)
+
+
+def _operator_cell(cfg) -> dict:
+    """The cell of a trained operator, from an env's config: its scenario's alpha, controller and
+    (kinematic controller only) the PI servo's effective KI, the scenario's default included."""
+    sc = cfg.scenario
+    return dict(alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None)
 
 
 def _operator_name(operator) -> str:
@@ -326,6 +352,104 @@ def compact(result: dict) -> dict:
     """The summary numbers of an :func:`evaluate` result (no per-episode lists or settings)."""
     keep = ("episodes", "gain", "std_gain", "ci95_gain", "gain_episodes", "failures")
     return {k: v for k, v in result.items() if k in keep or k.startswith(("mean_", "std_", "ci95_"))}
+
+
+#: Metrics of :func:`paired_difference` and the direction in which a difference is better: +1
+#: higher is better (the return), -1 lower is better (effort, distance); the shift has no
+#: better direction (None).
+BETTER = {"return": 1, "effort_l2": -1, "effort_l1": -1, "final_distance": -1, "shift": None}
+#: Metrics :func:`paired_difference` compares by default.
+PAIRED_METRICS = ("return", "effort_l2", "final_distance")
+
+
+def paired_difference(result: dict, reference: dict, metrics=PAIRED_METRICS) -> dict:
+    """The paired comparison of two :func:`evaluate` results on the same seeds: per metric the
+    per-seed differences ``result - reference`` and their statistics.
+
+    Both results must have run the same seeds in the same order, and their episodes the same
+    targets (with ``target="random"`` a seed draws its own); otherwise ValueError naming the
+    mismatch.  Other settings may differ (two operators, or two alphas on common random
+    numbers); the caller decides what the comparison means.  ``metrics``: names from
+    :data:`BETTER` (default :data:`PAIRED_METRICS`).
+
+    Returns ``{"operator", "reference", "seeds", "n", "level", "metrics": {metric: {...}}}`` with,
+    per metric, ``differences`` (one per seed), ``mean``, ``std`` (population, ddof 0, as
+    ``std_<metric>`` of :func:`evaluate`), ``ci95`` (the Student-t interval of the mean
+    difference, :func:`confidence_interval`: ``[low, high]``, None with one seed; ``[d, d]`` when
+    every seed gives the same difference d), ``n``, ``direction`` (:data:`BETTER`) and ``better``,
+    ``worse``, ``ties``: on how many seeds ``result`` is better than, worse than or equal to
+    ``reference`` (None for a metric without a direction)."""
+    for name, r in (("result", result), ("reference", reference)):
+        if not isinstance(r, Mapping) or not isinstance(r.get("per_episode"), list) or not r["per_episode"]:
+            raise ValueError(f"{name} must be a result of evaluate() (with per_episode), got {type(r).__name__}")
+    if isinstance(metrics, str) or not hasattr(metrics, "__iter__"):
+        raise ValueError(f"metrics must be a sequence of names from {list(BETTER)}, got {metrics!r}")
+    metrics = tuple(metrics)
+    bad = [m for m in metrics if m not in BETTER]
+    if bad or not metrics or len(set(metrics)) != len(metrics):
+        raise ValueError(f"metrics must name metrics from {list(BETTER)}, each once, got {list(metrics)!r}")
+    a, b = result["per_episode"], reference["per_episode"]
+    sa, sb = [e["seed"] for e in a], [e["seed"] for e in b]
+    if sa != sb:
+        raise ValueError(
+            f"paired_difference needs the same seeds in the same order: result has seeds {sa}, reference {sb}"
+        )
+    for ea, eb in zip(a, b):
+        if ea["target"] != eb["target"]:
+            raise ValueError(
+                f"paired_difference needs the same targets: seed {ea['seed']} has target {ea['target']} in "
+                f"result and {eb['target']} in reference"
+            )
+    out: dict = {
+        "operator": result.get("operator"),
+        "reference": reference.get("operator"),
+        "seeds": sa,
+        "n": len(sa),
+        "level": CONFIDENCE,
+        "metrics": {},
+    }
+    for m in metrics:
+        diffs = [float(ea[m]) - float(eb[m]) for ea, eb in zip(a, b)]
+        arr = np.asarray(diffs, dtype=np.float64)
+        mean, std = _mean(arr), _std(arr)
+        direction = BETTER[m]
+        if direction is None:
+            better = worse = ties = None
+        else:
+            better = sum(direction * d > 0 for d in diffs)
+            worse = sum(direction * d < 0 for d in diffs)
+            ties = len(diffs) - better - worse
+        out["metrics"][m] = {
+            "differences": diffs,
+            "mean": mean if math.isfinite(mean) else None,
+            "std": std if math.isfinite(std) else None,
+            "ci95": confidence_interval(arr),
+            "n": len(diffs),
+            "direction": direction,
+            "better": better,
+            "worse": worse,
+            "ties": ties,
+        }
+    return out
+
+
+def format_paired(paired: dict, fmt: str = ".4g") -> str:
+    """The lines of a :func:`paired_difference`, e.g. ``trained - pd: return +0.412 [0.35, 0.47]
+    (t 95 %, 100 paired seeds), better on 97/100``; ``[n/a]`` with one seed."""
+    n = paired["n"]
+    head = f"{paired['operator']} - {paired['reference']}:"
+    lines = []
+    for m, d in paired["metrics"].items():
+        unit = _UNITS.get(m, "")
+        ci = d["ci95"]
+        ci_text = "[n/a]" if ci is None else f"[{format(ci[0], fmt)}, {format(ci[1], fmt)}]"
+        mean = "n/a" if d["mean"] is None else format(d["mean"], "+" + fmt)
+        seeds = f"{n} paired seed{'s' if n != 1 else ''}"
+        text = f"{head} {m} {mean}{' ' + unit if unit else ''} {ci_text} (t {round(100 * CONFIDENCE)} %, {seeds})"
+        if d["better"] is not None:
+            text += f", better on {d['better']}/{n}"
+        lines.append(text)
+    return "\n".join(lines)
 
 
 # --- the rollouts ---------------------------------------------------------------------------------------
@@ -564,7 +688,7 @@ def evaluate(
             env = consensus_env.parallel_env(operators=operators, target=tgt, **scen, **env_kwargs)
             try:
                 cfg = env.config
-                policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
+                policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -579,7 +703,7 @@ def evaluate(
                 try:
                     if policy is None:
                         cfg = env.config
-                        policy = make_operator(operator, env, alpha=scen["alpha"], controller=controller, model=model)
+                        policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
@@ -771,6 +895,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
         "load only files you trust)",
     )
+    parser.add_argument(
+        "--against",
+        metavar="OPERATOR",
+        choices=OPERATORS,
+        default=None,
+        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model for trained) on the same "
+        "seeds and settings and report the paired difference operator - OPERATOR with its 95%% t confidence "
+        "interval (the JSON gets keys 'against' and 'paired')",
+    )
     parser.add_argument("--out", metavar="FILE.json", default=None, help="also write the JSON result to this file")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument(
@@ -801,29 +934,33 @@ def run(args: argparse.Namespace) -> int:
         seeding = dict(episodes=10 if args.episodes is None else args.episodes, seed=args.seed or 0)
         if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
             seeding = {}  # the recorded seeds
+        settings = dict(alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target, **env_kwargs)
         result = evaluate(
             args.operator,
-            alpha=args.alpha,
-            controller=args.controller,
-            KI=args.KI,
-            target=args.target,
             model=args.model,
             progress=not args.no_progress,
             record=args.record,
             video=args.video,
             **seeding,
-            **env_kwargs,
+            **settings,
         )
+        reference = paired = None
+        if args.against is not None:
+            # the same seeds (a recording's own included) and settings, the shipped model if trained
+            reference = evaluate(args.against, seeds=result["seeds"], progress=not args.no_progress, **settings)
+            paired = paired_difference(result, reference)
+        output = result if paired is None else {**result, "against": reference, "paired": paired}
         if out is not None:
             atomic_write_text(
-                backends.prepare_output_file(out, "--out"), json.dumps(result, indent=1, allow_nan=False) + "\n"
+                backends.prepare_output_file(out, "--out"), json.dumps(output, indent=1, allow_nan=False) + "\n"
             )
     except ImportError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     except FileNotFoundError as exc:
+        ki = "" if args.KI is None else f", KI={args.KI:g}"
         print(
-            f"{prog}: no trained operator for alpha={args.alpha:g}, controller={args.controller!r}: {exc}",
+            f"{prog}: no trained operator for alpha={args.alpha:g}, controller={args.controller!r}{ki}: {exc}",
             file=sys.stderr,
         )
         return 2
@@ -831,7 +968,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(result, allow_nan=False))
+        print(json.dumps(output, allow_nan=False))
     else:
         print(format_summary(result))
+        if paired is not None:
+            print()
+            print(format_summary(reference))
+            print()
+            print(f"paired difference over the same seeds ({paired['operator']} - {paired['reference']}, per seed):")
+            print("\n".join("  " + line for line in format_paired(paired).splitlines()))
+    if reference is not None and not reference["all_ok"]:
+        return 1
     return 0 if result["all_ok"] else 1

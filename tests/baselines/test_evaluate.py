@@ -3,6 +3,7 @@
 import argparse
 import json
 import math
+import statistics
 import sys
 import types
 
@@ -269,9 +270,9 @@ def test_trained_operator_without_the_trained_policies_exits_with_a_clear_messag
 def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
     calls = []
 
-    def trained_policy(alpha, controller="dynamic", path=None):
-        calls.append((alpha, controller, path))
-        if alpha != 0.05:
+    def trained_policy(alpha, controller="dynamic", path=None, *, KI=None, algo=None):
+        calls.append((alpha, controller, path, KI))
+        if alpha != 0.05 and controller == "dynamic":
             raise FileNotFoundError(f"no shipped model for alpha={alpha}")
         return ZeroPolicy(reach=4.2, max_force=40.0)
 
@@ -280,14 +281,154 @@ def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "baselines.policies.trained", fake)
     res = ev.evaluate("trained", episodes=2, seed=4, alpha=0.05, duration=0.5)
     zero = ev.evaluate("zero", episodes=2, seed=4, alpha=0.05, duration=0.5)
-    assert res["operator"] == "trained" and calls == [(0.05, "dynamic", None)]
+    assert res["operator"] == "trained" and calls == [(0.05, "dynamic", None, None)]
     assert res["per_episode"] == zero["per_episode"]
+    # a kinematic cell names its KI: the one given, or the scenario's default 10
+    calls.clear()
+    ev.evaluate("trained", episodes=1, seed=0, alpha=0.0, controller="kinematic", KI=1.0, duration=0.05)
+    ev.evaluate("trained", episodes=1, seed=0, alpha=0.0, controller="kinematic", duration=0.05)
+    assert calls == [(0.0, "kinematic", None, 1.0), (0.0, "kinematic", None, 10.0)]
     rc = ev.run(
         _parser().parse_args(
             ["--operator", "trained", "--alpha", "10", "--episodes", "1", "--duration", "0.05", "--no-progress"]
         )
     )
     assert rc == 2 and "no trained operator" in capsys.readouterr().err
+
+
+def _zero_linear_operator(path, **env_kwargs):
+    """A JSON linear operator with zero weights over the PD base of the env's settings: it is PD."""
+    from baselines.policies.linear import LinearOperator, save_operator
+
+    env = gymnasium.make(GYM_ID, **env_kwargs)
+    base = PDPolicy.for_env(env)
+    env.close()
+    assert base.max_force == 40.0
+    return save_operator(path, LinearOperator(np.zeros((2, 9)), np.zeros(2), base=base))
+
+
+def test_a_zero_weight_linear_operator_is_pd_and_kinematic_cells_load_their_own_model(tmp_path, monkeypatch):
+    """operator 'trained' finds the shipped model of the kinematic cell (alpha, KI) and not another
+    one; a zero-weight residual over PD acts exactly as PD (paired differences exactly 0)."""
+    from baselines.policies import trained
+
+    models = tmp_path / "models"
+    models.mkdir()
+    kin = dict(alpha=0.0, controller="kinematic", KI=1.0)
+    _zero_linear_operator(models / trained.shipped_name("cmaes", "kinematic", 0.0, 1.0), **kin)
+    monkeypatch.setattr(trained, "MODELS_DIR", models)
+    run = dict(episodes=2, seed=3, target="random", duration=1.0, **kin)
+    res = ev.evaluate("trained", **run)
+    pd = ev.evaluate("pd", **run)
+    assert res["per_episode"] == pd["per_episode"]
+    paired = ev.paired_difference(res, pd, metrics=tuple(ev.BETTER))
+    for m, d in paired["metrics"].items():
+        assert d["differences"] == [0.0, 0.0] and d["mean"] == 0.0 and d["ci95"] == [0.0, 0.0], m
+    # another KI of the same controller has no model: the lookup used KI
+    with pytest.raises(FileNotFoundError, match="KI=0"):
+        ev.evaluate("trained", **{**run, "KI": 0.0})
+    with pytest.raises(FileNotFoundError, match="KI=10"):
+        ev.evaluate("trained", **{**run, "KI": None})  # the scenario's default KI = 10
+    # the file itself, named by model=, in a dynamic cell
+    path = _zero_linear_operator(tmp_path / "mine.json", alpha=0.05)
+    a = ev.evaluate("trained", model=str(path), episodes=1, seed=0, alpha=0.05, duration=0.5)
+    b = ev.evaluate("pd", episodes=1, seed=0, alpha=0.05, duration=0.5)
+    assert a["per_episode"] == b["per_episode"] and a["model"] == str(path)
+
+
+# --- the paired comparison ------------------------------------------------------------------------
+def _fake_result(operator, seeds, **metrics):
+    per = [{"seed": s, "target": [2.6, 0.9], **{m: v[i] for m, v in metrics.items()}} for i, s in enumerate(seeds)]
+    return {"operator": operator, "seeds": list(seeds), "per_episode": per}
+
+
+def test_paired_difference_of_an_operator_with_itself_is_exactly_zero():
+    res = ev.evaluate("pd", episodes=3, seed=5, alpha=0.05, target="random", duration=0.5)
+    assert res["std_return"] > 0  # the seeds differ, so zero differences are not a coincidence
+    p = ev.paired_difference(res, res)
+    assert p["operator"] == p["reference"] == "pd" and p["n"] == 3 and p["seeds"] == [5, 6, 7]
+    assert list(p["metrics"]) == list(ev.PAIRED_METRICS) == ["return", "effort_l2", "final_distance"]
+    for m, d in p["metrics"].items():
+        assert d["differences"] == [0.0] * 3 and d["mean"] == 0.0 and d["std"] == 0.0, m
+        assert d["ci95"] == [0.0, 0.0] and d["n"] == 3
+        assert (d["better"], d["worse"], d["ties"]) == (0, 0, 3)
+    json.dumps(p, allow_nan=False)
+
+
+def test_paired_difference_matches_the_closed_form_t_interval():
+    """Differences 1, 2, 4, 5 (and their negatives): mean 3, s = sqrt(10/3), t_{0.975, 3} =
+    3.18244630528..., CI = 3 -/+ t s / 2; higher return is better, lower effort and distance."""
+    seeds = [0, 1, 2, 3]
+    ref = _fake_result("pd", seeds, **{"return": [0.0] * 4, "effort_l2": [10.0] * 4, "final_distance": [1.0] * 4})
+    res = _fake_result(
+        "trained",
+        seeds,
+        **{"return": [1.0, 2.0, 4.0, 5.0], "effort_l2": [9.0, 8.0, 6.0, 15.0], "final_distance": [1.0, 1.5, 0.5, 1.0]},
+    )
+    p = ev.paired_difference(res, ref)
+    d = p["metrics"]["return"]
+    s = math.sqrt(10 / 3)
+    assert statistics.stdev([1.0, 2.0, 4.0, 5.0]) == pytest.approx(s)
+    half = 3.182446305284263 * s / 2
+    assert d["mean"] == 3.0 and d["n"] == 4
+    assert d["std"] == pytest.approx(statistics.pstdev([1.0, 2.0, 4.0, 5.0]), rel=1e-12)
+    assert d["ci95"] == pytest.approx([3.0 - half, 3.0 + half], rel=1e-10)
+    assert (d["better"], d["worse"], d["ties"], d["direction"]) == (4, 0, 0, 1)
+    e = p["metrics"]["effort_l2"]
+    assert e["differences"] == [-1.0, -2.0, -4.0, 5.0] and e["mean"] == -0.5
+    assert (e["better"], e["worse"], e["ties"], e["direction"]) == (3, 1, 0, -1)
+    f = p["metrics"]["final_distance"]
+    assert (f["better"], f["worse"], f["ties"]) == (1, 1, 2)
+    text = ev.format_paired(p)
+    lo, hi = d["ci95"]
+    assert f"trained - pd: return +3 [{lo:.4g}, {hi:.4g}] (t 95 %, 4 paired seeds), better on 4/4" in text
+    # one seed: the mean difference, no interval
+    one = ev.paired_difference(
+        _fake_result("a", [7], **{"return": [2.0]}), _fake_result("b", [7], **{"return": [0.5]}), metrics=("return",)
+    )
+    assert one["metrics"]["return"]["mean"] == 1.5 and one["metrics"]["return"]["ci95"] is None
+    assert "return +1.5 [n/a] (t 95 %, 1 paired seed), better on 1/1" in ev.format_paired(one)
+
+
+def test_paired_difference_refuses_unpaired_results():
+    a = _fake_result("a", [0, 1], **{"return": [1.0, 2.0]})
+    with pytest.raises(ValueError, match=r"same seeds.*\[0, 1\].*\[1, 0\]"):
+        ev.paired_difference(a, _fake_result("b", [1, 0], **{"return": [1.0, 2.0]}), metrics=("return",))
+    with pytest.raises(ValueError, match="same seeds"):
+        ev.paired_difference(a, _fake_result("b", [0], **{"return": [1.0]}), metrics=("return",))
+    moved = _fake_result("b", [0, 1], **{"return": [1.0, 2.0]})
+    moved["per_episode"][1]["target"] = [1.0, 1.0]
+    with pytest.raises(ValueError, match="seed 1 has target"):
+        ev.paired_difference(a, moved, metrics=("return",))
+    for bad in (("gain",), ("return", "return"), (), "return"):
+        with pytest.raises(ValueError, match="metrics"):
+            ev.paired_difference(a, a, metrics=bad)
+    with pytest.raises(ValueError, match="reference must be a result of evaluate"):
+        ev.paired_difference(a, {"return": 1.0})
+
+
+def test_cli_against_evaluates_both_on_the_same_seeds_and_reports_the_paired_difference(tmp_path, capsys):
+    argv = ["evaluate", "--operator", "proportional", "--against", "pd", "--alpha", "0.05", "--episodes", "2"]
+    argv += ["--seed", "4", "--target", "random", "--duration", "0.5", "--no-progress"]
+    out = tmp_path / "eval.json"
+    assert main(argv + ["--json", "--out", str(out)]) == 0
+    res = _no_nan(capsys.readouterr().out)
+    assert res == json.loads(out.read_text())
+    assert res["operator"] == "proportional" and res["against"]["operator"] == "pd"
+    assert res["seeds"] == res["against"]["seeds"] == [4, 5]
+    pd = ev.evaluate("pd", episodes=2, seed=4, alpha=0.05, target="random", duration=0.5)
+    assert res["against"]["per_episode"] == pd["per_episode"]
+    own = {k: v for k, v in res.items() if k not in ("against", "paired")}
+    assert res["paired"] == ev.paired_difference(own, pd)
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "operator proportional" in text and "operator pd" in text
+    d = res["paired"]["metrics"]["return"]
+    assert f"proportional - pd: return {d['mean']:+.4g} [{d['ci95'][0]:.4g}, {d['ci95'][1]:.4g}]" in text
+    assert "(t 95 %, 2 paired seeds), better on" in text
+    with pytest.raises(SystemExit):
+        main(argv[:4] + ["human"] + argv[5:])
+    assert "--against" in capsys.readouterr().err
 
 
 # --- failures, confidence intervals, plant, output file ---------------------------------------------
