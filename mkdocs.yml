@@ -21,6 +21,7 @@ nav:
   - Trained operators: training.md
   - Failures: failures.md
   - Networks: networks.md
+  - Tug of war: tug_of_war.md
   - Choosing a plant: plants.md
   - Playing, recording, replaying: play.md
   - Speed: speed.md

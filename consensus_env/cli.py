@@ -22,6 +22,14 @@ SUBCOMMANDS = {
     "train": ("baselines.training.cli", "train an operator with stable-baselines3"),
     "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
     "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
+    "frontier": (
+        "baselines.experiments.frontier",
+        "train every cell's operator, accept it against PD, and trace the effort-accuracy frontier",
+    ),
+    "tug-of-war": (
+        "baselines.experiments.tug_of_war",
+        "two operators on different arms pull through the network; settle points vs the closed-form rest point",
+    ),
     "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),
     "replay": ("consensus_env.recording", "re-simulate a recorded episode; --check compares it bit for bit"),
     "networks": ("consensus_env.networks_report", "jitter, loss and switching networks on the paper's scenario"),

@@ -33,6 +33,10 @@ __all__ = [
     "METADATA_MEMBER",
     "TrainedPolicy",
     "deterministic_actions",
+    "operator_actions",
+    "base_policy",
+    "base_record",
+    "BASES",
     "trained_policy",
     "shipped_models",
     "shipped_name",
@@ -41,20 +45,29 @@ __all__ = [
     "load_model",
 ]
 
-#: Algorithms a model file may hold.
-ALGOS = ("ppo", "sac")
+#: Training algorithms: CMA-ES of a linear residual operator (a JSON file), SB3's PPO and SAC (model zips).
+ALGOS = ("cmaes", "ppo", "sac")
 #: Where the shipped models live (inside the package).
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: Size limit of a shipped model, bytes.
 MAX_MODEL_BYTES = 2_000_000
+#: Base operators a residual model adds its action to (``TrainConfig.base``): the paper's PD
+#: human, or none (the model's action is the operator's).
+BASES = ("pd", "none")
 #: The plain-JSON member of a model zip that holds the run's settings.
 METADATA_MEMBER = "consensus_env.json"
-_SHIPPED_RE = re.compile(r"^(?P<algo>[a-z]+)_(?P<controller>[a-z]+)_alpha(?P<alpha>[^_]+?)(?:_KI(?P<KI>[^_]+))?\.zip$")
+_SHIPPED_RE = re.compile(
+    r"^(?P<algo>[a-z]+)_(?P<controller>[a-z]+)_alpha(?P<alpha>[^_]+?)(?:_KI(?P<KI>[^_]+))?\.(?P<ext>zip|json)$"
+)
+#: File suffix of each algorithm's model files.
+SUFFIX = {"cmaes": ".json", "ppo": ".zip", "sac": ".zip"}
 
 
-def shipped_name(algo: str = "ppo", controller: str = "dynamic", alpha: float = 0.05, KI: float | None = None) -> str:
-    """File name of a shipped model, e.g. ``ppo_dynamic_alpha0.05.zip``."""
-    return f"{algo}_{controller}_alpha{float(alpha):g}" + ("" if KI is None else f"_KI{float(KI):g}") + ".zip"
+def shipped_name(algo: str = "cmaes", controller: str = "dynamic", alpha: float = 0.05, KI: float | None = None) -> str:
+    """File name of a shipped model, e.g. ``cmaes_dynamic_alpha0.05.json``, ``ppo_kinematic_alpha0_KI10.zip``."""
+    if algo not in SUFFIX:
+        raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
+    return f"{algo}_{controller}_alpha{float(alpha):g}" + ("" if KI is None else f"_KI{float(KI):g}") + SUFFIX[algo]
 
 
 def read_model_zip(source, label: str | None = None) -> dict:
@@ -126,11 +139,16 @@ def shipped_models() -> dict:
     KI, size in bytes, and (from the model's JSON member) the command that regenerates it and
     its final evaluation."""
     found = {}
-    for path in sorted(MODELS_DIR.glob("*.zip")):
+    for path in sorted(MODELS_DIR.glob("*.*")):
         m = _SHIPPED_RE.match(path.name)
-        if m is None:
+        if m is None or SUFFIX.get(m["algo"]) != "." + m["ext"]:
             continue
-        meta = read_metadata(path)
+        if m["ext"] == "json":
+            from .linear import load_operator
+
+            meta = load_operator(path).metadata
+        else:
+            meta = read_metadata(path)
         found[path.stem] = {
             "path": str(path),
             "algo": m["algo"],
@@ -141,6 +159,7 @@ def shipped_models() -> dict:
             "command": meta.get("command"),
             "final_eval": meta.get("final_eval"),
             "pd_reference": meta.get("pd_reference"),
+            "acceptance": meta.get("acceptance"),
         }
     return found
 
@@ -156,13 +175,56 @@ def deterministic_actions(model, obs) -> np.ndarray:
     return np.asarray(model.predict(obs, deterministic=True)[0], dtype=np.float32)
 
 
+def base_policy(spec: dict | None):
+    """The scripted policy a residual model's actions are added to, rebuilt from its record in
+    the model's metadata (``{"name": "pd", "reach": ..., "max_force": ..., "kd": ..., "kp": ...}``,
+    the :class:`~baselines.policies.scripted.PDPolicy` fields); None (a plain model) gives None."""
+    if spec is None:
+        return None
+    from .scripted import SCRIPTED
+
+    if not isinstance(spec, dict) or spec.get("name") not in SCRIPTED or spec.get("name") == "zero":
+        raise ValueError(f"a residual model's base must name a scripted operator, got {spec!r}")
+    params = {k: float(v) for k, v in spec.items() if k != "name"}
+    return SCRIPTED[spec["name"]](**params)
+
+
+def base_record(base) -> dict | None:
+    """The metadata record of a base policy (the inverse of :func:`base_policy`)."""
+    if base is None:
+        return None
+    from dataclasses import asdict
+
+    from .scripted import SCRIPTED
+
+    name = next((k for k, v in SCRIPTED.items() if type(base) is v), None)
+    if name is None or name == "zero":
+        raise ValueError(f"base must be a scripted PD or proportional policy, got {base!r}")
+    return {"name": name, **{k: float(v) for k, v in asdict(base).items()}}
+
+
+def operator_actions(model, obs, base=None, transform=None) -> np.ndarray:
+    """The operator's deterministic actions for ``obs`` (D,) or (B, D): the model's
+    (:func:`deterministic_actions` of ``transform(obs)``, the observation normalisation if
+    any), plus ``base(obs)`` for a residual model, clipped to [-1, 1].  The one definition of
+    what a trained SB3 operator does, used in its training evaluations and by
+    :class:`TrainedPolicy` (the residual vector env of training adds the same base)."""
+    actions = deterministic_actions(model, obs if transform is None else transform(obs))
+    if base is not None:
+        actions = actions + base(obs)
+    return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+
 class TrainedPolicy:
     """A loaded SB3 operator as a policy: ``policy(obs)`` maps an observation (D,) or a batch
     (B, D) to deterministic normalised forces (2,) or (B, 2), float32 in [-1, 1].  A batch is
-    evaluated row by row, so each row's action is the one its observation gets alone."""
+    evaluated row by row, so each row's action is the one its observation gets alone.  A
+    residual model (trained with ``base="pd"``) acts as the base operator plus its own action
+    (:func:`operator_actions`); the base is rebuilt from the model's metadata."""
 
     def __init__(self, model, path: Path, metadata: dict):
         self.model, self.path, self.metadata = model, path, metadata
+        self.base = base_policy(metadata.get("base"))
         norm = metadata.get("obs_normalization")
         self._norm = (
             None
@@ -176,11 +238,12 @@ class TrainedPolicy:
             raise ValueError(f"obs must have shape (D,) or (B, D), got {obs.shape}")
         return self._act(obs)
 
+    def _normalise(self, obs: np.ndarray) -> np.ndarray:
+        mean, std, clip = self._norm  # as SB3's VecNormalize.normalize_obs with the training statistics
+        return np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+
     def _act(self, obs: np.ndarray) -> np.ndarray:
-        if self._norm is not None:  # as SB3's VecNormalize.normalize_obs with the training statistics
-            mean, std, clip = self._norm
-            obs = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
-        return np.clip(deterministic_actions(self.model, obs), -1.0, 1.0)
+        return operator_actions(self.model, obs, self.base, None if self._norm is None else self._normalise)
 
     def __repr__(self):
         return f"TrainedPolicy({str(self.path)!r})"
@@ -192,40 +255,49 @@ def trained_policy(
     path: str | os.PathLike | None = None,
     *,
     KI: float | None = None,
-    algo: str = "ppo",
-) -> TrainedPolicy:
-    """A trained operator as a policy (see :class:`TrainedPolicy`).
+    algo: str | None = None,
+):
+    """A trained operator as a policy: a :class:`~baselines.policies.linear.LinearOperator`
+    (a ``.json`` file, ``algo="cmaes"``) or a :class:`TrainedPolicy` (an SB3 ``.zip``).
 
-    With ``path``: that file, and nothing else.  Without: the shipped model for ``algo``,
-    ``controller``, ``alpha`` (and ``KI``) in ``baselines/models/`` (see :func:`shipped_models`),
-    and nothing else; FileNotFoundError (naming alpha) when none is shipped.  A file that is not
-    an SB3 model zip raises ValueError naming it, before anything is unpickled.
+    With ``path``: that file, and nothing else.  Without: the shipped model of the cell
+    ``controller``, ``alpha`` (and ``KI``, kinematic cells) in ``baselines/models/`` (see
+    :func:`shipped_models`): of ``algo`` if given, else the first shipped of :data:`ALGOS`
+    (cmaes, ppo, sac); FileNotFoundError (naming the cell) when none is shipped.  A file that is
+    not a model raises ValueError naming it, before anything is unpickled.
 
     SB3 model files are pickles and loading one can run arbitrary code: load only files you
-    trust (the shipped ones, or your own).  Needs only stable-baselines3 (the ``train`` extra)."""
+    trust (the shipped ones, or your own).  The JSON files run no code.  An SB3 model needs
+    stable-baselines3 (the ``train`` extra)."""
     if path is None:
         if alpha is None:
             raise ValueError("trained_policy needs alpha (for a shipped model) or path (for your own file)")
-        if algo not in ALGOS:
+        if algo is not None and algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
-        path = MODELS_DIR / shipped_name(algo, controller, alpha, KI)
-        if not path.is_file():
+        candidates = [MODELS_DIR / shipped_name(a, controller, alpha, KI) for a in ((algo,) if algo else ALGOS)]
+        found = [p for p in candidates if p.is_file()]
+        if not found:
             have = sorted(shipped_models())
             raise FileNotFoundError(
-                f"no shipped {algo} operator for alpha={float(alpha):g} (controller={controller!r}"
+                f"no shipped {algo or 'trained'} operator for alpha={float(alpha):g} (controller={controller!r}"
                 + ("" if KI is None else f", KI={float(KI):g}")
-                + f"): {path.name} is not in "
-                f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --algo {algo} "
-                f"--alpha {float(alpha):g} ... --ship` or pass path="
+                + f"): {', '.join(p.name for p in candidates)} not in "
+                f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --alpha {float(alpha):g} ... "
+                f"--ship` or pass path="
             )
+        path = found[0]
     else:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"no model file {path}")
+    if path.suffix == ".json":
+        from .linear import load_operator
+
+        return load_operator(path)
     info = read_model_zip(path)
-    algo = info["algo"] or algo
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r} in {path}; choose from {list(ALGOS)}")
+    algo = info["algo"] or algo or "ppo"
+    if algo not in ("ppo", "sac"):
+        raise ValueError(f"unknown algo {algo!r} in {path}; an SB3 model zip holds ppo or sac")
     # schedules are pickled closures: replace them (inference does not use them)
     custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
     model = load_model(path, algo, label=str(path), custom_objects=custom)

@@ -19,11 +19,18 @@ from collections.abc import Mapping
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from consensus_env.envs import GYM_ID
 
-__all__ = ["SlotVecEnv", "GymVectorVecEnv", "ParallelVecEnv", "make_vec_env", "make_shared_vec_env"]
+__all__ = [
+    "SlotVecEnv",
+    "GymVectorVecEnv",
+    "ParallelVecEnv",
+    "ResidualVecEnv",
+    "make_vec_env",
+    "make_shared_vec_env",
+]
 
 
 def _item(v):
@@ -186,6 +193,32 @@ class ParallelVecEnv(SlotVecEnv):
     def close(self):
         for env in self.envs:
             env.close()
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """The learner's actions as a correction of a base operator: the env receives
+    ``clip(clip(a, -1, 1) + base(obs), -1, 1)``, ``obs`` being the observation the action
+    answers (a restarted slot's first one).  With a zero action the operator is the base
+    (e.g. the paper's PD human), so a run starts from it.  What the trained model then does
+    as an operator is :func:`baselines.policies.trained.operator_actions` with the same base."""
+
+    def __init__(self, venv: VecEnv, base):
+        super().__init__(venv)
+        self.base = base
+        self._obs = None
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions):
+        a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0) + self.base(self._obs)
+        self.venv.step_async(np.clip(a, -1.0, 1.0).astype(np.float32))
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._obs = obs
+        return obs, rewards, dones, infos
 
 
 def make_vec_env(n_envs: int, **env_kwargs) -> GymVectorVecEnv:

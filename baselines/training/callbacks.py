@@ -13,29 +13,10 @@ from collections.abc import Callable
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from ..experiments.evaluate import evaluate
-from ..policies.trained import deterministic_actions
-from .config import TrainConfig
+from ..policies.trained import operator_actions
+from .config import CSV_COLUMNS, TrainConfig, evaluate_policy
 
 __all__ = ["TrainingCallback", "CSV_COLUMNS", "evaluate_policy"]
-
-#: Columns of ``learning_curve.csv`` (one row per evaluation).
-CSV_COLUMNS = (
-    "timesteps",
-    "mean_return",
-    "std_return",
-    "mean_effort_l2",
-    "std_effort_l2",
-    "mean_final_distance",
-    "std_final_distance",
-    "train_return",
-)
-
-
-def evaluate_policy(policy: Callable, cfg: TrainConfig) -> dict:
-    """:func:`~baselines.experiments.evaluate.evaluate` of ``policy`` on ``cfg``'s held-out seeds
-    and env (the Gymnasium env, or the PettingZoo env of ``cfg.operators``)."""
-    return evaluate(policy, seeds=cfg.eval_seeds, operators=cfg.operators, **cfg.env_options())
 
 
 class TrainingCallback(BaseCallback):
@@ -45,8 +26,16 @@ class TrainingCallback(BaseCallback):
     ``transform_obs`` maps env observations to the policy's input (the observation
     normalisation of the training env, if any)."""
 
-    def __init__(self, cfg: TrainConfig, on_eval: Callable, progress: bool, transform_obs: Callable | None = None):
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        on_eval: Callable,
+        progress: bool,
+        transform_obs: Callable | None = None,
+        base: Callable | None = None,
+    ):
         super().__init__(verbose=0)
+        self.base = base
         self.cfg, self.on_eval, self.progress = cfg, on_eval, progress
         self.transform_obs = transform_obs
         self.every, self.total = cfg.eval_every, cfg.timesteps
@@ -56,9 +45,7 @@ class TrainingCallback(BaseCallback):
         self._shown = 0
 
     def _policy(self, obs):
-        if self.transform_obs is not None:
-            obs = self.transform_obs(obs)
-        return deterministic_actions(self.model, obs)
+        return operator_actions(self.model, obs, self.base, self.transform_obs)
 
     def _evaluate(self):
         t = int(self.num_timesteps)

@@ -18,8 +18,8 @@ from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
 from consensus_env.scenarios import CONTROLLERS, PLANTS
 
-from ..policies.trained import ALGOS, MAX_MODEL_BYTES, MODELS_DIR, shipped_name
-from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, TrainConfig
+from ..policies.trained import ALGOS, BASES, MAX_MODEL_BYTES, MODELS_DIR, shipped_name
+from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, NOISE_PRESETS, TrainConfig
 
 if importlib.util.find_spec("stable_baselines3") is None:  # the CLI turns this into "install the extra"
     raise ModuleNotFoundError(
@@ -57,7 +57,12 @@ def _target(text: str):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = TrainConfig()
-    parser.add_argument("--algo", choices=ALGOS, default=d.algo, help="algorithm (default %(default)s)")
+    parser.add_argument(
+        "--algo",
+        choices=ALGOS,
+        default=d.algo,
+        help="cmaes: a linear correction of the PD operator by CMA-ES (default); ppo, sac: stable-baselines3",
+    )
     parser.add_argument("--alpha", type=float, required=True, help="the controller's integral gain alpha")
     parser.add_argument("--controller", choices=CONTROLLERS, default=d.controller)
     parser.add_argument("--KI", type=float, default=None, help="PI servo integral gain (kinematic mode)")
@@ -69,7 +74,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_target,
         default=None,
         metavar="X,Y|random",
-        help="the operators' target (default: the env's, (2.6, 0.9))",
+        help="the operators' target (default: {TRAIN_TARGET}, a new one every episode; X,Y for a fixed one)",
+    )
+    parser.add_argument(
+        "--noise",
+        choices=sorted(NOISE_PRESETS),
+        default=None,
+        help="measurement noise of the arms (paper: Sec. V-D's; default none)",
     )
     parser.add_argument("--w-track", type=float, default=None, help="reward weight of tracking (default: the env's)")
     parser.add_argument("--w-effort", type=float, default=None, help="reward weight of effort (default: the env's)")
@@ -131,11 +142,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="warm-start from this model (same algo; fine-tuning): its network and action std, "
         "this command's other settings. A pickle: only files you trust",
     )
+    parser.add_argument(
+        "--base",
+        choices=BASES,
+        default=d.base,
+        help="pd: the model's action corrects the paper's PD operator (starts as PD; default); none: the model acts alone",
+    )
+    parser.add_argument("--popsize", type=int, default=d.popsize, help="cmaes: candidates per generation")
+    parser.add_argument("--sigma0", type=float, default=d.sigma0, help="cmaes: initial step size")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--ship",
         action="store_true",
-        help="copy the model to baselines/models/<algo>_<controller>_alpha<A>.zip (must be < 2 MB)",
+        help="copy the model to baselines/models/<algo>_<controller>_alpha<A>[_KI<K>].json|zip (must be < 2 MB)",
     )
 
 
@@ -190,7 +209,7 @@ def run(args) -> int:
     for name, p in result["files"].items():
         print(f"  {name}: {p}")
     if args.ship:
-        src = Path(result["files"]["model"])
+        src = Path(result["files"]["model"])  # model.json (cmaes) or model.zip (SB3)
         size = src.stat().st_size
         if size >= MAX_MODEL_BYTES:
             print(f"{prog}: not shipped: {src} is {size} bytes (limit {MAX_MODEL_BYTES})", file=sys.stderr)

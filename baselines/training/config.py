@@ -16,10 +16,25 @@ import numpy as np
 
 from consensus_env.envs import GYM_ID
 from consensus_env.envs.registration import PZ_ID
+from consensus_env.scenarios import PAPER_NOISE
 
-from ..policies.trained import ALGOS
+from ..policies.trained import ALGOS, BASES
 
-__all__ = ["TrainConfig", "ALGOS", "LR_SCHEDULES", "CLI_ENV_OPTIONS", "EVAL_SEED", "HYPERPARAMETERS", "split_kwargs"]
+__all__ = [
+    "TrainConfig",
+    "ALGOS",
+    "BASES",
+    "LR_SCHEDULES",
+    "CLI_ENV_OPTIONS",
+    "EVAL_SEED",
+    "TRAIN_TARGET",
+    "CSV_COLUMNS",
+    "TRAIN_SEED_LOW",
+    "NOISE_PRESETS",
+    "HYPERPARAMETERS",
+    "split_kwargs",
+    "evaluate_policy",
+]
 
 #: Env options the ``consensus-env train`` command line takes, with their flags.
 CLI_ENV_OPTIONS = {
@@ -28,10 +43,30 @@ CLI_ENV_OPTIONS = {
     "w_effort": "--w-effort",
     "plant": "--plant",
     "substeps": "--substeps",
+    "noise": "--noise",
 }
+#: Named measurement noises of ``--noise`` (the env option ``noise``): the paper's Sec. V-D.
+NOISE_PRESETS = {"paper": PAPER_NOISE}
+#: The operators' target during training unless ``env_kwargs`` names one: a new random target
+#: every episode (the task distribution; the env's own default is the paper's fixed target).
+TRAIN_TARGET = "random"
+#: Columns of ``learning_curve.csv`` (one row per evaluation).
+CSV_COLUMNS = (
+    "timesteps",
+    "mean_return",
+    "std_return",
+    "mean_effort_l2",
+    "std_effort_l2",
+    "mean_final_distance",
+    "std_final_distance",
+    "train_return",
+)
 LR_SCHEDULES = ("constant", "linear")  # linear: from learning_rate down to 0 at the end of training
 #: First held-out evaluation seed (never used for training).
 EVAL_SEED = 10_000
+#: ``algo="cmaes"`` draws its training episodes' seeds from [TRAIN_SEED_LOW, 2**31): never a
+#: held-out seed (those must lie below it).
+TRAIN_SEED_LOW = 1_000_000
 
 
 # --- configuration ---------------------------------------------------------------------------------
@@ -54,14 +89,14 @@ class TrainConfig:
     learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
     ``settings.json``."""
 
-    algo: str = "ppo"
+    algo: str = "cmaes"
     alpha: float = 0.05
     controller: str = "dynamic"
     KI: float | None = None
     timesteps: int = 100_000
     seed: int = 0
     n_envs: int = 8
-    eval_episodes: int = 5
+    eval_episodes: int = 16
     eval_seed: int = EVAL_SEED
     n_evals: int = 10
     learning_rate: float = 3e-4
@@ -78,13 +113,18 @@ class TrainConfig:
     operators: Mapping | None = None
     env_kwargs: Mapping = field(default_factory=dict)
     init: str | None = None
+    base: str = "pd"
+    popsize: int = 12
+    sigma0: float = 0.5
 
     def __post_init__(self):
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; choose from {list(ALGOS)}")
+        if self.base not in BASES:
+            raise ValueError(f"base must be one of {list(BASES)}, got {self.base!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
-        for name in ("timesteps", "n_envs", "eval_episodes", "n_evals", "n_steps", "batch_size"):
+        for name in ("timesteps", "n_envs", "eval_episodes", "n_evals", "n_steps", "batch_size", "popsize"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
@@ -92,7 +132,7 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
-        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init") + (
+        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init", "sigma0") + (
             ("KI",) if self.KI is not None else ()
         ):
             v = getattr(self, name)
@@ -108,12 +148,29 @@ class TrainConfig:
         if not arch or not all(isinstance(w, (int, np.integer)) and w >= 1 for w in arch):
             raise ValueError(f"net_arch must be a non-empty sequence of positive layer widths, got {self.net_arch!r}")
         object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
-        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init"):
+        if self.algo == "cmaes":
+            if not self.sigma0 > 0:
+                raise ValueError(f"sigma0 must be > 0, got {self.sigma0!r}")
+            if self.popsize < 2:
+                raise ValueError(f"popsize must be >= 2 (CMA-ES ranks candidates), got {self.popsize!r}")
+            if self.operators is not None:
+                raise ValueError("algo 'cmaes' trains one operator: operators must be None (use ppo or sac)")
+            if self.init is not None:
+                raise ValueError("init (an SB3 warm start) applies only to ppo and sac, not cmaes")
+            if self.base != "pd":
+                raise ValueError("algo 'cmaes' learns a correction of the PD operator: base must be 'pd'")
+        for name in ("alpha", "learning_rate", "gamma", "gae_lambda", "log_std_init", "sigma0"):
             object.__setattr__(self, name, float(getattr(self, name)))
         if self.KI is not None:
             object.__setattr__(self, "KI", float(self.KI))
-        overlap = set(self.train_seeds) & set(self.eval_seeds)
-        if overlap:
+        train, held = self.train_seeds, self.eval_seeds
+        overlap = max(train.start, held.start) < min(train.stop, held.stop)  # both are ranges
+        if self.algo == "cmaes" and self.eval_seeds[-1] >= TRAIN_SEED_LOW:
+            raise ValueError(
+                f"held-out evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]} reach cmaes's training "
+                f"seeds (from {TRAIN_SEED_LOW}); choose eval_seed + eval_episodes <= {TRAIN_SEED_LOW}"
+            )
+        if overlap and self.algo != "cmaes":
             raise ValueError(
                 f"training seeds {self.train_seeds[0]}..{self.train_seeds[-1]} overlap the held-out "
                 f"evaluation seeds {self.eval_seeds[0]}..{self.eval_seeds[-1]}; change seed or eval_seed"
@@ -125,6 +182,11 @@ class TrainConfig:
                 raise ValueError(f"init must be the path of a model zip, got {self.init!r}")
             object.__setattr__(self, "init", os.fspath(self.init))
         object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+        noise = self.env_kwargs.get("noise")
+        if isinstance(noise, str) and noise not in NOISE_PRESETS:
+            raise ValueError(
+                f"noise must be one of {list(NOISE_PRESETS)} or (sigma_q, sigma_dq, sigma_x), got {noise!r}"
+            )
         clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
         if clash:
             raise ValueError(f"give {clash} as arguments of their own, not in env_kwargs")
@@ -135,7 +197,12 @@ class TrainConfig:
 
     @property
     def train_seeds(self) -> range:
-        """Seeds of the first episode of each SB3 env slot (later episodes continue their generator)."""
+        """SB3 algorithms: seeds of the first episode of each env slot (later episodes continue
+        their generator).  ``cmaes`` draws a new set of ``n_envs`` episode seeds every generation
+        from a generator seeded by ``seed``, all in [:data:`TRAIN_SEED_LOW`, 2**31); this is
+        that range."""
+        if self.algo == "cmaes":
+            return range(TRAIN_SEED_LOW, 2**31)
         return range(self.seed, self.seed + self.n_envs * self.n_agents)
 
     @property
@@ -148,10 +215,13 @@ class TrainConfig:
 
     def env_options(self) -> dict:
         """Keyword arguments of the env: alpha, controller, KI (when set) and ``env_kwargs``."""
-        opts = {"alpha": self.alpha, "controller": self.controller}
+        opts = {"alpha": self.alpha, "controller": self.controller, "target": TRAIN_TARGET}
         if self.KI is not None:
             opts["KI"] = self.KI
-        return {**opts, **self.env_kwargs}
+        env = {**opts, **self.env_kwargs}
+        if isinstance(env.get("noise"), str):
+            env["noise"] = NOISE_PRESETS[env["noise"]]
+        return env
 
     @property
     def run_name(self) -> str:
@@ -193,6 +263,9 @@ class TrainConfig:
             "batch_size": "--batch-size",
             "gae_lambda": "--gae-lambda",
             "sde_sample_freq": "--sde-sample-freq",
+            "base": "--base",
+            "popsize": "--popsize",
+            "sigma0": "--sigma0",
         }
         for name, flag in flags.items():
             if getattr(self, name) != getattr(default, name):
@@ -237,6 +310,9 @@ HYPERPARAMETERS = (
     "normalize_reward",
     "sde_sample_freq",
     "init",
+    "base",
+    "popsize",
+    "sigma0",
 )
 
 
@@ -246,3 +322,11 @@ def split_kwargs(kwargs: dict) -> tuple[dict, dict]:
     if "net_arch" in hyper:
         hyper["net_arch"] = tuple(hyper["net_arch"])
     return hyper, {k: v for k, v in kwargs.items() if k not in hyper}
+
+
+def evaluate_policy(policy, cfg: TrainConfig) -> dict:
+    """:func:`~baselines.experiments.evaluate.evaluate` of ``policy`` on ``cfg``'s held-out seeds
+    and env (the Gymnasium env, or the PettingZoo env of ``cfg.operators``)."""
+    from ..experiments.evaluate import evaluate
+
+    return evaluate(policy, seeds=cfg.eval_seeds, operators=cfg.operators, **cfg.env_options())

@@ -92,23 +92,34 @@ from consensus_env.files import atomic_write_bytes
 
 from ..experiments.evaluate import compact
 from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
-from .config import EVAL_SEED, TrainConfig, split_kwargs
+from .config import EVAL_SEED, TrainConfig, evaluate_policy, split_kwargs
 
-__all__ = ["train", "train_shared", "train_config", "REWARD_CLIP", "make_training_env"]
+__all__ = ["train", "train_shared", "train_config", "REWARD_CLIP", "make_training_env", "pd_operator", "base_operator"]
 
 #: VecNormalize's reward clip during training: none, so that the failure price stays whole.
 REWARD_CLIP = np.inf
 
 
-def _pd_reference(cfg: TrainConfig) -> dict:
-    """The paper's PD operator on the same held-out seeds (the learning curve's yardstick)."""
+def pd_operator(cfg: TrainConfig):
+    """The paper's PD human for ``cfg``'s env: the learning curve's yardstick and, with
+    ``base="pd"``, the operator a run's model corrects."""
     import consensus_env
 
     from ..policies.scripted import PDPolicy
-    from .callbacks import evaluate_policy
 
-    pd = PDPolicy.for_env(consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0}, **cfg.env_options()))
-    return evaluate_policy(pd, cfg)
+    return PDPolicy.for_env(
+        consensus_env.parallel_env(operators=cfg.operators or {"operator_0": 0}, **cfg.env_options())
+    )
+
+
+def base_operator(cfg: TrainConfig):
+    """The base operator of a residual run (``cfg.base``), None for ``base="none"``."""
+    return None if cfg.base == "none" else pd_operator(cfg)
+
+
+def _pd_reference(cfg: TrainConfig) -> dict:
+    """The paper's PD operator on the same held-out seeds (the learning curve's yardstick)."""
+    return evaluate_policy(pd_operator(cfg), cfg)
 
 
 def make_training_env(cfg: TrainConfig):
@@ -116,13 +127,16 @@ def make_training_env(cfg: TrainConfig):
     (:func:`~baselines.training.adapters.make_vec_env` or ``make_shared_vec_env``), wrapped in
     ``VecNormalize`` when ``cfg`` normalises observations or rewards (rewards scaled by a running
     estimate of the return's std, clipped at :data:`REWARD_CLIP` = inf: not at all)."""
-    from .adapters import make_shared_vec_env, make_vec_env
+    from .adapters import ResidualVecEnv, make_shared_vec_env, make_vec_env
 
     env_opts = cfg.env_options()
     if cfg.operators is None:
         env = make_vec_env(cfg.n_envs, **env_opts)
     else:
         env = make_shared_vec_env(cfg.operators, cfg.n_envs, **env_opts)
+    base = base_operator(cfg)
+    if base is not None:
+        env = ResidualVecEnv(env, base)
     if cfg.normalize_obs or cfg.normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -134,7 +148,7 @@ def make_training_env(cfg: TrainConfig):
 
 # --- output files ---------------------------------------------------------------------------------
 def _csv_bytes(rows) -> bytes:
-    from .callbacks import CSV_COLUMNS
+    from .config import CSV_COLUMNS
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -179,20 +193,19 @@ def _save_model(model, path: Path, metadata: dict) -> None:
 
 
 def _versions() -> dict:
-    import gymnasium
-    import stable_baselines3
-    import torch
+    """Versions of Python and of the libraries a run can depend on (None: not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
 
     import consensus_env
 
-    return {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "torch": torch.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "gymnasium": gymnasium.__version__,
-        "consensus_env": consensus_env.__version__,
-    }
+    found: dict[str, str | None] = {"python": platform.python_version(), "numpy": np.__version__}
+    for name in ("torch", "stable_baselines3", "gymnasium", "cma", "numba"):
+        try:
+            found[name] = version(name.replace("_", "-"))
+        except PackageNotFoundError:
+            found[name] = None
+    found["consensus_env"] = consensus_env.__version__
+    return found
 
 
 # --- training -------------------------------------------------------------------------------------
@@ -310,14 +323,37 @@ def _build_model(cfg: TrainConfig, env, init_data: bytes | None = None):
     )
 
 
+def tensorboard_available() -> bool:
+    """Whether ``tensorboard`` is installed: runs then also write a TensorBoard log into
+    ``DIR/tensorboard`` (``tensorboard --logdir DIR``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+def _zero_action_mean(model) -> None:
+    """Set the last layer of the actor to zero, so that the deterministic action is 0 at the start."""
+    import torch
+
+    with torch.no_grad():
+        net = model.policy.action_net if hasattr(model.policy, "action_net") else model.policy.actor.mu
+        net.weight.zero_()
+        net.bias.zero_()
+
+
 def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     """Train the run ``cfg`` describes into ``out`` (default ``runs/<run name>``): what
     :func:`train`, :func:`train_shared` and ``consensus-env train`` do once they have built the
     :class:`TrainConfig`.  Returns the settings, the final evaluation, the PD reference, the
     learning curve rows and the file paths."""
+    if cfg.algo == "cmaes":
+        from .es import train_es
+
+        return train_es(cfg, out, progress)
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
+    from ..policies.trained import base_record
     from .callbacks import CSV_COLUMNS, TrainingCallback
 
     out = backends.check_output_dir(Path("runs") / cfg.run_name if out is None else out, "out")
@@ -337,11 +373,18 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         set_random_seed(cfg.seed)
         reference = _pd_reference(cfg)
         model = _build_model(cfg, env, init_data)
+        base = base_operator(cfg)
+        if base is not None and init_data is None:
+            _zero_action_mean(model)  # the residual starts at 0: the run starts from the base operator
+        if tensorboard_available():
+            from stable_baselines3.common.logger import configure
+
+            model.set_logger(configure(str(out / "tensorboard"), ["tensorboard"]))
 
         def on_eval(rows):
             atomic_write_bytes(files["csv"], _csv_bytes(rows))
 
-        callback = TrainingCallback(cfg, on_eval, progress, env.normalize_obs if cfg.normalize_obs else None)
+        callback = TrainingCallback(cfg, on_eval, progress, env.normalize_obs if cfg.normalize_obs else None, base)
         t0 = time.perf_counter()
         model.learn(total_timesteps=cfg.timesteps, callback=callback, progress_bar=False)
         seconds = time.perf_counter() - t0
@@ -361,6 +404,7 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         "init_sha256": None if init_data is None else hashlib.sha256(init_data).hexdigest(),
         "final_eval": final,
         "pd_reference": compact(reference),
+        "base": base_record(base),
         "versions": _versions(),
     }
     if cfg.normalize_obs:  # the policy's input transform, shipped inside the model zip

@@ -1,0 +1,587 @@
+"""The trained operators of every cell, their acceptance against PD, and the effort-accuracy
+frontier: one resumable grid of training runs and evaluations.
+
+    consensus-env frontier [--out runs/frontier] [--alphas 10,1,...] [--KIs 10,1,0]
+        [--w-efforts 1e-4,1e-3,1e-2,1e-1] [--seeds 1,2,3] [--timesteps N]
+        [--backend local|ray] [--workers N] [--address ADDR] [--ship]
+
+What it runs (every run is ``consensus-env train`` with the defaults: ``algo="cmaes"``, random
+targets, PD as the base; on the plant ``--plant``, analytic by default, at ``--substeps``):
+
+* **cells**: every cell of the benchmark's sweep (dynamic alpha in :data:`ALPHAS`, kinematic
+  KI in :data:`KIS` at alpha = 0), one run per seed of ``--seeds`` at the env's effort weight
+  (:data:`SHIP_W_EFFORT`, 1e-3): the learning curves with a band over the seeds; the run of the
+  first seed is the cell's shipped operator (``--ship`` copies it to ``baselines/models/``).
+* **frontier**: every dynamic alpha at the other effort weights of ``--w-efforts``, the first
+  seed only.
+* **acceptance** (each cell's shipped run): the trained operator and PD on the same
+  ``--accept-episodes`` held-out random-target episodes (seeds from :data:`ACCEPT_SEED`),
+  on each plant of ``--accept-plants`` (pymunk and analytic); the paired difference of the
+  returns with its 95 % t interval.
+* **frontier points**: every frontier run, PD and the zero operator at each alpha, on
+  ``--frontier-episodes`` held-out episodes (seeds from :data:`FRONTIER_SEED`) on the training
+  plant: mean effort ``int ||F||^2 dt`` against mean tracking cost ``int ||c - x_h||^2 dt`` and
+  mean final distance.
+
+The seeds of the three sets are disjoint: training draws from [1 000 000, 2**31), the runs'
+learning curves use 10 000.., the acceptance 20 000.., the frontier points 30 000...
+
+Files in ``OUT``: ``runs/<run>/`` (each run's files, as ``consensus-env train`` writes them),
+``evals/<name>.json`` (each evaluation), ``acceptance.md``/``frontier.md`` (tables),
+``frontier.png``, ``learning_curves.png`` and ``summary.json``.  A rerun reuses every run and
+evaluation whose settings (and model file) match, so an interrupted grid resumes where it
+stopped.  Workers (local processes or Ray tasks) return file contents; only this process writes
+into ``OUT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from consensus_env import backends
+from consensus_env.files import atomic_write_bytes, atomic_write_text
+
+from ..arguments import arg_int, arg_int_list
+from .benchmark import ALPHAS, KIS
+from .evaluate import confidence_interval, evaluate
+
+__all__ = [
+    "ALPHAS",
+    "KIS",
+    "W_EFFORTS",
+    "SEEDS",
+    "SHIP_W_EFFORT",
+    "DEFAULT_TIMESTEPS",
+    "ACCEPT_SEED",
+    "FRONTIER_SEED",
+    "Cell",
+    "plan_runs",
+    "frontier",
+    "add_arguments",
+    "run",
+]
+
+W_EFFORTS = (1e-4, 1e-3, 1e-2, 1e-1)
+#: The env's effort weight: the shipped operators are trained (and accepted) at it.
+SHIP_W_EFFORT = 1e-3
+SEEDS = (1, 2, 3)
+#: Agent steps per run: 25 CMA-ES generations of 12 candidates x 8 episodes of 600 steps (the
+#: held-out return levels off after about 15 generations at alpha = 0.05 and 10).
+DEFAULT_TIMESTEPS = 25 * 12 * 8 * 600
+ACCEPT_SEED = 20_000
+ACCEPT_EPISODES = 100
+FRONTIER_SEED = 30_000
+FRONTIER_EPISODES = 32
+DEFAULT_OUT = "runs/frontier"
+PLANTS = ("pymunk", "analytic")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A controller setting of the sweep."""
+
+    controller: str
+    alpha: float
+    KI: float | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.controller}_alpha{self.alpha:g}" + ("" if self.KI is None else f"_KI{self.KI:g}")
+
+    def options(self) -> dict:
+        return {"alpha": self.alpha, "controller": self.controller, **({} if self.KI is None else {"KI": self.KI})}
+
+
+def cells(alphas=ALPHAS, KIs=KIS) -> list[Cell]:
+    return [Cell("dynamic", float(a)) for a in alphas] + [Cell("kinematic", 0.0, float(k)) for k in KIs]
+
+
+def _run_dir(cell: Cell, w_effort: float, seed: int) -> str:
+    return f"{cell.name}__w{w_effort:g}__seed{seed}"
+
+
+def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", substeps=1) -> dict:
+    """``{run directory name: TrainConfig}`` of the grid (see the module doc)."""
+    from ..training.config import TrainConfig
+
+    env = {"plant": plant, **({} if substeps is None else {"substeps": substeps})}
+    runs = {}
+    for cell in cells(alphas, KIs):
+        for seed in seeds:
+            cfg = TrainConfig(seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
+            runs[_run_dir(cell, SHIP_W_EFFORT, seed)] = cfg
+    for cell in cells(alphas, ()):
+        for w in w_efforts:
+            if w != SHIP_W_EFFORT:
+                cfg = TrainConfig(
+                    seed=seeds[0], timesteps=timesteps, env_kwargs={**env, "w_effort": w}, **cell.options()
+                )
+                runs[_run_dir(cell, w, seeds[0])] = cfg
+    return runs
+
+
+# --- workers (pure functions of their task; they return file contents) -----------------------------
+def _train_task(cfg) -> dict:
+    from ..training.run import train_config
+
+    with tempfile.TemporaryDirectory() as tmp:
+        train_config(cfg, Path(tmp) / "run", progress=False)
+        root = Path(tmp) / "run"
+        return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _evaluate_task(task: dict) -> dict:
+    operator = task["operator"]
+    if operator.endswith(".json"):
+        from ..policies.linear import load_operator
+
+        operator = load_operator(operator)
+    result = evaluate(operator, seeds=task["seeds"], target="random", **task["options"])
+    keep = ("returns", "failures", "episodes", "seeds")
+    per = [
+        {k: e[k] for k in ("seed", "return", "effort_l2", "final_distance", "failed")} for e in result["per_episode"]
+    ]
+    return {
+        **{k: result[k] for k in keep},
+        **{k: v for k, v in result.items() if k.startswith(("mean_", "std_", "ci95_"))},
+        "per_episode": per,
+    }
+
+
+# --- the grid -------------------------------------------------------------------------------------
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _done_run(out: Path, name: str, cfg) -> bool:
+    settings = out / "runs" / name / "settings.json"
+    if not settings.is_file() or not (out / "runs" / name / "model.json").is_file():
+        return False
+    try:
+        return json.loads(settings.read_text()).get("config") == cfg.to_json()
+    except ValueError:
+        return False
+
+
+def _paired(result: dict, reference: dict) -> dict:
+    d = np.array(result["returns"]) - np.array(reference["returns"])
+    return {
+        "mean": float(d.mean()),
+        "ci95": confidence_interval(list(d)),
+        "better": int(np.sum(d > 0)),
+        "n": int(d.size),
+    }
+
+
+def frontier(
+    out=DEFAULT_OUT,
+    *,
+    alphas=ALPHAS,
+    KIs=KIS,
+    w_efforts=W_EFFORTS,
+    seeds=SEEDS,
+    timesteps: int = DEFAULT_TIMESTEPS,
+    plant: str = "analytic",
+    substeps: int | None = 1,
+    accept_episodes: int = ACCEPT_EPISODES,
+    accept_plants=PLANTS,
+    frontier_episodes: int = FRONTIER_EPISODES,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    ship: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Run the grid into ``out`` (resuming); return the summary (also ``out/summary.json``)."""
+    backends.check_options(backend, workers, address)
+    for name, values in (("seeds", seeds), ("w_efforts", w_efforts)):
+        if not values or len(set(values)) != len(values):
+            raise ValueError(f"{name} must name at least one value, each once, got {list(values)!r}")
+    if SHIP_W_EFFORT not in w_efforts:
+        raise ValueError(f"w_efforts must include the env's {SHIP_W_EFFORT:g} (the shipped operators' weight)")
+    bad = [p for p in accept_plants if p not in PLANTS]
+    if bad:
+        raise ValueError(f"accept_plants contains unknown plant(s) {bad}; choose from {PLANTS}")
+    runs = plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant, substeps)
+    out = backends.check_output_dir(out, "out")
+    backends.prepare_output_dir(out, "out")
+    t0 = time.perf_counter()
+
+    todo = [name for name, cfg in runs.items() if not _done_run(out, name, cfg)]
+    names = {id(runs[n]): n for n in todo}
+    bar = _bar(progress, len(todo), "train")
+
+    def on_trained(cfg, files):
+        run_dir = out / "runs" / names[id(cfg)]
+        if run_dir.exists():
+            shutil.rmtree(run_dir)
+        for rel, data in files.items():
+            (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(run_dir / rel, data)
+        if bar is not None:
+            bar.update(1)
+
+    backends.run_tasks(
+        _train_task, [runs[n] for n in todo], on_trained, backend=backend, workers=workers, address=address
+    )
+    if bar is not None:
+        bar.close()
+    train_seconds = time.perf_counter() - t0
+
+    # evaluations
+    evals: dict[str, dict] = {}
+    env = {"plant": plant, **({} if substeps is None else {"substeps": substeps})}
+    accept_seeds = list(range(ACCEPT_SEED, ACCEPT_SEED + accept_episodes))
+    point_seeds = list(range(FRONTIER_SEED, FRONTIER_SEED + frontier_episodes))
+    for cell in cells(alphas, KIs):
+        model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / "model.json"
+        for p in accept_plants:
+            opts = {**cell.options(), "plant": p, **({"substeps": substeps} if p == plant and substeps else {})}
+            if p != plant:
+                opts = {**cell.options(), "plant": p}
+            for op in ("trained", "pd"):
+                evals[f"accept__{cell.name}__{p}__{op}"] = {
+                    "operator": str(model) if op == "trained" else "pd",
+                    "options": opts,
+                    "seeds": accept_seeds,
+                }
+    for cell in cells(alphas, ()):
+        for w in w_efforts:
+            model = out / "runs" / _run_dir(cell, w, seeds[0]) / "model.json"
+            evals[f"point__{cell.name}__w{w:g}"] = {
+                "operator": str(model),
+                "options": {**cell.options(), **env},
+                "seeds": point_seeds,
+            }
+        for op in ("pd", "zero"):
+            evals[f"point__{cell.name}__{op}"] = {
+                "operator": op,
+                "options": {**cell.options(), **env},
+                "seeds": point_seeds,
+            }
+    for task in evals.values():
+        path = task["operator"]
+        task["model_sha256"] = _sha(Path(path)) if path.endswith(".json") else None
+    results: dict[str, dict] = {}
+    pending = []
+    for name, task in evals.items():
+        f = out / "evals" / f"{name}.json"
+        if f.is_file():
+            try:
+                saved = json.loads(f.read_text())
+                if saved.get("task") == task:
+                    results[name] = saved["result"]
+                    continue
+            except ValueError:
+                pass
+        pending.append(name)
+    bar = _bar(progress, len(pending), "evaluate")
+    by_id = {id(evals[n]): n for n in pending}
+
+    def on_evaluated(task, result):
+        name = by_id[id(task)]
+        results[name] = result
+        atomic_write_text(out / "evals" / f"{name}.json", json.dumps({"task": task, "result": result}) + "\n")
+        if bar is not None:
+            bar.update(1)
+
+    (out / "evals").mkdir(exist_ok=True)
+    backends.run_tasks(
+        _evaluate_task, [evals[n] for n in pending], on_evaluated, backend=backend, workers=workers, address=address
+    )
+    if bar is not None:
+        bar.close()
+
+    acceptance = []
+    for cell in cells(alphas, KIs):
+        for p in accept_plants:
+            tr, pd = results[f"accept__{cell.name}__{p}__trained"], results[f"accept__{cell.name}__{p}__pd"]
+            diff = _paired(tr, pd)
+            acceptance.append(
+                {
+                    "cell": cell.name,
+                    **cell.options(),
+                    "plant": p,
+                    "episodes": tr["episodes"],
+                    **{f"trained_{k}": tr[k] for k in tr if k.startswith(("mean_", "ci95_"))},
+                    **{f"pd_{k}": pd[k] for k in pd if k.startswith(("mean_", "ci95_"))},
+                    "trained_failures": tr["failures"],
+                    "pd_failures": pd["failures"],
+                    "difference": diff,
+                    "accepted": diff["ci95"] is not None and diff["ci95"][0] > 0,
+                }
+            )
+    points = []
+    for cell in cells(alphas, ()):
+        for key in [f"w{w:g}" for w in w_efforts] + ["pd", "zero"]:
+            r = results[f"point__{cell.name}__{key}"]
+            per = r["per_episode"]
+            track = [
+                -(e["return"] + SHIP_W_EFFORT * e["effort_l2"]) for e in per if not e["failed"]
+            ]  # evaluated under the env's weights: w_track = 1, w_effort = SHIP_W_EFFORT
+            points.append(
+                {
+                    "alpha": cell.alpha,
+                    "operator": key,
+                    "w_effort": float(key[1:]) if key.startswith("w") else None,
+                    "mean_effort_l2": r["mean_effort_l2"],
+                    "ci95_effort_l2": r["ci95_effort_l2"],
+                    "mean_tracking": float(np.mean(track)) if track else None,
+                    "ci95_tracking": confidence_interval(track) if len(track) > 1 else None,
+                    "mean_final_distance": r["mean_final_distance"],
+                    "ci95_final_distance": r["ci95_final_distance"],
+                    "failures": r["failures"],
+                    "episodes": r["episodes"],
+                }
+            )
+    curves = {}
+    for cell in cells(alphas, KIs):
+        curves[cell.name] = [_read_curve(out / "runs" / _run_dir(cell, SHIP_W_EFFORT, s)) for s in seeds]
+    cost = {name: json.loads((out / "runs" / name / "settings.json").read_text())["train_seconds"] for name in runs}
+    summary = {
+        "settings": {
+            "alphas": list(alphas),
+            "KIs": list(KIs),
+            "w_efforts": list(w_efforts),
+            "seeds": list(seeds),
+            "timesteps": timesteps,
+            "plant": plant,
+            "substeps": substeps,
+            "accept_seeds": [accept_seeds[0], accept_seeds[-1]] if accept_seeds else [],
+            "frontier_seeds": [point_seeds[0], point_seeds[-1]] if point_seeds else [],
+        },
+        "acceptance": acceptance,
+        "points": points,
+        "train_seconds": {"total": round(sum(cost.values()), 1), "runs": len(cost), "per_run": cost},
+        "wall_seconds": round(time.perf_counter() - t0, 1),
+        "train_wall_seconds": round(train_seconds, 1),
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    atomic_write_text(out / "acceptance.md", acceptance_table(acceptance) + "\n")
+    atomic_write_text(out / "frontier.md", frontier_table(points) + "\n")
+    _plot_frontier(out / "frontier.png", points)
+    _plot_curves(out / "learning_curves.png", curves, seeds)
+    if ship:
+        summary["shipped"] = _ship(out, alphas, KIs, seeds[0])
+    return summary
+
+
+def _bar(progress: bool, total: int, desc: str):
+    if not progress or not total:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="task", file=sys.stderr, dynamic_ncols=True)
+
+
+def _read_curve(run_dir: Path) -> dict:
+    import csv
+
+    with open(run_dir / "learning_curve.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {k: [float(r[k]) for r in rows] for k in ("timesteps", "mean_return", "mean_effort_l2")} | {
+        "pd_return": json.loads((run_dir / "settings.json").read_text())["pd_reference"]["mean_return"]
+    }
+
+
+def _ship(out: Path, alphas, KIs, seed: int) -> list[str]:
+    from ..policies.trained import MODELS_DIR, shipped_name
+
+    shipped = []
+    for cell in cells(alphas, KIs):
+        src = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seed) / "model.json"
+        dest = MODELS_DIR / shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
+        atomic_write_bytes(dest, src.read_bytes())
+        shipped.append(str(dest))
+    return shipped
+
+
+# --- tables and figures ----------------------------------------------------------------------------
+def _ci(v, fmt=".3f") -> str:
+    return "n/a" if v is None else f"[{format(v[0], fmt)}, {format(v[1], fmt)}]"
+
+
+def acceptance_table(rows) -> str:
+    """Markdown: per cell and plant, trained and PD (return, effort, final distance, failures) and
+    the paired difference of the returns with its 95 % t interval."""
+    head = (
+        "| cell | plant | episodes | trained return | PD return | trained - PD (95 % CI) | better | "
+        "trained effort (N² s) | PD effort | trained final dist. (m) | PD final dist. | failures (trained/PD) | accepted |\n"
+        "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---|"
+    )
+    lines = [head]
+    for r in rows:
+        d = r["difference"]
+        lines.append(
+            f"| {r['cell']} | {r['plant']} | {r['episodes']} | {r['trained_mean_return']:.3f} "
+            f"{_ci(r['trained_ci95_return'])} | {r['pd_mean_return']:.3f} {_ci(r['pd_ci95_return'])} | "
+            f"{d['mean']:+.3f} {_ci(d['ci95'])} | {d['better']}/{d['n']} | {r['trained_mean_effort_l2']:.0f} | "
+            f"{r['pd_mean_effort_l2']:.0f} | {r['trained_mean_final_distance']:.3f} | {r['pd_mean_final_distance']:.3f} | "
+            f"{r['trained_failures']}/{r['pd_failures']} | {'yes' if r['accepted'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def frontier_table(points) -> str:
+    lines = [
+        "| alpha | operator | effort int F² dt (N² s) | tracking int (c - x_h)² dt (m² s) | final distance (m) | failures |",
+        "|---:|---|---:|---:|---:|---:|",
+    ]
+    for p in points:
+        op = f"trained, w_effort {p['w_effort']:g}" if p["w_effort"] is not None else p["operator"]
+        track = "n/a" if p["mean_tracking"] is None else f"{p['mean_tracking']:.3f} {_ci(p['ci95_tracking'])}"
+        lines.append(
+            f"| {p['alpha']:g} | {op} | {p['mean_effort_l2']:.0f} {_ci(p['ci95_effort_l2'], '.0f')} | {track} | "
+            f"{p['mean_final_distance']:.3f} {_ci(p['ci95_final_distance'])} | {p['failures']}/{p['episodes']} |"
+        )
+    return "\n".join(lines)
+
+
+def _figure(**kwargs):
+    from consensus_env.files import require_matplotlib
+
+    require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _plot_frontier(path: Path, points) -> None:
+    fig = _figure(figsize=(11, 4.2), layout="constrained")
+    axes = fig.subplots(1, 2)
+    alphas = sorted({p["alpha"] for p in points}, reverse=True)
+    colours = {a: f"C{i}" for i, a in enumerate(alphas)}
+    for a in alphas:
+        trained = sorted(
+            (p for p in points if p["alpha"] == a and p["w_effort"] is not None), key=lambda p: p["w_effort"]
+        )
+        for ax, key in zip(axes, ("mean_tracking", "mean_final_distance")):
+            xs = [p["mean_effort_l2"] for p in trained if p[key] is not None]
+            ys = [p[key] for p in trained if p[key] is not None]
+            ax.plot(xs, ys, "-o", color=colours[a], ms=4, label=f"alpha = {a:g}")
+            for op, marker in (("pd", "s"), ("zero", "x")):
+                q = next(p for p in points if p["alpha"] == a and p["operator"] == op)
+                if q[key] is not None:
+                    ax.plot([max(q["mean_effort_l2"], 1e-1)], [q[key]], marker, color=colours[a], ms=7, mfc="none")
+    for ax, label in zip(axes, ("tracking cost  int |c - x_h|² dt (m² s)", "final distance |c - x_h| (m)")):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("effort  int |F|² dt (N² s)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].plot([], [], "s", color="k", mfc="none", label="PD (paper's human)")
+    axes[0].plot([], [], "x", color="k", label="zero operator (at 0.1)")
+    axes[0].legend(fontsize=7, ncol=2)
+    fig.suptitle("Effort-accuracy frontier: trained operators at w_effort in {1e-4 .. 1e-1}, one curve per alpha")
+    atomic_write_bytes(path, _png(fig))
+
+
+def _plot_curves(path: Path, curves: dict, seeds) -> None:
+    n = len(curves)
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig = _figure(figsize=(4 * cols, 2.8 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
+    for ax, (name, runs) in zip(axes, curves.items()):
+        t = np.array(runs[0]["timesteps"]) / 1e6
+        R = np.array([r["mean_return"] for r in runs if len(r["mean_return"]) == len(t)])
+        ax.fill_between(t, R.min(axis=0), R.max(axis=0), alpha=0.25, label=f"min-max over {len(R)} seeds")
+        ax.plot(t, R.mean(axis=0), lw=1.5, label="mean")
+        ax.axhline(runs[0]["pd_return"], color="k", ls="--", lw=1, label="PD")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("agent steps (millions)")
+        ax.set_ylabel("held-out return")
+        ax.grid(alpha=0.3)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=7)
+    atomic_write_bytes(path, _png(fig))
+
+
+def _png(fig) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+# --- command line ----------------------------------------------------------------------------------
+def _float_list(flag: str):
+    def parse(text: str):
+        try:
+            return [float(v) for v in text.split(",")] if text else []
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} takes comma-separated numbers, got {text!r}") from None
+
+    return parse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output directory (default {DEFAULT_OUT})")
+    parser.add_argument("--alphas", type=_float_list("--alphas"), default=list(ALPHAS), help="dynamic alphas")
+    parser.add_argument("--KIs", type=_float_list("--KIs"), default=list(KIS), help="kinematic KIs (alpha = 0)")
+    parser.add_argument(
+        "--w-efforts", type=_float_list("--w-efforts"), default=list(W_EFFORTS), help="effort weights of the frontier"
+    )
+    parser.add_argument("--seeds", type=arg_int_list("--seeds"), default=list(SEEDS), help="training seeds")
+    parser.add_argument(
+        "--timesteps", type=arg_int("--timesteps"), default=DEFAULT_TIMESTEPS, help="agent steps per training run"
+    )
+    parser.add_argument("--plant", choices=PLANTS, default="analytic", help="training plant (default analytic)")
+    parser.add_argument("--substeps", type=int, default=1, help="plant steps per control period in training")
+    parser.add_argument("--accept-episodes", type=arg_int("--accept-episodes"), default=ACCEPT_EPISODES)
+    parser.add_argument(
+        "--accept-plants", type=lambda t: t.split(","), default=list(PLANTS), help="plants of the acceptance"
+    )
+    parser.add_argument("--frontier-episodes", type=arg_int("--frontier-episodes"), default=FRONTIER_EPISODES)
+    parser.add_argument("--backend", choices=backends.BACKENDS, default="local")
+    parser.add_argument("--workers", type=int, default=None, help="local worker processes (default 2)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    parser.add_argument("--ship", action="store_true", help="copy each cell's first-seed operator to baselines/models/")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    try:
+        summary = frontier(
+            args.out,
+            alphas=args.alphas,
+            KIs=args.KIs,
+            w_efforts=args.w_efforts,
+            seeds=args.seeds,
+            timesteps=args.timesteps,
+            plant=args.plant,
+            substeps=args.substeps,
+            accept_episodes=args.accept_episodes,
+            accept_plants=args.accept_plants,
+            frontier_episodes=args.frontier_episodes,
+            backend=args.backend,
+            workers=args.workers,
+            address=args.address,
+            ship=args.ship,
+            progress=not args.no_progress,
+        )
+    except (ValueError, FileNotFoundError, ImportError) as exc:
+        print(f"consensus-env frontier: {exc}", file=sys.stderr)
+        return 2
+    print(acceptance_table(summary["acceptance"]))
+    print()
+    print(frontier_table(summary["points"]))
+    t = summary["train_seconds"]
+    print(f"\n{t['runs']} training runs, {t['total'] / 3600:.2f} h of single-core training; files in {args.out}")
+    return 0
