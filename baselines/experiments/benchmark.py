@@ -17,8 +17,10 @@ The sweep (the *grid*) is every setting of
   integral gain KI in :data:`KIS` = {10, 1, 0},
 
 crossed with the operators zero, pd, proportional (:mod:`baselines.policies.scripted`) and,
-where :func:`baselines.policies.trained.trained_policy` can load a shipped model for that setting
-(stable-baselines3 installed), trained (dynamic alphas only).  Each (setting, operator) pair is a
+for every setting (dynamic or kinematic) where :func:`baselines.policies.trained.trained_policy`
+can load a shipped model of that setting (``trained_policy(alpha, controller, KI=KI)``: a JSON
+linear operator, or an SB3 zip with stable-baselines3 installed), trained; the notes name the
+settings skipped.  A trained cell's settings name its model file and SHA-256.  Each (setting, operator) pair is a
 *cell*: :func:`run_cell` evaluates it with :func:`baselines.experiments.evaluate.evaluate` over
 ``episodes`` episodes with seeds ``seed``, ``seed + 1``, ... on the single-operator Gymnasium env
 (default: the paper's target x_h = (2.6, 0.9), the pymunk plant and 30 s episodes after the env's
@@ -40,12 +42,18 @@ Output in ``OUT`` (every file written atomically: a temporary file beside it, th
     where it stopped; cells with other settings (e.g. from a ``--quick`` run) are recomputed and
     overwritten.
 ``OUT/results.csv``, ``OUT/results.json``, ``OUT/results.md``
-    one row per cell of the grid (see :data:`ROW_COLUMNS`), assembled from the cell files; the JSON
-    adds the settings, units, the summary and wall times, the Markdown the table and the summary
-    (with the 95 % confidence interval of each mean when the episodes of a cell differ).
+    one row per cell of the grid (see :data:`ROW_COLUMNS`), assembled from the cell files: every
+    mean ``mean_<metric>`` (and ``gain``) with its 95 % Student-t confidence interval
+    ``ci95_<metric>`` (``ci95_gain``) of the evaluation (None, an empty CSV field, with one
+    episode; ``[m, m]`` when every seed gave the same episode).  The JSON adds the settings,
+    units, the summary (with ``paired``: each trained cell's paired difference against PD on the
+    same seeds, :func:`paired_with_pd`) and wall times; the Markdown the table (``mean [low,
+    high]`` in every cell, ``[n/a]`` with one episode), the paired trained - PD table and the
+    summary, whose means carry their intervals too.
 ``OUT/figures/*.png``
     effort, shift and gain against alpha (log axis; alpha = 0 drawn at a marked position left of
-    the axis break), the kinematic KI sweep, and the PD operator's consensus X and Y against time.
+    the axis break), the kinematic KI sweep (error bars: the 95 % confidence intervals), and the
+    PD operator's consensus X and Y against time.
 
 The paper's theory for this table: 1/alpha is the manipulability index (Theorem 1), so a given
 operator moves the consensus further, with less effort, the smaller alpha is; alpha = 0 makes
@@ -74,13 +82,16 @@ from consensus_env.recording import encode
 from consensus_env.scenarios import CONFIGURATIONS, PLANTS, paper_scenario
 
 from ..arguments import arg_float, arg_int, arg_target, check_env_option, check_scenario_field, check_target
-from .evaluate import METRICS, check_episodes, check_seed, evaluate
+from .evaluate import METRICS, check_episodes, check_seed, evaluate, paired_difference
 
 __all__ = [
     "benchmark",
     "grid",
     "run_cell",
     "cell_name",
+    "trained_cells",
+    "trained_alphas",
+    "paired_with_pd",
     "summarise",
     "format_markdown",
     "add_arguments",
@@ -123,6 +134,7 @@ ROW_COLUMNS: dict[str, str | None] = {
     "KI": None,
     "plant": None,
     "operator": None,
+    "model": None,
     "episodes": None,
     "seed": None,
     "duration": "s",
@@ -210,35 +222,63 @@ def _settings(
     }
 
 
-def trained_alphas(alphas) -> tuple[tuple[float, ...], str]:
-    """The dynamic alphas with a shipped trained operator that loads, and a note on what was
-    found (nothing, with the reason, when stable-baselines3 or the policies module is missing)."""
-    found, note, _ = _trained_alphas(alphas)
+def _cell_label(controller: str, alpha: float, KI) -> str:
+    return f"{controller} alpha = {alpha:g}" + ("" if KI is None else f" KI = {KI:g}")
+
+
+def _model_record(policy) -> dict | None:
+    """What a loaded trained operator stands for: its file's name and SHA-256 (so a cell made with
+    another model file is recomputed), or None for a policy without a file."""
+    import hashlib
+
+    path = getattr(policy, "path", None)
+    if path is None:
+        return None
+    path = Path(path)
+    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def trained_cells(settings) -> tuple[dict, str]:
+    """The cells ``(controller, alpha, KI)`` of ``settings`` with a shipped trained operator that
+    loads (:func:`baselines.policies.trained.trained_policy` with the cell's KI), each mapped to
+    its model record (file name and SHA-256), and a note on what was found and skipped."""
+    found, note, _ = _trained_cells(settings)
     return found, note
 
 
-def _trained_alphas(alphas) -> tuple[tuple[float, ...], str, bool]:
-    """As :func:`trained_alphas`, and whether trained operators cannot load at all."""
+def trained_alphas(alphas) -> tuple[tuple[float, ...], str]:
+    """The dynamic alphas with a shipped trained operator that loads, and a note (see :func:`trained_cells`)."""
+    found, note, _ = _trained_cells([("dynamic", float(a), None) for a in alphas])
+    return tuple(a for _, a, _ in found), note
+
+
+def _trained_cells(settings) -> tuple[dict, str, bool]:
+    """As :func:`trained_cells`, and whether trained operators cannot load at all."""
+    settings = [(c, float(a), None if k is None else float(k)) for c, a, k in settings]
     try:
         from ..policies.trained import trained_policy
     except ImportError as exc:
-        return (), f"trained operator skipped: baselines.policies.trained is not importable ({exc})", True
-    found = []
-    for a in alphas:
+        return {}, f"trained operator skipped: baselines.policies.trained is not importable ({exc})", True
+    found: dict = {}
+    unloadable = []
+    for controller, alpha, KI in settings:
         try:
-            trained_policy(a, "dynamic")
+            policy = trained_policy(alpha, controller, KI=KI)
         except FileNotFoundError:
             continue
-        except ImportError as exc:
-            return (), f"trained operator skipped: the 'train' extra (stable-baselines3) is missing ({exc})", True
-        found.append(a)
-    missing = ", ".join(f"{a:g}" for a in alphas if a not in found)
+        except (ImportError, ValueError) as exc:  # an SB3 zip without stable-baselines3, a broken file
+            unloadable.append(f"{_cell_label(controller, alpha, KI)} ({type(exc).__name__}: {exc})")
+            continue
+        found[(controller, alpha, KI)] = _model_record(policy)
+    missing = [_cell_label(*cell) for cell in settings if cell not in found]
+    cannot = "; cannot load " + "; ".join(unloadable) if unloadable else ""
     if not found:
-        return (), f"trained operator skipped: no shipped model for the dynamic alphas {missing}", False
-    note = f"trained operator: shipped models for alpha = {', '.join(f'{a:g}' for a in found)}" + (
-        f"; none for alpha = {missing}" if missing else ""
-    )
-    return tuple(found), note, False
+        if unloadable and len(unloadable) == len(settings):
+            return {}, f"trained operator skipped: no shipped model loads{cannot}", True
+        return {}, f"trained operator skipped: no shipped model for {', '.join(missing)}{cannot}", False
+    have = ", ".join(_cell_label(*cell) + ("" if rec is None else f" ({rec['file']})") for cell, rec in found.items())
+    note = f"trained operator: shipped models for {have}" + (f"; none for {', '.join(missing)}" if missing else "")
+    return found, note + cannot, False
 
 
 def check_duration(duration) -> float | None:
@@ -261,7 +301,9 @@ def grid(
 ) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs; operators in the
     given order), and notes.  ``operators=None``: the scripted ones plus ``trained`` where a model
-    ships.  ``trained`` cells exist only for dynamic alphas with a shipped model.  ``plant``:
+    ships.  ``trained`` cells exist only for the settings (controller, alpha, KI), dynamic or
+    kinematic, with a shipped model that loads (:func:`trained_cells`); the note names the
+    others.  A trained cell's settings name its model file and the file's SHA-256.  ``plant``:
     None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`."""
     alphas = _check_values("alphas", alphas, "alpha")
     KIs = _check_values("KIs", KIs, "KI")
@@ -277,11 +319,14 @@ def grid(
     if not alphas and not KIs:
         raise ValueError("the grid is empty: give at least one alpha or one KI")
     notes = []
-    with_model: tuple[float, ...] = ()
+    settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
+    with_model: dict = {}
     if "trained" in ops:
-        with_model, note, unavailable = _trained_alphas(alphas)
+        with_model, note, unavailable = _trained_cells(settings)
         if explicit and unavailable:
-            raise ImportError(f"operator 'trained' needs baselines.policies.trained and the 'train' extra: {note}")
+            raise ImportError(
+                f"operator 'trained' needs baselines.policies.trained (and, for SB3 models, the 'train' extra): {note}"
+            )
         notes.append(note)
     if (
         isinstance(configs, str)
@@ -291,17 +336,17 @@ def grid(
     ):
         raise ValueError(f"configs must name configurations from {list(CONFIGURATIONS)}, each once, got {configs!r}")
     cells = []
-    settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
     for config in configs:
         for controller, alpha, KI in settings:
             for op in ops:
-                if op == "trained" and (controller != "dynamic" or alpha not in with_model):
+                if op == "trained" and (controller, alpha, KI) not in with_model:
                     continue
                 if config != "paper" and op not in ROBUST_OPERATORS:
                     continue
-                cells.append(
-                    _settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config, network)
-                )
+                cell = _settings(controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config, network)
+                if op == "trained":  # the model file: a cell made with another one is recomputed
+                    cell["model"] = with_model[(controller, alpha, KI)]
+                cells.append(cell)
     return cells, notes
 
 
@@ -328,8 +373,19 @@ def run_cell(settings: dict) -> dict:
     env_kwargs.update(CONFIGURATIONS[settings.get("config", "paper")])
     if settings.get("network", "paper") != "paper":
         env_kwargs["network"] = Network.preset(settings["network"])
+    model = None
+    if settings.get("model") is not None:  # the very file grid() found, checked against its hash
+        import hashlib
+
+        from ..policies.trained import MODELS_DIR
+
+        path = MODELS_DIR / settings["model"]["file"]
+        if hashlib.sha256(path.read_bytes()).hexdigest() != settings["model"]["sha256"]:
+            raise ValueError(f"{path} changed since the grid was made; rerun the benchmark")
+        model = str(path)
     result = evaluate(
         settings["operator"],
+        model=model,
         episodes=settings["episodes"],
         seed=settings["seed"],
         alpha=settings["alpha"],
@@ -384,6 +440,7 @@ def _row(cell: dict) -> dict:
         "KI": s["KI"],
         "plant": r["plant"],
         "operator": s["operator"],
+        "model": (s.get("model") or {}).get("file"),
         "episodes": s["episodes"],
         "seed": s["seed"],
         "duration": r["duration"],
@@ -421,26 +478,46 @@ def _g(v, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
+def _ci_text(ci, spec: str) -> str:
+    """A 95 % confidence interval as ``[low, high]``; ``[n/a]`` when undefined (one episode)."""
+    return "[n/a]" if ci is None else f"[{format(ci[0], spec)}, {format(ci[1], spec)}]"
+
+
+def _ci_key(mean_key: str) -> str:
+    return "ci95_" + (mean_key[5:] if mean_key.startswith("mean_") else mean_key)
+
+
+def _mci(row: dict, mean_key: str, spec: str, unit: str = "") -> str:
+    """A mean with its 95 % confidence interval beside it: ``0.529 m [0.527, 0.531]``, ``[n/a]``
+    with one episode, the degenerate ``[m, m]`` when every episode gave the same value."""
+    m = row[mean_key]
+    if m is None:
+        return "-"
+    return f"{format(m, spec)}{' ' + unit if unit else ''} {_ci_text(row.get(_ci_key(mean_key)), spec)}"
+
+
 def _pm(row: dict, mean_key: str, std_key: str, spec: str, show_std: bool) -> str:
+    """A table cell: mean [95 % CI] (``[n/a]`` with one episode), with ``± std`` when the table's
+    episodes differ."""
     m, s = row[mean_key], row[std_key]
     if m is None:
         return "-"
-    if not (show_std and s is not None):
-        return format(m, spec)
-    ci = row.get("ci95_" + (mean_key[5:] if mean_key.startswith("mean_") else mean_key))
-    text = f"{format(m, spec)} ± {format(s, spec)}"
-    return text + (f" [{format(ci[0], spec)}, {format(ci[1], spec)}]" if ci is not None else "")
+    ci = _ci_text(row.get(_ci_key(mean_key)), spec)
+    if show_std and s is not None:
+        return f"{format(m, spec)} ± {format(s, spec)} {ci}"
+    return f"{format(m, spec)} {ci}"
 
 
 _STD_KEYS = [f"std_{m}" for m in METRICS] + ["std_gain"]
 
 
 def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
-    """The paper configuration's rows as a Markdown table, then the summary sentence and notes,
-    then (if the sweep ran it) the robust configuration's table.  Cells show mean ± std [95 %
-    confidence interval of the mean] over the episodes, or the mean alone when every standard
-    deviation of the table is 0 (every seed gave the same episode) or there is one episode per
-    cell."""
+    """The paper configuration's rows as a Markdown table, then (if ``summary`` has any) the
+    paired trained - PD differences, the summary sentences, and (if the sweep ran it) the robust
+    configuration's table.  Every cell shows its mean with the 95 % Student-t confidence interval
+    of the mean over the episodes beside it, ``mean [low, high]``: ``[n/a]`` with one episode per
+    cell, the degenerate ``[mean, mean]`` when every seed gave the same episode; ``± std`` (ddof 0)
+    too when some standard deviation of the table is not 0."""
     paper = [r for r in rows if r.get("config", "paper") == "paper"]
     others = [r for r in rows if r.get("config", "paper") != "paper"]
     text = _table(paper, summary)
@@ -494,10 +571,11 @@ def _table(rows: list[dict], summary: dict | None) -> str:
         stat = (
             "Mean ± std (ddof 0) [95% t confidence interval of the mean]"
             if show_std
-            else "Means (every seed gave the same episode: without measurement noise and with a fixed target the "
-            "episodes are deterministic, all standard deviations are 0)"
+            else "Mean [95% t confidence interval of the mean; degenerate, [mean, mean]: every seed gave the same "
+            "episode, as without measurement noise and with a fixed target the episodes are deterministic and all "
+            "standard deviations are 0]"
             if identical
-            else "Values"
+            else "Mean [95% t confidence interval of the mean: n/a with one episode per cell]"
         )
         lines += [
             "",
@@ -507,9 +585,80 @@ def _table(rows: list[dict], summary: dict | None) -> str:
             "sqrt(effort ∫‖F‖² dt) per episode (undefined without effort). The graph (Fig. 1) and q0 are "
             "a documented reconstruction, not in the paper's text.",
         ]
+    if summary is not None and summary.get("paired"):
+        lines += ["", _paired_table(summary["paired"])]
     if summary is not None:
         lines += ["", summary["text"]]
     return "\n".join(lines) + "\n"
+
+
+#: Columns of the paired table: metric, heading, format.
+_PAIRED_COLUMNS = (
+    ("return", "Δ return", ".3f"),
+    ("effort_l2", "Δ effort ∫‖F‖² dt (N² s)", ".4g"),
+    ("final_distance", "Δ final distance (m)", ".4f"),
+)
+
+
+def _paired_table(paired: list[dict]) -> str:
+    """The trained - PD paired differences as a Markdown table."""
+    head = ["controller", "alpha", "KI", "model"] + [h for _, h, _ in _PAIRED_COLUMNS] + ["trained better on"]
+    lines = [
+        "**Trained - PD, paired over the same seeds** (per-seed differences: mean [95% t confidence interval of "
+        "the mean difference; n/a with one seed]; better: higher return, lower effort, lower distance):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "|".join("---" for _ in head) + "|",
+    ]
+    for p in paired:
+        ms = p["metrics"]
+        cells = [
+            p["controller"],
+            f"{p['alpha']:g}",
+            "-" if p["KI"] is None else f"{p['KI']:g}",
+            p.get("model") or "-",
+        ]
+        for m, _, spec in _PAIRED_COLUMNS:
+            d = ms[m]
+            cells.append("-" if d["mean"] is None else f"{format(d['mean'], '+' + spec)} {_ci_text(d['ci95'], spec)}")
+        cells.append(", ".join(f"{m.replace('_', ' ')} {ms[m]['better']}/{p['n']}" for m, _, _ in _PAIRED_COLUMNS))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def paired_with_pd(cells: list[dict]) -> list[dict]:
+    """The trained cells' paired differences against the PD cell of the same configuration,
+    setting and seeds (:func:`baselines.experiments.evaluate.paired_difference` of the two
+    results): one record per trained cell with a PD cell, with the cell's ``config``,
+    ``controller``, ``alpha``, ``KI`` and ``model`` (file name) added, in table order."""
+    out = []
+    for c in cells:
+        s = c["settings"]
+        if s["operator"] != "trained":
+            continue
+        key = ("config", "controller", "alpha", "KI", "episodes", "seed", "duration", "target", "plant", "network")
+        ref = next(
+            (
+                d
+                for d in cells
+                if d["settings"]["operator"] == "pd" and all(d["settings"].get(k) == s.get(k) for k in key)
+            ),
+            None,
+        )
+        if ref is None:
+            continue
+        p = paired_difference(c["result"], ref["result"])
+        out.append(
+            {
+                "config": s.get("config", "paper"),
+                "controller": s["controller"],
+                "alpha": s["alpha"],
+                "KI": s["KI"],
+                "model": (s.get("model") or {}).get("file"),
+                **p,
+            }
+        )
+    return out
 
 
 def _find(rows, operator, controller, *, alpha=None, KI=None):
@@ -524,13 +673,19 @@ def _find(rows, operator, controller, *, alpha=None, KI=None):
     return None
 
 
-def summarise(rows: list[dict]) -> dict:
-    """Check the paper's statements on the rows (PD operator); return ``{"checks": {...}, "text"}``.
+def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
+    """Check the paper's statements on the rows (PD operator); return ``{"checks": {...}, "text",
+    "paired"}``.  Every mean in the text has its 95 % confidence interval beside it (``[n/a]``
+    with one episode per cell).
 
     Checks (None where the grid lacks the cells): ``shift_grows_as_alpha_falls`` (dynamic PD
     shift strictly increasing as alpha decreases), ``gain_grows_as_alpha_falls``,
     ``gain_largest_at_alpha_0``, ``effort_falls_as_alpha_falls``, ``KI_lowers_shift`` (kinematic
-    shift at the largest KI below that at the smallest) and ``KI_lowers_gain``."""
+    shift at the largest KI below that at the smallest) and ``KI_lowers_gain``; and per trained
+    cell ``trained_beats_pd_at_alpha_<a>`` (dynamic) or ``trained_beats_pd_at_kinematic_KI_<k>``:
+    the trained operator's return is higher than PD's, by the mean of the per-seed differences
+    when ``paired`` (:func:`paired_with_pd`, same seeds) has the cell, else by the means.
+    ``paired`` is returned under ``"paired"`` (the paper configuration's records)."""
     checks: dict = {}
     parts = []
     dyn = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "dynamic"), key=lambda r: -r["alpha"])
@@ -542,7 +697,7 @@ def summarise(rows: list[dict]) -> dict:
         ok_g = all(g is not None for g in gains)
         checks["gain_grows_as_alpha_falls"] = ok_g and all(b > a for a, b in zip(gains, gains[1:]))
         checks["effort_falls_as_alpha_falls"] = all(b < a for a, b in zip(efforts, efforts[1:]))
-        listing = ", ".join(f"{r['mean_shift']:.3f} m at alpha = {r['alpha']:g}" for r in dyn)
+        listing = ", ".join(f"{_mci(r, 'mean_shift', '.3f', 'm')} at alpha = {r['alpha']:g}" for r in dyn)
         parts.append(
             (
                 "With the PD operator the equilibrium shift grows as alpha falls ("
@@ -556,12 +711,12 @@ def summarise(rows: list[dict]) -> dict:
         )
         parts.append(
             f"Its effort ∫‖F‖² dt {'falls' if checks['effort_falls_as_alpha_falls'] else 'changes'} "
-            f"from {efforts[0]:.4g} to {efforts[-1]:.4g} N² s"
+            f"from {_mci(dyn[0], 'mean_effort_l2', '.4g')} to {_mci(dyn[-1], 'mean_effort_l2', '.4g')} N² s"
             + ("" if checks["effort_falls_as_alpha_falls"] else " (not monotonically)")
             + ", and the gain "
             "shift/sqrt(effort) "
             + ("grows" if checks["gain_grows_as_alpha_falls"] else "does not grow monotonically")
-            + (f" from {gains[0]:.3g} to {gains[-1]:.3g} m/(N s^½)" if ok_g else "")
+            + (f" from {_mci(dyn[0], 'gain', '.3g')} to {_mci(dyn[-1], 'gain', '.3g')} m/(N s^½)" if ok_g else "")
             + "."
         )
         zero = [r for r in dyn if r["alpha"] == 0.0]
@@ -583,32 +738,63 @@ def summarise(rows: list[dict]) -> dict:
         checks["KI_lowers_gain"] = hi["gain"] is not None and lo["gain"] is not None and hi["gain"] < lo["gain"]
         parts.append(
             f"Under the PI velocity servo (kinematic, alpha = 0) the integral action lowers the "
-            f"manipulability: KI = {hi['KI']:g} shifts {hi['mean_shift']:.3f} m against "
-            f"{lo['mean_shift']:.3f} m at KI = {lo['KI']:g}"
+            f"manipulability: KI = {hi['KI']:g} shifts {_mci(hi, 'mean_shift', '.3f', 'm')} against "
+            f"{_mci(lo, 'mean_shift', '.3f', 'm')} at KI = {lo['KI']:g}"
             if checks["KI_lowers_shift"]
             else f"Under the PI velocity servo (kinematic, alpha = 0) KI = {hi['KI']:g} does NOT shift less "
-            f"({hi['mean_shift']:.3f} m) than KI = {lo['KI']:g} ({lo['mean_shift']:.3f} m)"
+            f"({_mci(hi, 'mean_shift', '.3f', 'm')}) than KI = {lo['KI']:g} ({_mci(lo, 'mean_shift', '.3f', 'm')})"
         )
         parts[-1] += (
-            f" (gain {_g(hi['gain'], '.3g')} against {_g(lo['gain'], '.3g')} m/(N s^½))."
+            f" (gain {_mci(hi, 'gain', '.3g')} against {_mci(lo, 'gain', '.3g')} m/(N s^½))."
             if hi["gain"] is not None and lo["gain"] is not None
             else "."
         )
-    trained = sorted((r for r in rows if r["operator"] == "trained"), key=lambda r: -r["alpha"])
+    by_cell = {(p["controller"], p["alpha"], p["KI"]): p for p in (paired or []) if p.get("config", "paper") == "paper"}
+    trained = [r for r in rows if r["operator"] == "trained" and r.get("config", "paper") == "paper"]
     for t in trained:
-        pd = _find(rows, "pd", "dynamic", alpha=t["alpha"])
+        pd = _find(rows, "pd", t["controller"], alpha=t["alpha"], KI=t["KI"])
         if pd is None:
             continue
-        better = t["mean_return"] > pd["mean_return"]
-        less = t["mean_effort_l2"] < pd["mean_effort_l2"]
-        checks[f"trained_beats_pd_at_alpha_{t['alpha']:g}"] = better
-        parts.append(
-            f"At alpha = {t['alpha']:g} the trained operator earns a {'higher' if better else 'lower'} mean "
-            f"return than PD ({t['mean_return']:.3f} vs {pd['mean_return']:.3f}) with "
-            f"{'less' if less else 'more'} effort ({t['mean_effort_l2']:.4g} vs "
-            f"{pd['mean_effort_l2']:.4g} N² s), ending {t['mean_final_distance']:.3f} m (vs "
-            f"{pd['mean_final_distance']:.3f} m) from the target."
+        where = (
+            f"alpha = {t['alpha']:g}"
+            if t["controller"] == "dynamic"
+            else f"kinematic alpha = {t['alpha']:g}, KI = {t['KI']:g}"
         )
+        key = (
+            f"trained_beats_pd_at_alpha_{t['alpha']:g}"
+            if t["controller"] == "dynamic"
+            else f"trained_beats_pd_at_kinematic_KI_{t['KI']:g}"
+        )
+        p = by_cell.get((t["controller"], t["alpha"], t["KI"]))
+        if p is not None:
+            ms = p["metrics"]
+            better = ms["return"]["mean"] > 0
+            ci = ms["return"]["ci95"]
+            sure = (
+                ""
+                if ci is None
+                else " (the interval excludes 0)"
+                if ci[0] > 0 or ci[1] < 0
+                else " (the interval includes 0: not distinguishable on these seeds)"
+            )
+            parts.append(
+                f"At {where} the trained operator earns a {'higher' if better else 'lower'} return than PD on the "
+                f"same {p['n']} seed(s): paired difference {ms['return']['mean']:+.3f} {_ci_text(ci, '.3f')}{sure}, "
+                f"better on {ms['return']['better']}/{p['n']}; effort ∫‖F‖² dt "
+                f"{ms['effort_l2']['mean']:+.4g} {_ci_text(ms['effort_l2']['ci95'], '.4g')} N² s, final distance "
+                f"{ms['final_distance']['mean']:+.3f} {_ci_text(ms['final_distance']['ci95'], '.3f')} m."
+            )
+        else:  # no per-episode results: the means, each with its interval
+            better = t["mean_return"] > pd["mean_return"]
+            less = t["mean_effort_l2"] < pd["mean_effort_l2"]
+            parts.append(
+                f"At {where} the trained operator earns a {'higher' if better else 'lower'} mean "
+                f"return than PD ({_mci(t, 'mean_return', '.3f')} vs {_mci(pd, 'mean_return', '.3f')}) with "
+                f"{'less' if less else 'more'} effort ({_mci(t, 'mean_effort_l2', '.4g')} vs "
+                f"{_mci(pd, 'mean_effort_l2', '.4g')} N² s), ending {_mci(t, 'mean_final_distance', '.3f')} m (vs "
+                f"{_mci(pd, 'mean_final_distance', '.3f')} m) from the target."
+            )
+        checks[key] = better
     bad = [r for r in rows if not r["all_ok"]]
     if bad:
         parts.append(
@@ -623,7 +809,8 @@ def summarise(rows: list[dict]) -> dict:
         )
     if not parts:
         parts.append("The grid has too few PD cells to check the paper's statements.")
-    return {"checks": checks, "text": " ".join(parts)}
+    parts.append("Brackets: the 95% t confidence interval of the mean over the seeds (n/a with one episode).")
+    return {"checks": checks, "text": " ".join(parts), "paired": list(by_cell.values())}
 
 
 # --- figures ------------------------------------------------------------------------------------------
@@ -632,7 +819,7 @@ _LABELS = {
     "zero": "zero",
     "pd": "PD (paper's human)",
     "proportional": "proportional (consensus)",
-    "trained": "trained (PPO)",
+    "trained": "trained (shipped model)",
 }
 
 
@@ -650,6 +837,7 @@ def _save(fig, path: Path) -> None:
     fig.text(
         0.995,
         0.003,
+        "error bars: 95% t confidence interval of the mean over the seeds (none with one episode); "
         "graph (Fig. 1) and q0: a reconstruction, not in the paper's text",
         ha="right",
         va="bottom",
@@ -671,9 +859,19 @@ def _alpha_axis(alphas: list[float]):
     return (lambda a: x0 if a == 0 else a), x0, brk
 
 
-def _plot_vs_alpha(
-    path: Path, rows: list[dict], key: str, std_key: str, ylabel: str, title: str, *, logy: bool, skip=()
-) -> bool:
+def _yerr(rows: list[dict], key: str, logy: bool) -> np.ndarray:
+    """Error bars (2, N) of the means ``key`` of ``rows``: their 95 % confidence intervals (0 where
+    undefined); on a log axis the lower bar stops short of 0."""
+    lo, hi = [], []
+    for r in rows:
+        ci, m = r.get(_ci_key(key)), r[key]
+        down, up = (0.0, 0.0) if ci is None else (m - ci[0], ci[1] - m)
+        lo.append(min(down, 0.999 * m) if logy else down)
+        hi.append(up)
+    return np.asarray([lo, hi], dtype=float)
+
+
+def _plot_vs_alpha(path: Path, rows: list[dict], key: str, ylabel: str, title: str, *, logy: bool, skip=()) -> bool:
     dyn = [
         r
         for r in rows
@@ -696,7 +894,7 @@ def _plot_vs_alpha(
             ax.errorbar(
                 [r["alpha"] for r in posr],
                 [r[key] for r in posr],
-                yerr=[r[std_key] or 0.0 for r in posr],
+                yerr=_yerr(posr, key, logy),
                 marker="o",
                 ms=4,
                 lw=1.4,
@@ -709,7 +907,7 @@ def _plot_vs_alpha(
             ax.errorbar(
                 [x0],
                 [zr[0][key]],
-                yerr=[zr[0][std_key] or 0.0],
+                yerr=_yerr(zr[:1], key, logy),
                 marker="*",
                 ms=10,
                 capsize=2,
@@ -744,11 +942,11 @@ def _plot_ki(path: Path, rows: list[dict]) -> bool:
     fig = _figure((9.6, 3.6))
     axes = fig.subplots(1, 3)
     panels = [
-        ("mean_effort_l2", "std_effort_l2", "effort ∫‖F‖² dt (N² s)"),
-        ("mean_shift", "std_shift", "equilibrium shift (m)"),
-        ("gain", "std_gain", "gain shift/sqrt(effort) (m/(N s^½))"),
+        ("mean_effort_l2", "effort ∫‖F‖² dt (N² s)"),
+        ("mean_shift", "equilibrium shift (m)"),
+        ("gain", "gain shift/sqrt(effort) (m/(N s^½))"),
     ]
-    for ax, (key, std_key, label) in zip(axes, panels):
+    for ax, (key, label) in zip(axes, panels):
         for op in dict.fromkeys(r["operator"] for r in kin):
             rs = [r for r in kin if r["operator"] == op and r[key] is not None]
             if not rs or (key != "mean_shift" and op == "zero"):
@@ -757,7 +955,7 @@ def _plot_ki(path: Path, rows: list[dict]) -> bool:
             ax.errorbar(
                 [KIs.index(r["KI"]) for r in rs],
                 [r[key] for r in rs],
-                yerr=[r[std_key] or 0.0 for r in rs],
+                yerr=_yerr(rs, key, False),
                 marker="o",
                 ms=4,
                 capsize=2,
@@ -824,7 +1022,6 @@ def _figures(fig_dir: Path, rows: list[dict], cells: list[dict]) -> list[Path]:
                 p,
                 rows,
                 "mean_effort_l2",
-                "std_effort_l2",
                 "effort ∫‖F‖² dt (N² s)",
                 "Operator effort against alpha (dynamic controller)",
                 logy=True,
@@ -837,7 +1034,6 @@ def _figures(fig_dir: Path, rows: list[dict], cells: list[dict]) -> list[Path]:
                 p,
                 rows,
                 "mean_shift",
-                "std_shift",
                 "equilibrium shift ‖c − c(engagement)‖ (m)",
                 "Equilibrium shift against alpha (dynamic controller)",
                 logy=False,
@@ -849,7 +1045,6 @@ def _figures(fig_dir: Path, rows: list[dict], cells: list[dict]) -> list[Path]:
                 p,
                 rows,
                 "gain",
-                "std_gain",
                 "gain shift / sqrt(effort) (m/(N s^½))",
                 "Empirical manipulability against alpha (dynamic controller)",
                 logy=True,
@@ -962,7 +1157,7 @@ def benchmark(
     rows = [_row(c) for c in ordered]
     paper_rows = [r for r in rows if r["config"] == "paper"]
     paper_cells = [c for c in ordered if c["settings"]["config"] == "paper"]
-    summary = summarise(paper_rows)
+    summary = summarise(paper_rows, paired_with_pd(paper_cells))
     fig_paths = (
         [p.relative_to(out).as_posix() for p in _figures(out / "figures", paper_rows, paper_cells)] if figures else []
     )

@@ -5,6 +5,7 @@ import json
 import sys
 import types
 
+import numpy as np
 import pytest
 
 from baselines.experiments import benchmark as bm
@@ -52,6 +53,10 @@ def test_quick_cli_writes_table_results_and_figures(tmp_path, capsys):
     assert checks["shift_grows_as_alpha_falls"] is True and checks["KI_lowers_shift"] is True
     assert "grows as alpha falls" in payload["summary"]["text"]
     assert (out / "results.md").read_text().startswith("| controller |")
+    # one episode per cell: every interval is undefined, and says so beside its mean
+    assert all(r[f"ci95_{m}"] is None for r in payload["rows"] for m in bm.METRICS)
+    line = next(ln for ln in printed.splitlines() if ln.startswith("| dynamic | 10 | - | 0.1 | pd |"))
+    assert line.count("[n/a]") == len(bm.METRICS) + 1
 
 
 def test_resume_recomputes_only_missing_or_stale_cells(tmp_path, monkeypatch):
@@ -133,8 +138,11 @@ def test_local_backend_runs_every_task_once_in_a_pool():
 
 
 def test_trained_cells_only_where_a_model_ships(monkeypatch):
-    def trained_policy(alpha, controller="dynamic", path=None):
-        if controller != "dynamic" or alpha not in (0.05, 0.0):
+    seen = []
+
+    def trained_policy(alpha, controller="dynamic", path=None, *, KI=None, algo=None):
+        seen.append((controller, alpha, KI))
+        if (controller, alpha, KI) not in (("dynamic", 0.05, None), ("dynamic", 0.0, None), ("kinematic", 0.0, 10.0)):
             raise FileNotFoundError(alpha)
         return ZeroPolicy(reach=4.2, max_force=40.0)
 
@@ -142,9 +150,29 @@ def test_trained_cells_only_where_a_model_ships(monkeypatch):
     fake.trained_policy = trained_policy
     monkeypatch.setitem(sys.modules, "baselines.policies.trained", fake)
     cells, notes = bm.grid(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0))
-    trained = [(c["controller"], c["alpha"]) for c in cells if c["operator"] == "trained"]
-    assert trained == [("dynamic", 0.05), ("dynamic", 0.0)]
-    assert len(cells) == 5 * 3 + 2 and "0.05" in notes[0]
+    trained = [(c["controller"], c["alpha"], c["KI"]) for c in cells if c["operator"] == "trained"]
+    assert trained == [("dynamic", 0.05, None), ("dynamic", 0.0, None), ("kinematic", 0.0, 10.0)]
+    assert sorted(seen, key=str) == sorted(
+        [("dynamic", a, None) for a in (10.0, 0.05, 0.0)] + [("kinematic", 0.0, k) for k in (10.0, 0.0)], key=str
+    )
+    assert len(cells) == 5 * 3 + 3 and "0.05" in notes[0] and "kinematic alpha = 0 KI = 0" in notes[0]
+    assert all(c["model"] is None for c in cells if c["operator"] == "trained")  # a policy without a file
+    assert all("model" not in c for c in cells if c["operator"] != "trained")  # scripted cells unchanged
+
+    # a cell whose model cannot load (an SB3 zip without stable-baselines3) is skipped, with a note
+    def sb3_missing(alpha, controller="dynamic", path=None, *, KI=None, algo=None):
+        if controller == "kinematic":
+            raise ImportError("No module named 'stable_baselines3'")
+        return ZeroPolicy(reach=4.2, max_force=40.0)
+
+    fake.trained_policy = sb3_missing
+    cells, notes = bm.grid(alphas=(0.05,), KIs=(10.0,), operators=("pd", "trained"))
+    assert [(c["controller"], c["operator"]) for c in cells] == [
+        ("dynamic", "pd"),
+        ("dynamic", "trained"),
+        ("kinematic", "pd"),
+    ]
+    assert "cannot load kinematic alpha = 0 KI = 10" in notes[0] and "stable_baselines3" in notes[0]
 
     monkeypatch.setitem(sys.modules, "baselines.policies.trained", None)  # not importable
     cells, notes = bm.grid(alphas=(10.0, 0.05), KIs=())
@@ -152,6 +180,91 @@ def test_trained_cells_only_where_a_model_ships(monkeypatch):
     assert "skipped" in notes[0]
     with pytest.raises(ImportError, match="trained"):
         bm.grid(alphas=(0.05,), KIs=(), operators=("pd", "trained"))
+
+
+def _zero_linear_operator(path, **env_kwargs):
+    """A JSON linear operator with zero weights over the env's PD human: it acts exactly as PD."""
+    import gymnasium
+    import numpy as np
+
+    from baselines.policies.linear import LinearOperator, save_operator
+    from baselines.policies.scripted import PDPolicy
+    from consensus_env.envs import GYM_ID
+
+    env = gymnasium.make(GYM_ID, **env_kwargs)
+    base = PDPolicy.for_env(env)
+    env.close()
+    return save_operator(path, LinearOperator(np.zeros((2, 9)), np.zeros(2), base=base))
+
+
+def test_trained_cells_of_both_controllers_run_their_shipped_model_and_pair_with_pd(tmp_path, monkeypatch):
+    """Shipped JSON operators for a dynamic and a kinematic cell: both get a trained cell that
+    runs its own file; a zero-weight residual over PD gives PD's numbers, so the paired trained - PD
+    differences are exactly 0 with the interval [0, 0]; a changed model file recomputes its cell."""
+    from baselines.policies import trained
+
+    models = tmp_path / "models"
+    models.mkdir()
+    dyn = _zero_linear_operator(models / trained.shipped_name("cmaes", "dynamic", 0.05), alpha=0.05)
+    kin = _zero_linear_operator(
+        models / trained.shipped_name("cmaes", "kinematic", 0.0, 0.0), alpha=0.0, controller="kinematic", KI=0.0
+    )
+    monkeypatch.setattr(trained, "MODELS_DIR", models)
+    kw = dict(
+        alphas=(0.05, 0.0),
+        KIs=(10.0, 0.0),
+        operators=("pd", "trained"),
+        episodes=2,
+        duration=0.5,
+        target="random",
+        configs=("paper",),
+        workers=1,
+        progress=False,
+        figures=False,
+    )
+    payload = bm.benchmark(tmp_path / "b", **kw)
+    rows = {(r["controller"], r["alpha"], r["KI"], r["operator"]): r for r in payload["rows"]}
+    assert [k for k in rows if k[3] == "trained"] == [
+        ("dynamic", 0.05, None, "trained"),
+        ("kinematic", 0.0, 0.0, "trained"),
+    ]
+    assert rows[("dynamic", 0.05, None, "trained")]["model"] == dyn.name
+    assert rows[("kinematic", 0.0, 0.0, "trained")]["model"] == kin.name
+    assert "none for dynamic alpha = 0, kinematic alpha = 0 KI = 10" in payload["notes"][0]
+    for controller, alpha, KI in (("dynamic", 0.05, None), ("kinematic", 0.0, 0.0)):
+        t, pd = rows[(controller, alpha, KI, "trained")], rows[(controller, alpha, KI, "pd")]
+        assert pd["std_return"] > 0  # random targets: the seeds differ
+        for k in t:
+            if k.startswith(("mean_", "std_", "ci95_")) or k == "gain":
+                assert t[k] == pd[k], k
+    paired = payload["summary"]["paired"]
+    assert [(p["controller"], p["alpha"], p["KI"], p["model"]) for p in paired] == [
+        ("dynamic", 0.05, None, dyn.name),
+        ("kinematic", 0.0, 0.0, kin.name),
+    ]
+    for p in paired:
+        assert p["operator"] == "trained" and p["reference"] == "pd" and p["n"] == 2 and p["seeds"] == [0, 1]
+        for m, d in p["metrics"].items():
+            assert d["mean"] == 0.0 and d["ci95"] == [0.0, 0.0] and d["ties"] == 2, m
+    checks = payload["summary"]["checks"]
+    assert checks["trained_beats_pd_at_alpha_0.05"] is False and checks["trained_beats_pd_at_kinematic_KI_0"] is False
+    md = (tmp_path / "b" / "results.md").read_text()
+    assert "Trained - PD, paired over the same seeds" in md
+    assert f"| kinematic | 0 | 0 | {kin.name} | +0.000 [0.000, 0.000] | +0 [0, 0] | +0.0000 [0.0000, 0.0000] |" in md
+    assert "paired difference +0.000 [0.000, 0.000]" in payload["summary"]["text"]
+
+    # another model file for the kinematic cell: only that cell is recomputed, with the new file
+    calls = []
+    real = bm.run_cell
+    monkeypatch.setattr(bm, "run_cell", lambda s: calls.append(bm.cell_name(s)) or real(s))
+    from baselines.policies.linear import LinearOperator, load_operator, save_operator
+
+    old = load_operator(kin)
+    save_operator(kin, LinearOperator(old.weights, np.full(2, 0.05), base=old.base))
+    again = bm.benchmark(tmp_path / "b", **kw)
+    assert calls == ["kinematic_alpha-0_KI-0_trained"]
+    (p_kin,) = [p for p in again["summary"]["paired"] if p["controller"] == "kinematic"]
+    assert p_kin["metrics"]["effort_l2"]["mean"] != 0.0
 
 
 def _row(controller, alpha, KI, operator, shift, effort, status="ok"):
@@ -267,9 +380,12 @@ def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
 
 
 # --- confidence intervals, plant, output directory ------------------------------------------------
-def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path):
-    """Random targets: cells hold mean ± std [95% CI]; the CI is the evaluation's own.  A fixed
-    target (every std 0) keeps the plain means, with no brackets."""
+def test_every_mean_has_its_confidence_interval_beside_it(tmp_path):
+    """Every mean of the rows (JSON, CSV, Markdown) has its 95 % interval, the evaluation's own:
+    random targets give mean ± std [low, high]; a fixed target (every std 0) the degenerate
+    [m, m]; one episode [n/a] (None in the JSON, an empty CSV field)."""
+    from baselines.experiments.evaluate import evaluate
+
     tiny = dict(
         alphas=(0.05,),
         KIs=(),
@@ -283,19 +399,75 @@ def test_table_shows_confidence_intervals_only_when_the_episodes_differ(tmp_path
     )
     rand = bm.benchmark(tmp_path / "rand", target="random", **tiny)
     (row,) = rand["rows"]
-    lo, hi = row["ci95_return"]
-    assert lo < row["mean_return"] < hi and row["failures"] == 0
-    table = (tmp_path / "rand" / "results.md").read_text()
-    assert f"{row['mean_return']:.3f} ± {row['std_return']:.3f} [{lo:.3f}, {hi:.3f}]" in table
-    assert "95% t confidence interval" in table
+    direct = evaluate("pd", episodes=3, seed=0, alpha=0.05, target="random", duration=0.5)
+    means = [f"mean_{m}" for m in bm.METRICS] + ["gain"]
+    cis = [f"ci95_{m}" for m in bm.METRICS] + ["ci95_gain"]
+    assert set(cis) <= set(bm.ROW_COLUMNS)
     with open(tmp_path / "rand" / "results.csv", newline="") as f:
         (csv_row,) = list(csv.DictReader(f))
-    assert [float(v) for v in csv_row["ci95_return"].split(";")] == pytest.approx([lo, hi], rel=1e-5)
+    for mean, ci in zip(means, cis):
+        assert row[ci] == direct[ci] and row[mean] == direct[mean], ci
+        lo, hi = row[ci]
+        assert lo < row[mean] < hi, ci
+        assert [float(v) for v in csv_row[ci].split(";")] == pytest.approx([lo, hi], rel=1e-5), ci
+    table = (tmp_path / "rand" / "results.md").read_text()
+    lo, hi = row["ci95_return"]
+    assert f"| {row['mean_return']:.3f} ± {row['std_return']:.3f} [{lo:.3f}, {hi:.3f}] |" in table
+    lo, hi = row["ci95_shift"]
+    assert f"| {row['mean_shift']:.4f} ± {row['std_shift']:.4f} [{lo:.4f}, {hi:.4f}] |" in table
+    assert "95% t confidence interval" in table
+    # the summary's means carry their intervals too (here: none; its PD cells are too few)
+    assert "95% t confidence interval" in rand["summary"]["text"]
+
     fixed = bm.benchmark(tmp_path / "fixed", **tiny)
     (frow,) = fixed["rows"]
     assert frow["std_return"] == 0.0 and frow["ci95_return"] == [frow["mean_return"]] * 2
     line = next(ln for ln in (tmp_path / "fixed" / "results.md").read_text().splitlines() if ln.startswith("| dynamic"))
-    assert "[" not in line and "±" not in line and f"| {frow['mean_return']:.3f} |" in line
+    m = frow["mean_return"]
+    assert "±" not in line and f"| {m:.3f} [{m:.3f}, {m:.3f}] |" in line
+    g = frow["gain"]
+    assert f"| {g:.3g} [{g:.3g}, {g:.3g}] |" in line
+
+    one = bm.benchmark(tmp_path / "one", **{**tiny, "episodes": 1})
+    (orow,) = one["rows"]
+    assert all(orow[ci] is None for ci in cis)
+    with open(tmp_path / "one" / "results.csv", newline="") as f:
+        (csv_one,) = list(csv.DictReader(f))
+    assert all(csv_one[ci] == "" for ci in cis)
+    line = next(ln for ln in (tmp_path / "one" / "results.md").read_text().splitlines() if ln.startswith("| dynamic"))
+    assert line.count("[n/a]") == len(means) and f"| {orow['mean_return']:.3f} [n/a] |" in line
+
+
+def test_summary_compares_trained_and_pd_by_the_paired_difference():
+    """The trained cell's sentence and check come from the paired differences (same seeds) with
+    their interval; without them, from the means, each with its interval."""
+    rows = [
+        {**_row("dynamic", 0.05, None, "pd", 0.5, 100.0), "ci95_return": [-1.2, -0.8]},
+        {**_row("dynamic", 0.05, None, "trained", 0.5, 90.0), "mean_return": -1.5},
+    ]
+    paired = [
+        {
+            "config": "paper",
+            "controller": "dynamic",
+            "alpha": 0.05,
+            "KI": None,
+            "n": 4,
+            "metrics": {
+                "return": {"mean": 0.25, "ci95": [0.1, 0.4], "better": 3},
+                "effort_l2": {"mean": -10.0, "ci95": [-12.0, -8.0], "better": 4},
+                "final_distance": {"mean": 0.01, "ci95": [-0.02, 0.04], "better": 1},
+            },
+        }
+    ]
+    s = bm.summarise(rows, paired)
+    assert s["checks"]["trained_beats_pd_at_alpha_0.05"] is True  # the paired mean, not the means (-1.5 < -1)
+    assert "paired difference +0.250 [0.100, 0.400] (the interval excludes 0), better on 3/4" in s["text"]
+    assert "-10 [-12, -8] N² s" in s["text"] and s["paired"] == paired
+    s = bm.summarise(rows)
+    assert s["checks"]["trained_beats_pd_at_alpha_0.05"] is False and s["paired"] == []
+    assert "(-1.500 [n/a] vs -1.000 [-1.200, -0.800])" in s["text"]
+    table = bm.format_markdown(rows, bm.summarise(rows, paired))
+    assert "| dynamic | 0.05 | - | - | +0.250 [0.100, 0.400] | -10 [-12, -8] | +0.0100 [-0.0200, 0.0400] |" in table
 
 
 def test_plant_is_part_of_a_cell(tmp_path):
