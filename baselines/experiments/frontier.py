@@ -5,7 +5,7 @@ frontier: one resumable grid of training runs and evaluations.
         [--w-efforts 1e-4,1e-3,1e-2,1e-1] [--seeds 1,2,3] [--timesteps N]
         [--backend local|ray] [--workers N] [--address ADDR] [--ship]
 
-What it runs (every run is ``consensus-env train`` with the defaults: ``algo="cmaes"``, random
+What it runs (every run is ``consensus-env train --algo cmaes`` with its defaults: random
 targets, PD as the base; on the plant ``--plant``, analytic by default, at ``--substeps``):
 
 * **cells**: every cell of the benchmark's sweep (dynamic alpha in :data:`ALPHAS`, kinematic
@@ -119,13 +119,13 @@ def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", subste
     runs = {}
     for cell in cells(alphas, KIs):
         for seed in seeds:
-            cfg = TrainConfig(seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
+            cfg = TrainConfig(algo="cmaes", seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
             runs[_run_dir(cell, SHIP_W_EFFORT, seed)] = cfg
     for cell in cells(alphas, ()):
         for w in w_efforts:
             if w != SHIP_W_EFFORT:
                 cfg = TrainConfig(
-                    seed=seeds[0], timesteps=timesteps, env_kwargs={**env, "w_effort": w}, **cell.options()
+                    algo="cmaes", seed=seeds[0], timesteps=timesteps, env_kwargs={**env, "w_effort": w}, **cell.options()
                 )
                 runs[_run_dir(cell, w, seeds[0])] = cfg
     return runs
@@ -364,6 +364,7 @@ def frontier(
         "acceptance": acceptance,
         "points": points,
         "train_seconds": {"total": round(sum(cost.values()), 1), "runs": len(cost), "per_run": cost},
+        "computed": {"runs": todo, "evals": pending},
         "wall_seconds": round(time.perf_counter() - t0, 1),
         "train_wall_seconds": round(train_seconds, 1),
     }

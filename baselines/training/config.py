@@ -89,7 +89,7 @@ class TrainConfig:
     learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
     ``settings.json``."""
 
-    algo: str = "cmaes"
+    algo: str = "ppo"
     alpha: float = 0.05
     controller: str = "dynamic"
     KI: float | None = None

@@ -126,7 +126,7 @@ def user_model(tmp_path_factory):
 def test_shipped_lookup_reads_nothing_from_cwd_or_environment(decoy, alpha):
     with Recorder() as rec:
         try:
-            policy = sb3.trained_policy(alpha)
+            policy = sb3.trained_policy(alpha, algo="ppo")
         except FileNotFoundError as exc:
             policy = None
             assert f"{alpha:g}" in str(exc), f"the error should name alpha: {exc}"

@@ -77,7 +77,7 @@ def test_ppo_end_to_end(tmp_path, normalize_obs):
     _check_policy(policy)
     # the reloaded policy is the trained one (with its observation statistics): its evaluation
     # reproduces the last row of the learning curve
-    again = sb3.evaluate(policy, seeds=result["eval_seeds"], alpha=0.05, **SHORT)
+    again = sb3.evaluate(policy, seeds=result["eval_seeds"], alpha=0.05, target="random", **SHORT)
     assert again["mean_return"] == pytest.approx(result["final_eval"]["mean_return"], rel=1e-9)
     assert again["mean_effort_l2"] == pytest.approx(result["final_eval"]["mean_effort_l2"], rel=1e-9)
 
@@ -470,7 +470,7 @@ def test_shipped_operator_small_loads_and_acts(alpha):
     assert info["bytes"] < sb3.MAX_MODEL_BYTES
     assert info["alpha"] == alpha and info["controller"] == "dynamic" and info["algo"] == "ppo"
     assert info["command"].startswith(f"consensus-env train --algo ppo --alpha {alpha:g} ")
-    policy = sb3.trained_policy(alpha=alpha)
+    policy = sb3.trained_policy(alpha=alpha, algo="ppo")
     _check_policy(policy)
     env = gymnasium.make(sb3.ENV_ID, alpha=alpha)
     obs, _ = env.reset(seed=sb3.EVAL_SEED)
@@ -485,7 +485,7 @@ def test_shipped_ppo_beats_pd_at_alpha_005():
     closes most of the gap the network leaves without an operator."""
     seeds = range(sb3.EVAL_SEED, sb3.EVAL_SEED + 10)
     env = gymnasium.make(sb3.ENV_ID, alpha=0.05)
-    ppo = sb3.evaluate(sb3.trained_policy(alpha=0.05), seeds=seeds, alpha=0.05)
+    ppo = sb3.evaluate(sb3.trained_policy(alpha=0.05, algo="ppo"), seeds=seeds, alpha=0.05)
     pd = sb3.evaluate(PDPolicy.for_env(env), seeds=seeds, alpha=0.05)
     zero = sb3.evaluate(lambda obs: np.zeros((len(obs), 2), dtype=np.float32), seeds=seeds, alpha=0.05)
     assert ppo["episodes"] == pd["episodes"] == 10
@@ -659,7 +659,7 @@ def test_training_throughput_compares_against_a_zero_cost_env():
 def test_trained_policy_rows_do_not_depend_on_the_batch():
     """Each row of a batch gets the action its observation gets alone (bit for bit), so a vector
     env's world i scores as a single env with its seed."""
-    policy = sb3.trained_policy(alpha=10.0)
+    policy = sb3.trained_policy(alpha=10.0, algo="ppo")
     obs = np.random.default_rng(3).uniform(-1, 1, (7, 9)).astype(np.float32)
     batch = policy(obs)
     assert batch.shape == (7, 2) and batch.dtype == np.float32

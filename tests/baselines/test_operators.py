@@ -1,0 +1,439 @@
+"""Linear residual operators, their CMA-ES training, the shipped-model lookup of every cell, and
+the frontier grid (runs, acceptance, resume)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import consensus_env
+from baselines.experiments.evaluate import evaluate
+from baselines.policies import trained as trained_mod
+from baselines.policies.linear import (
+    N_PARAMETERS,
+    PARAMETER_SCALES,
+    LinearOperator,
+    linear_actions,
+    load_operator,
+    save_operator,
+)
+from baselines.policies.scripted import PDPolicy
+from baselines.policies.trained import base_policy, base_record, shipped_name, trained_policy
+from baselines.training.config import TRAIN_SEED_LOW, TRAIN_TARGET, TrainConfig
+from consensus_env.envs.core import OBS
+
+pytest.importorskip("cma")
+
+SHORT = dict(duration=2.0, engage_time=1.0, plant="analytic", substeps=1)
+
+
+def _pd():
+    return PDPolicy.for_env(consensus_env.parallel_env())
+
+
+def _obs(rng, n=16):
+    return rng.uniform(-0.5, 0.5, size=(n, OBS.LOCAL_SIZE)).astype(np.float32)
+
+
+# --- the policy -------------------------------------------------------------------------------------
+def test_zero_weights_are_the_base_operator_exactly():
+    rng = np.random.default_rng(0)
+    pd = _pd()
+    op = LinearOperator(np.zeros((2, OBS.LOCAL_SIZE)), np.zeros(2), pd)
+    obs = _obs(rng)
+    np.testing.assert_array_equal(op(obs), pd(obs))
+
+
+def test_action_is_the_closed_form_and_independent_of_the_batch():
+    rng = np.random.default_rng(1)
+    theta = rng.normal(size=N_PARAMETERS)
+    pd = _pd()
+    op = LinearOperator.from_vector(theta, pd)
+    obs = _obs(rng, 33)
+    W, b = theta[:-2].reshape(2, OBS.LOCAL_SIZE), theta[-2:]
+    expected = np.clip(pd(obs) + obs.astype(np.float64) @ W.T + b, -1, 1).astype(np.float32)
+    np.testing.assert_allclose(op(obs), expected, atol=1e-6)
+    alone = np.stack([op(o) for o in obs])
+    np.testing.assert_array_equal(op(obs), alone)
+    np.testing.assert_array_equal(op.vector, theta)
+    # per-row weights (the batched candidates of a generation) give each row its own operator
+    per_row = linear_actions(np.stack([W, -W]), np.stack([b, -b]), obs[:2], pd)
+    np.testing.assert_array_equal(per_row[0], op(obs[0]))
+    np.testing.assert_array_equal(per_row[1], LinearOperator(-W, -b, pd)(obs[1]))
+
+
+@pytest.mark.parametrize(
+    "weights, bias",
+    [
+        (np.zeros((2, 3)), np.zeros(2)),
+        (np.zeros((2, OBS.LOCAL_SIZE)), np.zeros(3)),
+        (np.full((2, 9), np.nan), np.zeros(2)),
+    ],
+)
+def test_bad_parameters_are_refused(weights, bias):
+    with pytest.raises(ValueError, match="weights|bias"):
+        LinearOperator(weights, bias)
+
+
+def test_bad_observations_and_vectors_are_refused():
+    op = LinearOperator(np.zeros((2, OBS.LOCAL_SIZE)), np.zeros(2))
+    with pytest.raises(ValueError, match="obs must have shape"):
+        op(np.zeros(3))
+    with pytest.raises(ValueError, match="theta must have shape"):
+        LinearOperator.from_vector(np.zeros(5))
+
+
+def test_parameter_scales_cover_every_parameter():
+    assert PARAMETER_SCALES.shape == (N_PARAMETERS,) and np.all(PARAMETER_SCALES > 0)
+
+
+def test_json_round_trip_acts_identically(tmp_path):
+    rng = np.random.default_rng(2)
+    op = LinearOperator.from_vector(rng.normal(size=N_PARAMETERS), _pd())
+    path = save_operator(tmp_path / "op.json", op, note="x")
+    back = load_operator(path)
+    obs = _obs(rng)
+    np.testing.assert_array_equal(back(obs), op(obs))
+    assert back.metadata["note"] == "x"
+    assert base_record(back.base) == base_record(op.base)
+
+
+def test_files_that_are_not_operators_are_refused(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("not json")
+    with pytest.raises(ValueError, match="not JSON"):
+        load_operator(bad)
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(ValueError, match="format"):
+        load_operator(bad)
+    good = save_operator(tmp_path / "op.json", LinearOperator(np.zeros((2, 9)), np.zeros(2), _pd()))
+    record = json.loads(good.read_text())
+    record["weights"] = [[1.0]]
+    bad.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match="not a valid linear operator"):
+        load_operator(bad)
+    record = json.loads(good.read_text())
+    record["base"] = {"name": "zero"}
+    bad.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match="base"):
+        load_operator(bad)
+    with pytest.raises(FileNotFoundError):
+        load_operator(tmp_path / "missing.json")
+
+
+def test_base_record_round_trip():
+    pd = _pd()
+    assert base_policy(base_record(pd)) == pd
+    assert base_policy(None) is None and base_record(None) is None
+
+
+# --- the shipped-model lookup -------------------------------------------------------------------------
+def test_trained_policy_finds_the_model_of_every_cell(tmp_path, monkeypatch):
+    monkeypatch.setattr(trained_mod, "MODELS_DIR", tmp_path)
+    cells = [("dynamic", 0.05, None), ("dynamic", 0.0, None), ("kinematic", 0.0, 10.0), ("kinematic", 0.0, 0.0)]
+    for k, (controller, alpha, KI) in enumerate(cells):
+        op = LinearOperator(np.full((2, 9), 0.01 * k), np.zeros(2), _pd())
+        save_operator(tmp_path / shipped_name("cmaes", controller, alpha, KI), op)
+    for k, (controller, alpha, KI) in enumerate(cells):
+        got = trained_policy(alpha, controller, KI=KI)
+        assert isinstance(got, LinearOperator)
+        np.testing.assert_array_equal(got.weights, np.full((2, 9), 0.01 * k))
+    listed = trained_mod.shipped_models()
+    assert {(m["controller"], m["alpha"], m["KI"]) for m in listed.values()} == set(cells)
+    with pytest.raises(FileNotFoundError, match="KI=1"):
+        trained_policy(0.0, "kinematic", KI=1.0)
+    assert shipped_name("cmaes", "kinematic", 0, 10) == "cmaes_kinematic_alpha0_KI10.json"
+
+
+# --- the training configuration -------------------------------------------------------------------------
+def test_training_defaults_to_random_targets_and_cmaes():
+    cfg = TrainConfig(timesteps=10, seed=0)
+    assert cfg.algo == "ppo" and cfg.base == "pd"
+    assert cfg.env_options()["target"] == TRAIN_TARGET == "random"
+    fixed = TrainConfig(timesteps=10, seed=0, env_kwargs={"target": (2.6, 0.9)})
+    assert fixed.env_options()["target"] == (2.6, 0.9)
+    noisy = TrainConfig(timesteps=10, seed=0, env_kwargs={"noise": "paper"})
+    assert noisy.env_options()["noise"] == consensus_env.scenarios.PAPER_NOISE
+    assert "--noise paper" in noisy.command("out")
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"operators": {"a": 0, "b": 1}}, "operators"),
+        ({"init": "model.zip"}, "init"),
+        ({"base": "none"}, "base"),
+        ({"base": "bogus"}, "base"),
+        ({"popsize": 1}, "popsize"),
+        ({"sigma0": 0.0}, "sigma0"),
+        ({"sigma0": float("nan")}, "sigma0"),
+        ({"eval_seed": TRAIN_SEED_LOW - 3}, "training seeds"),
+        ({"env_kwargs": {"noise": "loud"}}, "noise"),
+    ],
+)
+def test_bad_cmaes_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(algo="cmaes", timesteps=10, seed=0, **kwargs)
+
+
+# --- CMA-ES training ------------------------------------------------------------------------------------
+def _tiny(tmp_path, name, seed=3, **kwargs):
+    from baselines.training.run import train
+
+    opts = dict(SHORT)
+    opts.update(kwargs)
+    return train(
+        "cmaes",
+        alpha=0.05,
+        timesteps=2 * 4 * 2 * 40,
+        seed=seed,
+        out=tmp_path / name,
+        n_envs=2,
+        popsize=4,
+        eval_episodes=2,
+        n_evals=2,
+        progress=False,
+        **opts,
+    )
+
+
+def test_cmaes_runs_are_bit_for_bit_reproducible(tmp_path):
+    a, b = _tiny(tmp_path, "a"), _tiny(tmp_path, "b")
+    wa = json.loads((tmp_path / "a" / "model.json").read_text())
+    wb = json.loads((tmp_path / "b" / "model.json").read_text())
+    assert wa["weights"] == wb["weights"] and wa["bias"] == wb["bias"]
+    assert [r["mean_return"] for r in a["curve"]] == [r["mean_return"] for r in b["curve"]]
+    c = _tiny(tmp_path, "c", seed=4)
+    assert json.loads((tmp_path / "c" / "model.json").read_text())["weights"] != wa["weights"]
+    assert a["generations"] == 2 and c["curve"][0]["timesteps"] == 0
+    assert {"model", "csv", "png", "settings"} <= set(a["files"])
+    # the saved operator's evaluation is the run's final evaluation
+    op = load_operator(tmp_path / "a" / "model.json")
+    again = evaluate(op, seeds=a["eval_seeds"], alpha=0.05, target="random", **SHORT)
+    assert again["mean_return"] == a["final_eval"]["mean_return"]
+
+
+def test_cmaes_trains_on_seeds_no_evaluation_uses(tmp_path, monkeypatch):
+    from baselines.training import es
+
+    seen = []
+    real = es.rollout_returns
+
+    def spy(venv, thetas, seeds, base):
+        seen.extend(int(s) for s in seeds)
+        return real(venv, thetas, seeds, base)
+
+    monkeypatch.setattr(es, "rollout_returns", spy)
+    result = _tiny(tmp_path, "a")
+    assert seen and min(seen) >= TRAIN_SEED_LOW and not set(seen) & set(result["eval_seeds"])
+
+
+def test_rollout_returns_are_the_evaluated_returns():
+    """A candidate's return in the batched training rollout is its return under evaluate()."""
+    from baselines.training.es import rollout_returns
+    from consensus_env.envs import OperatorVectorEnv
+
+    rng = np.random.default_rng(5)
+    thetas = rng.normal(scale=0.3, size=(3, N_PARAMETERS)) * PARAMETER_SCALES / PARAMETER_SCALES.max()
+    seeds = [TRAIN_SEED_LOW + 11, TRAIN_SEED_LOW + 12]
+    pd = _pd()
+    venv = OperatorVectorEnv(num_envs=6, alpha=0.05, target="random", **SHORT)
+    returns, failed, steps = rollout_returns(venv, thetas, seeds, pd)
+    assert steps == 6 * 40 and not failed.any()
+    for k, theta in enumerate(thetas):
+        r = evaluate(LinearOperator.from_vector(theta, pd), seeds=seeds, alpha=0.05, target="random", **SHORT)
+        np.testing.assert_array_equal(returns[k], r["returns"])
+    with pytest.raises(ValueError, match="worlds"):
+        rollout_returns(venv, thetas[:2], seeds, pd)
+
+
+def test_cmaes_learns_to_spend_less_when_force_is_expensive(tmp_path):
+    """With effort priced 1000x, the learnt operator must spend less than PD on held-out seeds
+    (a sign error in the ranking would make it spend more)."""
+    from baselines.training.run import train
+
+    result = train(
+        "cmaes",
+        alpha=0.05,
+        timesteps=6 * 6 * 2 * 40,
+        seed=1,
+        out=tmp_path / "run",
+        n_envs=2,
+        popsize=6,
+        eval_episodes=4,
+        n_evals=1,
+        progress=False,
+        w_effort=1.0,
+        **SHORT,
+    )
+    assert result["final_eval"]["mean_effort_l2"] < 0.7 * result["pd_reference"]["mean_effort_l2"]
+    assert result["final_eval"]["mean_return"] > result["pd_reference"]["mean_return"]
+
+
+# --- the frontier grid ------------------------------------------------------------------------------------
+def test_frontier_grid_runs_accepts_and_resumes(tmp_path, monkeypatch):
+    from baselines.experiments import frontier as fr
+
+    kwargs = dict(
+        alphas=(0.05,),
+        KIs=(10.0,),
+        w_efforts=(1e-3, 1.0),
+        seeds=(1, 2),
+        timesteps=2 * 12 * 8 * 40,
+        substeps=1,
+        accept_episodes=3,
+        accept_plants=("analytic",),
+        frontier_episodes=2,
+        workers=1,
+        progress=False,
+    )
+    runs = fr.plan_runs((0.05,), (10.0,), (1e-3, 1.0), (1, 2), 100)
+    assert sorted(runs) == sorted(
+        [
+            "dynamic_alpha0.05__w0.001__seed1",
+            "dynamic_alpha0.05__w0.001__seed2",
+            "kinematic_alpha0_KI10__w0.001__seed1",
+            "kinematic_alpha0_KI10__w0.001__seed2",
+            "dynamic_alpha0.05__w1__seed1",
+        ]
+    )
+    assert all(cfg.env_options()["target"] == "random" for cfg in runs.values())
+    short = {**kwargs}
+    out = tmp_path / "grid"
+    monkeypatch.setattr(fr, "plan_runs", _short_plan(fr.plan_runs))
+    first = fr.frontier(out, **short)
+    assert len(first["computed"]["runs"]) == 5 and first["computed"]["evals"]
+    for row in first["acceptance"]:
+        d = row["difference"]
+        trained = json.loads((out / "evals" / f"accept__{row['cell']}__analytic__trained.json").read_text())
+        pd = json.loads((out / "evals" / f"accept__{row['cell']}__analytic__pd.json").read_text())
+        diffs = np.array(trained["result"]["returns"]) - np.array(pd["result"]["returns"])
+        assert d["mean"] == pytest.approx(diffs.mean()) and d["n"] == 3
+        assert row["accepted"] == (d["ci95"][0] > 0)
+    ops = {(p["alpha"], p["operator"]) for p in first["points"]}
+    assert ops == {(0.05, "w0.001"), (0.05, "w1"), (0.05, "pd"), (0.05, "zero")}
+    zero = next(p for p in first["points"] if p["operator"] == "zero")
+    assert zero["mean_effort_l2"] == 0.0
+    for name in ("acceptance.md", "frontier.md", "frontier.png", "learning_curves.png", "summary.json"):
+        assert (out / name).is_file()
+    again = fr.frontier(out, **short)
+    assert again["computed"] == {"runs": [], "evals": []}
+    assert again["acceptance"] == first["acceptance"]
+
+
+def _short_plan(real):
+    def plan(*args, **kwargs):
+        runs = real(*args, **kwargs)
+        return {
+            name: TrainConfig(
+                algo="cmaes",
+                **{
+                    **{f: getattr(cfg, f) for f in ("alpha", "controller", "KI", "seed", "timesteps")},
+                    "env_kwargs": {**cfg.env_kwargs, **SHORT},
+                    "n_envs": 2,
+                    "popsize": 3,
+                    "eval_episodes": 2,
+                    "n_evals": 1,
+                },
+            )
+            for name, cfg in runs.items()
+        }
+
+    return plan
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"w_efforts": (1e-2,)}, "w_efforts must include"),
+        ({"seeds": ()}, "seeds"),
+        ({"accept_plants": ("mujoco",)}, "accept_plants"),
+        ({"backend": "cloud"}, "backend"),
+    ],
+)
+def test_frontier_refuses_bad_settings(tmp_path, kwargs, match):
+    from baselines.experiments.frontier import frontier
+
+    with pytest.raises(ValueError, match=match):
+        frontier(tmp_path / "out", **kwargs)
+
+
+# --- residual SB3 runs and TensorBoard ---------------------------------------------------------------
+@pytest.mark.train
+def test_a_residual_ppo_run_starts_as_pd_and_acts_as_base_plus_model(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from baselines.policies.trained import operator_actions
+    from baselines.training.run import _build_model, _zero_action_mean, base_operator, make_training_env
+
+    cfg = TrainConfig(alpha=0.05, timesteps=64, seed=0, n_envs=2, n_steps=32, batch_size=32, env_kwargs=SHORT)
+    env = make_training_env(cfg)
+    model = _build_model(cfg, env)
+    _zero_action_mean(model)
+    base = base_operator(cfg)
+    obs = _obs(np.random.default_rng(7), 8)
+    np.testing.assert_array_equal(operator_actions(model, obs, base), base(obs))
+    env.close()
+    # a trained residual model loads with its base and acts as base + model
+    from baselines.training.run import train
+
+    result = train(
+        "ppo",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "r",
+        n_envs=2,
+        n_steps=32,
+        batch_size=32,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        **SHORT,
+    )
+    policy = trained_policy(path=result["files"]["model"])
+    assert base_record(policy.base) == result["base"] == base_record(base)
+    np.testing.assert_array_equal(policy(obs), operator_actions(policy.model, obs, base))
+    none = train(
+        "ppo",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "n",
+        n_envs=2,
+        n_steps=32,
+        batch_size=32,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        base="none",
+        **SHORT,
+    )
+    assert none["base"] is None and trained_policy(path=none["files"]["model"]).base is None
+
+
+@pytest.mark.train
+def test_runs_write_a_tensorboard_log_when_tensorboard_is_installed(tmp_path):
+    pytest.importorskip("tensorboard")
+    pytest.importorskip("stable_baselines3")
+    from baselines.training.run import train
+
+    train(
+        "ppo",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "ppo",
+        n_envs=2,
+        n_steps=32,
+        batch_size=32,
+        eval_episodes=1,
+        n_evals=1,
+        progress=False,
+        **SHORT,
+    )
+    _tiny(tmp_path, "es")
+    for run in ("ppo", "es"):
+        logs = list((tmp_path / run / "tensorboard").rglob("events.out.tfevents.*"))
+        assert logs and all(p.stat().st_size > 0 for p in logs), run
