@@ -27,7 +27,7 @@ SUBCOMMANDS = {
         "train every cell's operator, accept it against PD, and trace the effort-accuracy frontier",
     ),
     "tug-of-war": (
-        "baselines.experiments.tug_of_war",
+        "baselines.training.tug_of_war",
         "two operators on different arms pull through the network; settle points vs the closed-form rest point",
     ),
     "play": ("consensus_env.play", "operate one arm yourself (mouse, keyboard or gamepad) in a pygame window"),

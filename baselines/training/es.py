@@ -135,7 +135,7 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     from consensus_env.envs import OperatorVectorEnv
 
     from ..policies.trained import base_record
-    from .run import _csv_bytes, _png_bytes, _versions, base_operator, pd_operator
+    from .run import base_operator, curve_csv_bytes, curve_png_bytes, library_versions, pd_operator
 
     out = backends.check_output_dir(Path("runs") / cfg.run_name if out is None else out, "out")
     env_opts = cfg.env_options()
@@ -172,7 +172,7 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
                 "failures": summary["failures"],
             }
         )
-        atomic_write_bytes(files["csv"], _csv_bytes(rows))
+        atomic_write_bytes(files["csv"], curve_csv_bytes(rows))
         if writer is not None:
             for key in ("return", "effort_l2", "final_distance"):
                 writer.add_scalar(f"eval/mean_{key}", summary[f"mean_{key}"], done_steps)
@@ -226,10 +226,10 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         "final_eval": final,
         "pd_reference": compact(reference),
         "base": base_record(base),
-        "versions": _versions(),
+        "versions": library_versions(),
     }
     save_operator(files["model"], operator, **settings)
-    atomic_write_bytes(files["png"], _png_bytes(rows, reference, cfg.run_name))
+    atomic_write_bytes(files["png"], curve_png_bytes(rows, reference, cfg.run_name))
     atomic_write_bytes(
         files["settings"],
         (

@@ -94,7 +94,19 @@ from ..experiments.evaluate import compact
 from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
 from .config import EVAL_SEED, TrainConfig, evaluate_policy, split_kwargs
 
-__all__ = ["train", "train_shared", "train_config", "REWARD_CLIP", "make_training_env", "pd_operator", "base_operator"]
+__all__ = [
+    "train",
+    "train_shared",
+    "train_config",
+    "REWARD_CLIP",
+    "make_training_env",
+    "pd_operator",
+    "base_operator",
+    "tensorboard_available",
+    "curve_csv_bytes",
+    "curve_png_bytes",
+    "library_versions",
+]
 
 #: VecNormalize's reward clip during training: none, so that the failure price stays whole.
 REWARD_CLIP = np.inf
@@ -147,7 +159,7 @@ def make_training_env(cfg: TrainConfig):
 
 
 # --- output files ---------------------------------------------------------------------------------
-def _csv_bytes(rows) -> bytes:
+def curve_csv_bytes(rows) -> bytes:
     from .config import CSV_COLUMNS
 
     buf = io.StringIO()
@@ -158,7 +170,7 @@ def _csv_bytes(rows) -> bytes:
     return buf.getvalue().encode()
 
 
-def _png_bytes(rows, reference: dict, title: str) -> bytes:
+def curve_png_bytes(rows, reference: dict, title: str) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -192,7 +204,7 @@ def _save_model(model, path: Path, metadata: dict) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _versions() -> dict:
+def library_versions() -> dict:
     """Versions of Python and of the libraries a run can depend on (None: not installed)."""
     from importlib.metadata import PackageNotFoundError, version
 
@@ -382,7 +394,7 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
             model.set_logger(configure(str(out / "tensorboard"), ["tensorboard"]))
 
         def on_eval(rows):
-            atomic_write_bytes(files["csv"], _csv_bytes(rows))
+            atomic_write_bytes(files["csv"], curve_csv_bytes(rows))
 
         callback = TrainingCallback(cfg, on_eval, progress, env.normalize_obs if cfg.normalize_obs else None, base)
         t0 = time.perf_counter()
@@ -405,7 +417,7 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         "final_eval": final,
         "pd_reference": compact(reference),
         "base": base_record(base),
-        "versions": _versions(),
+        "versions": library_versions(),
     }
     if cfg.normalize_obs:  # the policy's input transform, shipped inside the model zip
         settings["obs_normalization"] = {
@@ -415,7 +427,7 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
             "clip_obs": float(env.clip_obs),
         }
     _save_model(model, files["model"], settings)
-    atomic_write_bytes(files["png"], _png_bytes(rows, reference, cfg.run_name))
+    atomic_write_bytes(files["png"], curve_png_bytes(rows, reference, cfg.run_name))
     atomic_write_bytes(
         files["settings"],
         (

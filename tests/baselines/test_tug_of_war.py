@@ -1,4 +1,4 @@
-"""The tug-of-war example (:mod:`baselines.experiments.tug_of_war`): the shipped shared policy on a
+"""The tug-of-war example (:mod:`baselines.training.tug_of_war`): the shipped shared policy on a
 short held-out episode, its table, and the settle points against the closed-form rest point
 (:func:`consensus_env.equilibrium.forced_equilibrium`) at the measured forces.
 
@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3", reason="the example loads an SB3 model")
 
-from baselines.experiments import tug_of_war as tow  # noqa: E402
+from baselines.training import tug_of_war as tow  # noqa: E402
 
 pytestmark = pytest.mark.train
 

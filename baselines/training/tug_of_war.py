@@ -73,7 +73,7 @@ def train_operators(
 ) -> Path:
     """Train the shared policy into ``out`` (``model.zip``, learning curve, settings); returns the
     model's path."""
-    from ..training.run import train_shared
+    from .run import train_shared
 
     kw = env_kwargs(alpha)
     kw.pop("alpha")
@@ -277,11 +277,3 @@ def run(args) -> int:
         atomic_write_bytes(out / "table.md", (table + "\n").encode())
         atomic_write_bytes(out / "result.json", (json.dumps(result, indent=2) + "\n").encode())
     return 0
-
-
-if __name__ == "__main__":  # python -m baselines.experiments.tug_of_war
-    import argparse
-
-    _parser = argparse.ArgumentParser(prog="python -m baselines.experiments.tug_of_war", description=__doc__)
-    add_arguments(_parser)
-    sys.exit(run(_parser.parse_args()))
