@@ -773,6 +773,8 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             sure = (
                 ""
                 if ci is None
+                else " (every seed gave the same difference)"
+                if ci[0] == ci[1]
                 else " (the interval excludes 0)"
                 if ci[0] > 0 or ci[1] < 0
                 else " (the interval includes 0: not distinguishable on these seeds)"

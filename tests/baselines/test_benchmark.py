@@ -251,7 +251,7 @@ def test_trained_cells_of_both_controllers_run_their_shipped_model_and_pair_with
     md = (tmp_path / "b" / "results.md").read_text()
     assert "Trained - PD, paired over the same seeds" in md
     assert f"| kinematic | 0 | 0 | {kin.name} | +0.000 [0.000, 0.000] | +0 [0, 0] | +0.0000 [0.0000, 0.0000] |" in md
-    assert "paired difference +0.000 [0.000, 0.000]" in payload["summary"]["text"]
+    assert "paired difference +0.000 [0.000, 0.000] (every seed gave the same difference)" in payload["summary"]["text"]
 
     # another model file for the kinematic cell: only that cell is recomputed, with the new file
     calls = []
