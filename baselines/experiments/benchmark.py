@@ -600,6 +600,9 @@ _PAIRED_COLUMNS = (
 )
 
 
+_PAIRED_SHORT = {"return": "return", "effort_l2": "effort", "final_distance": "distance"}
+
+
 def _paired_table(paired: list[dict]) -> str:
     """The trained - PD paired differences as a Markdown table."""
     head = ["controller", "alpha", "KI", "model"] + [h for _, h, _ in _PAIRED_COLUMNS] + ["trained better on"]
@@ -621,7 +624,7 @@ def _paired_table(paired: list[dict]) -> str:
         for m, _, spec in _PAIRED_COLUMNS:
             d = ms[m]
             cells.append("-" if d["mean"] is None else f"{format(d['mean'], '+' + spec)} {_ci_text(d['ci95'], spec)}")
-        cells.append(", ".join(f"{m.replace('_', ' ')} {ms[m]['better']}/{p['n']}" for m, _, _ in _PAIRED_COLUMNS))
+        cells.append(", ".join(f"{_PAIRED_SHORT[m]} {ms[m]['better']}/{p['n']}" for m, _, _ in _PAIRED_COLUMNS))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
