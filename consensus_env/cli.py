@@ -23,7 +23,7 @@ SUBCOMMANDS = {
     "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
     "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
     "frontier": (
-        "baselines.experiments.frontier",
+        "baselines.training.frontier",
         "train every cell's operator, accept it against PD, and trace the effort-accuracy frontier",
     ),
     "tug-of-war": (

@@ -274,7 +274,7 @@ def test_cmaes_learns_to_spend_less_when_force_is_expensive(tmp_path):
 
 # --- the frontier grid ------------------------------------------------------------------------------------
 def test_frontier_grid_runs_accepts_and_resumes(tmp_path, monkeypatch):
-    from baselines.experiments import frontier as fr
+    from baselines.training import frontier as fr
 
     kwargs = dict(
         alphas=(0.05,),
@@ -354,7 +354,7 @@ def _short_plan(real):
     ],
 )
 def test_frontier_refuses_bad_settings(tmp_path, kwargs, match):
-    from baselines.experiments.frontier import frontier
+    from baselines.training.frontier import frontier
 
     with pytest.raises(ValueError, match=match):
         frontier(tmp_path / "out", **kwargs)
@@ -437,3 +437,49 @@ def test_runs_write_a_tensorboard_log_when_tensorboard_is_installed(tmp_path):
     for run in ("ppo", "es"):
         logs = list((tmp_path / run / "tensorboard").rglob("events.out.tfevents.*"))
         assert logs and all(p.stat().st_size > 0 for p in logs), run
+
+
+def test_cli_trains_a_cmaes_operator_and_ships_it_under_its_cell(tmp_path, monkeypatch, capsys):
+    from baselines.training import cli as train_cli
+    from consensus_env.cli import main
+
+    monkeypatch.setattr(train_cli, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(trained_mod, "MODELS_DIR", tmp_path / "models")
+    (tmp_path / "models").mkdir()
+    argv = ["train", "--algo", "cmaes", "--alpha", "0", "--controller", "kinematic", "--KI", "1"]
+    argv += ["--timesteps", "100", "--seed", "2", "--n-envs", "2", "--popsize", "3", "--eval-episodes", "2"]
+    argv += ["--n-evals", "1", "--plant", "analytic", "--substeps", "1", "--out", str(tmp_path / "run")]
+    assert main(argv + ["--no-progress", "--ship"]) == 0
+    shipped = tmp_path / "models" / "cmaes_kinematic_alpha0_KI1.json"
+    assert shipped.is_file() and "shipped" in capsys.readouterr().out
+    policy = trained_policy(0.0, "kinematic", KI=1.0)
+    assert policy.path == shipped
+    assert policy.metadata["command"].startswith("consensus-env train --algo cmaes --alpha 0 --timesteps 100 --seed 2")
+    assert "--target" not in policy.metadata["command"] and policy.metadata["env"]["target"] == "random"
+
+
+@pytest.mark.slow
+def test_frontier_local_and_ray_backends_give_identical_operators(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray")
+    from baselines.training import frontier as fr
+
+    monkeypatch.setattr(fr, "plan_runs", _short_plan(fr.plan_runs))
+    kwargs = dict(
+        alphas=(0.05,),
+        KIs=(),
+        w_efforts=(1e-3,),
+        seeds=(1,),
+        timesteps=2 * 3 * 2 * 40,
+        accept_episodes=2,
+        accept_plants=("analytic",),
+        frontier_episodes=2,
+        progress=False,
+    )
+    local = fr.frontier(tmp_path / "local", workers=1, **kwargs)
+    remote = fr.frontier(tmp_path / "ray", backend="ray", **kwargs)
+    assert not ray.is_initialized()
+    name = "dynamic_alpha0.05__w0.001__seed1"
+    a = json.loads((tmp_path / "local" / "runs" / name / "model.json").read_text())
+    b = json.loads((tmp_path / "ray" / "runs" / name / "model.json").read_text())
+    assert a["weights"] == b["weights"] and a["bias"] == b["bias"]
+    assert local["acceptance"] == remote["acceptance"] and local["points"] == remote["points"]

@@ -53,8 +53,8 @@ from consensus_env import backends
 from consensus_env.files import atomic_write_bytes, atomic_write_text
 
 from ..arguments import arg_int, arg_int_list
-from .benchmark import ALPHAS, KIS
-from .evaluate import confidence_interval, evaluate
+from ..experiments.benchmark import ALPHAS, KIS
+from ..experiments.evaluate import confidence_interval, evaluate
 
 __all__ = [
     "ALPHAS",
@@ -113,7 +113,7 @@ def _run_dir(cell: Cell, w_effort: float, seed: int) -> str:
 
 def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", substeps=1) -> dict:
     """``{run directory name: TrainConfig}`` of the grid (see the module doc)."""
-    from ..training.config import TrainConfig
+    from .config import TrainConfig
 
     env = {"plant": plant, **({} if substeps is None else {"substeps": substeps})}
     runs = {}
@@ -125,7 +125,11 @@ def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", subste
         for w in w_efforts:
             if w != SHIP_W_EFFORT:
                 cfg = TrainConfig(
-                    algo="cmaes", seed=seeds[0], timesteps=timesteps, env_kwargs={**env, "w_effort": w}, **cell.options()
+                    algo="cmaes",
+                    seed=seeds[0],
+                    timesteps=timesteps,
+                    env_kwargs={**env, "w_effort": w},
+                    **cell.options(),
                 )
                 runs[_run_dir(cell, w, seeds[0])] = cfg
     return runs
@@ -133,7 +137,7 @@ def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", subste
 
 # --- workers (pure functions of their task; they return file contents) -----------------------------
 def _train_task(cfg) -> dict:
-    from ..training.run import train_config
+    from .run import train_config
 
     with tempfile.TemporaryDirectory() as tmp:
         train_config(cfg, Path(tmp) / "run", progress=False)
