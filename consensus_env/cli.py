@@ -19,7 +19,7 @@ SUBCOMMANDS = {
         "baselines.experiments.benchmark",
         "sweep alpha and KI for several operators (the manipulability benchmark)",
     ),
-    "train": ("baselines.training.cli", "train an operator with stable-baselines3"),
+    "train": ("baselines.training.cli", "train an operator (CMA-ES, or PPO/SAC with stable-baselines3)"),
     "optimal": ("baselines.experiments.optimal", "the open-loop optimal force sequence of one deterministic episode"),
     "failures": ("baselines.experiments.failures", "count failures of PD and hostile operators, paper and robust"),
     "frontier": (

@@ -217,9 +217,10 @@ def forced_equilibrium(
     if theta_hat is None and sc.sigma > 0:
         theta_hat = sc.theta_hat0
     th_hat = None if theta_hat is None else _array("theta_hat", theta_hat, n, positive=True)
-    for name, v, ok in (("tol", tol, tol > 0), ("max_iter", max_iter, max_iter >= 1)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not ok:
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.integer, np.floating)) or not tol > 0:
+        raise ValueError(f"tol must be a positive number, got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
     gamma = net.gamma
 
     def pose(c):

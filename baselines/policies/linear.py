@@ -8,9 +8,10 @@ with ``o_local`` the first :data:`~consensus_env.envs.core.OBS` ``.LOCAL_SIZE`` 
 operator observation (own position and velocity, consensus, last force, elapsed fraction),
 ``W`` (2, LOCAL_SIZE) and ``b`` (2,) the learnt parameters, and ``base`` the PD human
 (:class:`~baselines.policies.scripted.PDPolicy`) or nothing.  With ``W = 0, b = 0`` it *is*
-the base operator, so training starts from PD; PD, the consensus-pushing law
-(:class:`~baselines.policies.scripted.ProportionalPolicy`) and every mix of the two lie in the
-class.  ``consensus-env train --algo cmaes`` learns ``W`` and ``b``
+the base operator, so training starts from PD.  Where PD's force is not saturated (the base
+clips it to [-1, 1] before the correction is added), PD with other gains, the
+consensus-pushing law (:class:`~baselines.policies.scripted.ProportionalPolicy`) and every
+mix of the two lie in the class.  ``consensus-env train --algo cmaes`` learns ``W`` and ``b``
 (:mod:`baselines.training.es`).
 
 Files are plain JSON (no pickle: loading one runs no code), written by :func:`save_operator`

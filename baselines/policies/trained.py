@@ -1,8 +1,11 @@
 """Trained operators: SB3 model files as policies, the shipped models, and the checks that come
 before any model file is unpickled.
 
-* :func:`trained_policy` loads a shipped operator (``baselines/models/``) or a file you name, as
-  a :class:`TrainedPolicy`; :func:`shipped_models` lists the shipped ones.
+* :func:`trained_policy` loads a shipped operator (``baselines/models/``: one
+  ``cmaes_*.json`` linear residual operator per cell of the benchmark's sweep, and three
+  fixed-target PPO zips) or a file you name, as a
+  :class:`~baselines.policies.linear.LinearOperator` (JSON, no pickle) or a
+  :class:`TrainedPolicy` (an SB3 zip); :func:`shipped_models` lists the shipped ones.
 * :func:`read_model_zip` checks that a file is an SB3 model zip (its ``data`` and
   ``policy.pth`` members) and reads its plain-JSON members without unpickling anything;
   :func:`load_model` is the one function of the package that unpickles a model.
@@ -67,6 +70,10 @@ def shipped_name(algo: str = "cmaes", controller: str = "dynamic", alpha: float 
     """File name of a shipped model, e.g. ``cmaes_dynamic_alpha0.05.json``, ``ppo_kinematic_alpha0_KI10.zip``."""
     if algo not in SUFFIX:
         raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
+    if controller == "kinematic" and KI is None:  # the scenario's default KI names the same cell
+        from consensus_env.scenarios import Scenario
+
+        KI = float(Scenario.KI)  # type: ignore[arg-type]
     return f"{algo}_{controller}_alpha{float(alpha):g}" + ("" if KI is None else f"_KI{float(KI):g}") + SUFFIX[algo]
 
 
@@ -185,8 +192,10 @@ def base_policy(spec: dict | None):
 
     if not isinstance(spec, dict) or spec.get("name") not in SCRIPTED or spec.get("name") == "zero":
         raise ValueError(f"a residual model's base must name a scripted operator, got {spec!r}")
-    params = {k: float(v) for k, v in spec.items() if k != "name"}
-    return SCRIPTED[spec["name"]](**params)
+    try:
+        return SCRIPTED[spec["name"]](**{k: float(v) for k, v in spec.items() if k != "name"})
+    except (TypeError, ValueError):
+        raise ValueError(f"a residual model's base has unknown or non-numeric fields: {spec!r}") from None
 
 
 def base_record(base) -> dict | None:

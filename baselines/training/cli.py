@@ -19,7 +19,7 @@ from consensus_env.files import atomic_write_bytes
 from consensus_env.scenarios import CONTROLLERS, PLANTS
 
 from ..policies.trained import ALGOS, BASES, MAX_MODEL_BYTES, MODELS_DIR, shipped_name
-from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, NOISE_PRESETS, TrainConfig
+from .config import CLI_ENV_OPTIONS, HYPERPARAMETERS, LR_SCHEDULES, NOISE_PRESETS, TRAIN_TARGET, TrainConfig
 
 if importlib.util.find_spec("stable_baselines3") is None:  # the CLI turns this into "install the extra"
     raise ModuleNotFoundError(
@@ -61,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--algo",
         choices=ALGOS,
         default=d.algo,
-        help="cmaes: a linear correction of the PD operator by CMA-ES (default); ppo, sac: stable-baselines3",
+        help="cmaes: a linear correction of the PD operator by CMA-ES (what the shipped operators are); "
+        "ppo (default), sac: stable-baselines3",
     )
     parser.add_argument("--alpha", type=float, required=True, help="the controller's integral gain alpha")
     parser.add_argument("--controller", choices=CONTROLLERS, default=d.controller)
@@ -74,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_target,
         default=None,
         metavar="X,Y|random",
-        help="the operators' target (default: {TRAIN_TARGET}, a new one every episode; X,Y for a fixed one)",
+        help=f"the operators' target (default: {TRAIN_TARGET}, a new one every episode; X,Y for a fixed one)",
     )
     parser.add_argument(
         "--noise",

@@ -79,7 +79,13 @@ class TrainConfig:
     ``n_envs`` is the number of env copies.  ``env_kwargs`` are further env options (target,
     duration, w_effort, ...); unknown names raise ValueError when the env is built.
     ``n_steps`` and ``batch_size`` are PPO's rollout length per copy and minibatch size; SAC
-    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``init`` (a model
+    uses ``batch_size`` and a replay buffer of ``timesteps`` transitions.  ``base`` ("pd", default,
+    or "none"): the model's action is added to the paper's PD operator (a residual: at zero it
+    is PD; PPO and SAC start with a zeroed last layer), or is the operator's action.
+    ``popsize`` and ``sigma0``: CMA-ES's candidates per generation and initial step
+    (``algo="cmaes"`` only; ``n_envs`` is then the number of episodes every candidate runs per
+    generation).  Unless ``env_kwargs`` names a target, training uses :data:`TRAIN_TARGET`
+    (random).  ``init`` (a model
     zip of the same algo) warm-starts the run from that model (fine-tuning).  From the file: the
     network weights and learnt action std (``net_arch`` and ``log_std_init`` must match the
     model's), the optimizer state, and the algorithm settings this record does not set (PPO's
@@ -148,6 +154,10 @@ class TrainConfig:
         if not arch or not all(isinstance(w, (int, np.integer)) and w >= 1 for w in arch):
             raise ValueError(f"net_arch must be a non-empty sequence of positive layer widths, got {self.net_arch!r}")
         object.__setattr__(self, "net_arch", tuple(int(w) for w in arch))
+        if self.algo != "cmaes":
+            for name in ("popsize", "sigma0"):
+                if getattr(self, name) != getattr(TrainConfig, name):
+                    raise ValueError(f"{name} applies only to algo 'cmaes', got {name}={getattr(self, name)!r}")
         if self.algo == "cmaes":
             if not self.sigma0 > 0:
                 raise ValueError(f"sigma0 must be > 0, got {self.sigma0!r}")
@@ -280,7 +290,14 @@ class TrainConfig:
             if getattr(self, name) != getattr(default, name):
                 flag = name.replace("_", "-")
                 parts.append(f"--{flag}" if getattr(self, name) else f"--no-{flag}")
+        if isinstance(self.env_kwargs.get("target"), Mapping):
+            return None  # per-agent targets: no --target for them
+        noise = self.env_kwargs.get("noise")
+        if noise is not None and noise != "paper" and tuple(noise) != PAPER_NOISE:
+            return None  # only the named noise has a flag value
         for name, value in self.env_kwargs.items():
+            if name == "noise":
+                value = "paper"
             if name == "target":
                 value = value if isinstance(value, str) else ",".join(f"{float(v):g}" for v in value)
             parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")

@@ -54,7 +54,8 @@ from consensus_env.files import atomic_write_bytes, atomic_write_text
 
 from ..arguments import arg_int, arg_int_list
 from ..experiments.benchmark import ALPHAS, KIS
-from ..experiments.evaluate import confidence_interval, evaluate
+from ..experiments.evaluate import confidence_interval, evaluate, paired_difference
+from .config import TRAIN_SEED_LOW
 
 __all__ = [
     "ALPHAS",
@@ -147,17 +148,19 @@ def _train_task(cfg) -> dict:
 
 def _evaluate_task(task: dict) -> dict:
     operator = task["operator"]
-    if operator.endswith(".json"):
-        from ..policies.linear import load_operator
+    if isinstance(operator, dict):  # a trained operator's parameters (a worker may not see OUT)
+        from ..policies.linear import LinearOperator
+        from ..policies.trained import base_policy
 
-        operator = load_operator(operator)
+        operator = LinearOperator(operator["weights"], operator["bias"], base_policy(operator["base"]))
     result = evaluate(operator, seeds=task["seeds"], target="random", **task["options"])
-    keep = ("returns", "failures", "episodes", "seeds")
     per = [
-        {k: e[k] for k in ("seed", "return", "effort_l2", "final_distance", "failed")} for e in result["per_episode"]
+        {k: e[k] for k in ("seed", "target", "return", "effort_l2", "final_distance", "failed")}
+        for e in result["per_episode"]
     ]
     return {
-        **{k: result[k] for k in keep},
+        **{k: result[k] for k in ("returns", "failures", "episodes", "seeds")},
+        "operator": task["label"],
         **{k: v for k, v in result.items() if k.startswith(("mean_", "std_", "ci95_"))},
         "per_episode": per,
     }
@@ -178,14 +181,33 @@ def _done_run(out: Path, name: str, cfg) -> bool:
         return False
 
 
-def _paired(result: dict, reference: dict) -> dict:
-    d = np.array(result["returns"]) - np.array(reference["returns"])
-    return {
-        "mean": float(d.mean()),
-        "ci95": confidence_interval(list(d)),
-        "better": int(np.sum(d > 0)),
-        "n": int(d.size),
-    }
+def relocate(files: dict, cfg, run_dir: Path) -> dict:
+    """A run's files (name -> bytes) with the command and file paths of ``model.json`` and
+    ``settings.json`` naming ``run_dir`` (a worker trains in a temporary directory)."""
+    files = dict(files)
+    for rel in ("model.json", "settings.json"):
+        record = json.loads(files[rel])
+        record["command"] = cfg.command(run_dir)
+        if "files" in record:
+            record["files"] = {k: str(run_dir / Path(v).name) for k, v in record["files"].items()}
+        indent = 1 if rel == "model.json" else 2
+        files[rel] = (json.dumps(record, indent=indent, sort_keys=True, allow_nan=False) + "\n").encode()
+    return files
+
+
+def _check_disjoint(ranges) -> None:
+    """ValueError unless the seed sets of the grid (training, learning curves, acceptance,
+    frontier points) are pairwise disjoint (runs share their learning-curve seeds)."""
+    distinct = sorted({(r.start, r.stop) for r in ranges})
+    for (a0, a1), (b0, b1) in zip(distinct, distinct[1:]):
+        if b0 < a1:
+            raise ValueError(f"seed sets {a0}..{a1 - 1} and {b0}..{b1 - 1} overlap: fewer episodes, or other seeds")
+
+
+def _model_record(path: Path) -> dict:
+    """What an evaluation needs of a trained operator's file: its parameters and base."""
+    record = json.loads(path.read_text())
+    return {"weights": record["weights"], "bias": record["bias"], "base": record["base"]}
 
 
 def frontier(
@@ -215,9 +237,22 @@ def frontier(
     if SHIP_W_EFFORT not in w_efforts:
         raise ValueError(f"w_efforts must include the env's {SHIP_W_EFFORT:g} (the shipped operators' weight)")
     bad = [p for p in accept_plants if p not in PLANTS]
-    if bad:
-        raise ValueError(f"accept_plants contains unknown plant(s) {bad}; choose from {PLANTS}")
+    if bad or not accept_plants:
+        raise ValueError(f"accept_plants must name plants from {PLANTS}, got {list(accept_plants)!r}")
+    for name, values in (("alphas", alphas), ("KIs", KIs)):
+        if len(set(values)) != len(tuple(values)):
+            raise ValueError(f"{name} contains a value more than once: {list(values)!r}")
+    if not alphas and not KIs:
+        raise ValueError("the grid is empty: give at least one alpha or one KI")
+    for name, value in (("accept_episodes", accept_episodes), ("frontier_episodes", frontier_episodes)):
+        if not isinstance(value, int) or isinstance(value, bool) or not 2 <= value <= 10_000:
+            raise ValueError(f"{name} must be an integer in [2, 10000] (a paired interval needs two), got {value!r}")
+    if substeps is not None and (not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1):
+        raise ValueError(f"substeps must be None or a positive integer, got {substeps!r}")
     runs = plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant, substeps)
+    held = [range(ACCEPT_SEED, ACCEPT_SEED + accept_episodes), range(FRONTIER_SEED, FRONTIER_SEED + frontier_episodes)]
+    held += [cfg.eval_seeds for cfg in runs.values()]
+    _check_disjoint(held + [range(TRAIN_SEED_LOW, 2**31)])
     out = backends.check_output_dir(out, "out")
     backends.prepare_output_dir(out, "out")
     t0 = time.perf_counter()
@@ -230,6 +265,7 @@ def frontier(
         run_dir = out / "runs" / names[id(cfg)]
         if run_dir.exists():
             shutil.rmtree(run_dir)
+        files = relocate(files, cfg, run_dir)
         for rel, data in files.items():
             (run_dir / rel).parent.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(run_dir / rel, data)
@@ -251,12 +287,12 @@ def frontier(
     for cell in cells(alphas, KIs):
         model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / "model.json"
         for p in accept_plants:
-            opts = {**cell.options(), "plant": p, **({"substeps": substeps} if p == plant and substeps else {})}
-            if p != plant:
-                opts = {**cell.options(), "plant": p}
+            # each plant at its own default substeps (10 per control period), not the training's
+            opts = {**cell.options(), "plant": p}
             for op in ("trained", "pd"):
                 evals[f"accept__{cell.name}__{p}__{op}"] = {
-                    "operator": str(model) if op == "trained" else "pd",
+                    "operator": model if op == "trained" else "pd",
+                    "label": op,
                     "options": opts,
                     "seeds": accept_seeds,
                 }
@@ -264,19 +300,24 @@ def frontier(
         for w in w_efforts:
             model = out / "runs" / _run_dir(cell, w, seeds[0]) / "model.json"
             evals[f"point__{cell.name}__w{w:g}"] = {
-                "operator": str(model),
+                "operator": model,
+                "label": f"trained, w_effort {w:g}",
                 "options": {**cell.options(), **env},
                 "seeds": point_seeds,
             }
         for op in ("pd", "zero"):
             evals[f"point__{cell.name}__{op}"] = {
                 "operator": op,
+                "label": op,
                 "options": {**cell.options(), **env},
                 "seeds": point_seeds,
             }
     for task in evals.values():
-        path = task["operator"]
-        task["model_sha256"] = _sha(Path(path)) if path.endswith(".json") else None
+        if isinstance(task["operator"], Path):
+            task["model_sha256"] = _sha(task["operator"])
+            task["operator"] = _model_record(task["operator"])
+        else:
+            task["model_sha256"] = None
     results: dict[str, dict] = {}
     pending = []
     for name, task in evals.items():
@@ -311,12 +352,17 @@ def frontier(
     for cell in cells(alphas, KIs):
         for p in accept_plants:
             tr, pd = results[f"accept__{cell.name}__{p}__trained"], results[f"accept__{cell.name}__{p}__pd"]
-            diff = _paired(tr, pd)
+            paired = paired_difference(tr, pd)
+            diff = {k: paired["metrics"]["return"][k] for k in ("mean", "ci95", "better", "n")}
             acceptance.append(
                 {
                     "cell": cell.name,
                     **cell.options(),
                     "plant": p,
+                    "substeps": None,  # the plant's default
+                    "paired": {
+                        m: {k: v for k, v in d.items() if k != "differences"} for m, d in paired["metrics"].items()
+                    },
                     "episodes": tr["episodes"],
                     **{f"trained_{k}": tr[k] for k in tr if k.startswith(("mean_", "ci95_"))},
                     **{f"pd_{k}": pd[k] for k in pd if k.startswith(("mean_", "ci95_"))},
@@ -326,14 +372,20 @@ def frontier(
                     "accepted": diff["ci95"] is not None and diff["ci95"][0] > 0,
                 }
             )
+    from consensus_env.envs.core import make_config
+
+    weights = make_config()
+    if weights.w_effort != SHIP_W_EFFORT:
+        raise RuntimeError(f"the env's w_effort {weights.w_effort} is not SHIP_W_EFFORT {SHIP_W_EFFORT}")
     points = []
     for cell in cells(alphas, ()):
         for key in [f"w{w:g}" for w in w_efforts] + ["pd", "zero"]:
             r = results[f"point__{cell.name}__{key}"]
             per = r["per_episode"]
+            # the evaluation ran under the env's weights: take them from the env's configuration
             track = [
-                -(e["return"] + SHIP_W_EFFORT * e["effort_l2"]) for e in per if not e["failed"]
-            ]  # evaluated under the env's weights: w_track = 1, w_effort = SHIP_W_EFFORT
+                -(e["return"] + weights.w_effort * e["effort_l2"]) / weights.w_track for e in per if not e["failed"]
+            ]
             points.append(
                 {
                     "alpha": cell.alpha,
@@ -372,13 +424,13 @@ def frontier(
         "wall_seconds": round(time.perf_counter() - t0, 1),
         "train_wall_seconds": round(train_seconds, 1),
     }
+    if ship:
+        summary["shipped"], summary["not_shipped"] = _ship(out, alphas, KIs, seeds[0], acceptance)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "acceptance.md", acceptance_table(acceptance) + "\n")
     atomic_write_text(out / "frontier.md", frontier_table(points) + "\n")
     _plot_frontier(out / "frontier.png", points)
     _plot_curves(out / "learning_curves.png", curves, seeds)
-    if ship:
-        summary["shipped"] = _ship(out, alphas, KIs, seeds[0])
     return summary
 
 
@@ -400,16 +452,23 @@ def _read_curve(run_dir: Path) -> dict:
     }
 
 
-def _ship(out: Path, alphas, KIs, seed: int) -> list[str]:
-    from ..policies.trained import MODELS_DIR, shipped_name
+def _ship(out: Path, alphas, KIs, seed: int, acceptance) -> tuple[list[str], list[str]]:
+    """Copy each accepted cell's operator (accepted on every plant of the acceptance) to
+    ``baselines/models/``, with its acceptance rows in the file; the others are not shipped."""
+    from ..policies import trained
 
-    shipped = []
+    shipped, refused = [], []
     for cell in cells(alphas, KIs):
-        src = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seed) / "model.json"
-        dest = MODELS_DIR / shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
-        atomic_write_bytes(dest, src.read_bytes())
+        rows = [r for r in acceptance if r["cell"] == cell.name]
+        if not rows or not all(r["accepted"] for r in rows):
+            refused.append(cell.name)
+            continue
+        record = json.loads((out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seed) / "model.json").read_text())
+        record["acceptance"] = rows
+        dest = trained.MODELS_DIR / trained.shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
+        atomic_write_text(dest, json.dumps(record, indent=1, sort_keys=True, allow_nan=False) + "\n")
         shipped.append(str(dest))
-    return shipped
+    return shipped, refused
 
 
 # --- tables and figures ----------------------------------------------------------------------------
@@ -557,7 +616,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=backends.BACKENDS, default="local")
     parser.add_argument("--workers", type=int, default=None, help="local worker processes (default 2)")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
-    parser.add_argument("--ship", action="store_true", help="copy each cell's first-seed operator to baselines/models/")
+    parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="copy each accepted cell's first-seed operator (with its acceptance) to baselines/models/",
+    )
     parser.add_argument("--no-progress", action="store_true")
 
 

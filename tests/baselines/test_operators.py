@@ -483,3 +483,104 @@ def test_frontier_local_and_ray_backends_give_identical_operators(tmp_path, monk
     b = json.loads((tmp_path / "ray" / "runs" / name / "model.json").read_text())
     assert a["weights"] == b["weights"] and a["bias"] == b["bias"]
     assert local["acceptance"] == remote["acceptance"] and local["points"] == remote["points"]
+
+
+# --- review fixes: names, warm starts, commands, shipping -----------------------------------------------
+def test_a_kinematic_cell_without_KI_is_the_scenario_default_cell():
+    default_KI = consensus_env.scenarios.Scenario.KI
+    assert shipped_name("cmaes", "kinematic", 0.0) == shipped_name("cmaes", "kinematic", 0.0, default_KI)
+    assert shipped_name("cmaes", "dynamic", 0.05) == "cmaes_dynamic_alpha0.05.json"
+    with pytest.raises(ValueError, match="algo"):
+        shipped_name("dqn")
+
+
+def test_cmaes_knobs_are_refused_for_sb3_algorithms():
+    for kwargs in ({"popsize": 8}, {"sigma0": 0.1}):
+        with pytest.raises(ValueError, match="only to algo 'cmaes'"):
+            TrainConfig(algo="ppo", timesteps=10, seed=0, **kwargs)
+
+
+def test_commands_the_cli_cannot_express_are_none():
+    from consensus_env.scenarios import PAPER_NOISE
+
+    assert (
+        TrainConfig(timesteps=10, seed=0, env_kwargs={"noise": PAPER_NOISE})
+        .command("x")
+        .endswith("--noise paper --out x")
+    )
+    assert TrainConfig(timesteps=10, seed=0, env_kwargs={"noise": (0.1, 0.0, 0.0)}).command("x") is None
+    cfg = TrainConfig(
+        timesteps=10, seed=0, operators={"a": 0, "b": 1}, env_kwargs={"target": {"a": "random", "b": "random"}}
+    )
+    assert cfg.command("x") is None
+
+
+@pytest.mark.train
+def test_a_warm_start_keeps_the_models_base(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from baselines.training.run import train
+
+    tiny = dict(n_envs=2, n_steps=32, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+    plain = train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "plain", base="none", **tiny)
+    with pytest.raises(ValueError, match="base"):
+        train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "warm", init=plain["files"]["model"], **tiny)
+    again = train(
+        "ppo",
+        alpha=0.05,
+        timesteps=64,
+        seed=0,
+        out=tmp_path / "warm",
+        init=plain["files"]["model"],
+        base="none",
+        **tiny,
+    )
+    assert again["base"] is None
+
+
+def test_frontier_ships_only_accepted_cells_with_their_acceptance(tmp_path, monkeypatch):
+    from baselines.training import frontier as fr
+
+    monkeypatch.setattr(trained_mod, "MODELS_DIR", tmp_path / "models")
+    (tmp_path / "models").mkdir()
+    for cell in fr.cells((0.05, 10.0), ()):
+        run = tmp_path / "out" / "runs" / f"{cell.name}__w0.001__seed1"
+        run.mkdir(parents=True)
+        save_operator(run / "model.json", LinearOperator(np.zeros((2, 9)), np.zeros(2), _pd()), command="c")
+    rows = [
+        {"cell": "dynamic_alpha0.05", "plant": "pymunk", "accepted": True},
+        {"cell": "dynamic_alpha0.05", "plant": "analytic", "accepted": True},
+        {"cell": "dynamic_alpha10", "plant": "pymunk", "accepted": True},
+        {"cell": "dynamic_alpha10", "plant": "analytic", "accepted": False},
+    ]
+    shipped, refused = fr._ship(tmp_path / "out", (0.05, 10.0), (), 1, rows)
+    assert refused == ["dynamic_alpha10"] and len(shipped) == 1
+    op = trained_policy(alpha=0.05)
+    assert op.metadata["acceptance"] == rows[:2]
+    with pytest.raises(FileNotFoundError):
+        trained_policy(alpha=10.0, algo="cmaes")
+
+
+def test_frontier_records_name_the_run_directory_and_seed_sets_stay_apart(tmp_path):
+    from baselines.training import frontier as fr
+
+    cfg = TrainConfig(algo="cmaes", timesteps=10, seed=1)
+    files = {
+        n: json.dumps({"command": "old --out /tmp/x", "files": {"model": "/tmp/x/model.json"}}).encode()
+        for n in ("model.json", "settings.json")
+    }
+    moved = fr.relocate(files, cfg, tmp_path / "runs" / "r")
+    for data in moved.values():
+        record = json.loads(data)
+        assert record["command"].endswith(f"--out {tmp_path / 'runs' / 'r'}")
+        assert record["files"]["model"] == str(tmp_path / "runs" / "r" / "model.json")
+    fr._check_disjoint([range(0, 5), range(5, 9), range(0, 5)])  # a shared set is one set
+    with pytest.raises(ValueError, match="overlap"):
+        fr._check_disjoint([range(0, 5), range(4, 9)])
+    for kwargs, match in (
+        ({"accept_episodes": 1}, "accept_episodes"),
+        ({"alphas": (1.0, 1.0)}, "alphas"),
+        ({"substeps": 0}, "substeps"),
+        ({"alphas": (), "KIs": ()}, "empty"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            fr.frontier(tmp_path / "o", **kwargs)
