@@ -12,13 +12,13 @@ targets, PD as the base; on the plant ``--plant``, analytic by default, at ``--s
   KI in :data:`KIS` at alpha = 0), one run per seed of ``--seeds`` at the env's effort weight
   (:data:`SHIP_W_EFFORT`, 1e-3): the learning curves with a band over the seeds; the run of the
   first seed is the cell's shipped operator (``--ship`` copies it to ``baselines/models/``).
-* **frontier**: every dynamic alpha at the other effort weights of ``--w-efforts``, the first
-  seed only.
+* **frontier**: every cell at the other effort weights of ``--w-efforts``, the first seed
+  only.
 * **acceptance** (each cell's shipped run): the trained operator and PD on the same
   ``--accept-episodes`` held-out random-target episodes (seeds from :data:`ACCEPT_SEED`),
   on each plant of ``--accept-plants`` (pymunk and analytic); the paired difference of the
   returns with its 95 % t interval.
-* **frontier points**: every frontier run, PD and the zero operator at each alpha, on
+* **frontier points**: every frontier run, PD and the zero operator in each cell, on
   ``--frontier-episodes`` held-out episodes (seeds from :data:`FRONTIER_SEED`) on the training
   plant: mean effort ``int ||F||^2 dt`` against mean tracking cost ``int ||c - x_h||^2 dt`` and
   mean final distance.
@@ -122,7 +122,7 @@ def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", subste
         for seed in seeds:
             cfg = TrainConfig(algo="cmaes", seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
             runs[_run_dir(cell, SHIP_W_EFFORT, seed)] = cfg
-    for cell in cells(alphas, ()):
+    for cell in cells(alphas, KIs):
         for w in w_efforts:
             if w != SHIP_W_EFFORT:
                 cfg = TrainConfig(
@@ -296,7 +296,7 @@ def frontier(
                     "options": opts,
                     "seeds": accept_seeds,
                 }
-    for cell in cells(alphas, ()):
+    for cell in cells(alphas, KIs):
         for w in w_efforts:
             model = out / "runs" / _run_dir(cell, w, seeds[0]) / "model.json"
             evals[f"point__{cell.name}__w{w:g}"] = {
@@ -378,7 +378,7 @@ def frontier(
     if weights.w_effort != SHIP_W_EFFORT:
         raise RuntimeError(f"the env's w_effort {weights.w_effort} is not SHIP_W_EFFORT {SHIP_W_EFFORT}")
     points = []
-    for cell in cells(alphas, ()):
+    for cell in cells(alphas, KIs):
         for key in [f"w{w:g}" for w in w_efforts] + ["pd", "zero"]:
             r = results[f"point__{cell.name}__{key}"]
             per = r["per_episode"]
@@ -388,7 +388,10 @@ def frontier(
             ]
             points.append(
                 {
+                    "cell": cell.name,
+                    "controller": cell.controller,
                     "alpha": cell.alpha,
+                    "KI": cell.KI,
                     "operator": key,
                     "w_effort": float(key[1:]) if key.startswith("w") else None,
                     "mean_effort_l2": r["mean_effort_l2"],
@@ -499,14 +502,14 @@ def acceptance_table(rows) -> str:
 
 def frontier_table(points) -> str:
     lines = [
-        "| alpha | operator | effort int F² dt (N² s) | tracking int (c - x_h)² dt (m² s) | final distance (m) | failures |",
+        "| cell | operator | effort int F² dt (N² s) | tracking int (c - x_h)² dt (m² s) | final distance (m) | failures |",
         "|---:|---|---:|---:|---:|---:|",
     ]
     for p in points:
         op = f"trained, w_effort {p['w_effort']:g}" if p["w_effort"] is not None else p["operator"]
         track = "n/a" if p["mean_tracking"] is None else f"{p['mean_tracking']:.3f} {_ci(p['ci95_tracking'])}"
         lines.append(
-            f"| {p['alpha']:g} | {op} | {p['mean_effort_l2']:.0f} {_ci(p['ci95_effort_l2'], '.0f')} | {track} | "
+            f"| {_label(p)} | {op} | {p['mean_effort_l2']:.0f} {_ci(p['ci95_effort_l2'], '.0f')} | {track} | "
             f"{p['mean_final_distance']:.3f} {_ci(p['ci95_final_distance'])} | {p['failures']}/{p['episodes']} |"
         )
     return "\n".join(lines)
@@ -524,23 +527,28 @@ def _figure(**kwargs):
     return fig
 
 
+def _label(p) -> str:
+    return f"alpha = {p['alpha']:g}" if p["controller"] == "dynamic" else f"kinematic KI = {p['KI']:g}"
+
+
 def _plot_frontier(path: Path, points) -> None:
-    fig = _figure(figsize=(11, 4.2), layout="constrained")
+    fig = _figure(figsize=(12, 4.6), layout="constrained")
     axes = fig.subplots(1, 2)
-    alphas = sorted({p["alpha"] for p in points}, reverse=True)
-    colours = {a: f"C{i}" for i, a in enumerate(alphas)}
-    for a in alphas:
+    names = list(dict.fromkeys(p["cell"] for p in points))
+    colours = {c: f"C{i}" for i, c in enumerate(names)}
+    for c in names:
         trained = sorted(
-            (p for p in points if p["alpha"] == a and p["w_effort"] is not None), key=lambda p: p["w_effort"]
+            (p for p in points if p["cell"] == c and p["w_effort"] is not None), key=lambda p: p["w_effort"]
         )
+        style = "-o" if trained[0]["controller"] == "dynamic" else "--^"
         for ax, key in zip(axes, ("mean_tracking", "mean_final_distance")):
             xs = [p["mean_effort_l2"] for p in trained if p[key] is not None]
             ys = [p[key] for p in trained if p[key] is not None]
-            ax.plot(xs, ys, "-o", color=colours[a], ms=4, label=f"alpha = {a:g}")
+            ax.plot(xs, ys, style, color=colours[c], ms=4, label=_label(trained[0]))
             for op, marker in (("pd", "s"), ("zero", "x")):
-                q = next(p for p in points if p["alpha"] == a and p["operator"] == op)
+                q = next(p for p in points if p["cell"] == c and p["operator"] == op)
                 if q[key] is not None:
-                    ax.plot([max(q["mean_effort_l2"], 1e-1)], [q[key]], marker, color=colours[a], ms=7, mfc="none")
+                    ax.plot([max(q["mean_effort_l2"], 1e-1)], [q[key]], marker, color=colours[c], ms=7, mfc="none")
     for ax, label in zip(axes, ("tracking cost  int |c - x_h|² dt (m² s)", "final distance |c - x_h| (m)")):
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -550,7 +558,10 @@ def _plot_frontier(path: Path, points) -> None:
     axes[0].plot([], [], "s", color="k", mfc="none", label="PD (paper's human)")
     axes[0].plot([], [], "x", color="k", label="zero operator (at 0.1)")
     axes[0].legend(fontsize=7, ncol=2)
-    fig.suptitle("Effort-accuracy frontier: trained operators at w_effort in {1e-4 .. 1e-1}, one curve per alpha")
+    fig.suptitle(
+        "Effort-accuracy frontier: trained operators at w_effort in {1e-4 .. 1e-1}, one curve per cell "
+        "(dynamic alpha: solid; kinematic KI: dashed)"
+    )
     atomic_write_bytes(path, _png(fig))
 
 

@@ -297,6 +297,7 @@ def test_frontier_grid_runs_accepts_and_resumes(tmp_path, monkeypatch):
             "kinematic_alpha0_KI10__w0.001__seed1",
             "kinematic_alpha0_KI10__w0.001__seed2",
             "dynamic_alpha0.05__w1__seed1",
+            "kinematic_alpha0_KI10__w1__seed1",
         ]
     )
     assert all(cfg.env_options()["target"] == "random" for cfg in runs.values())
@@ -304,7 +305,7 @@ def test_frontier_grid_runs_accepts_and_resumes(tmp_path, monkeypatch):
     out = tmp_path / "grid"
     monkeypatch.setattr(fr, "plan_runs", _short_plan(fr.plan_runs))
     first = fr.frontier(out, **short)
-    assert len(first["computed"]["runs"]) == 5 and first["computed"]["evals"]
+    assert len(first["computed"]["runs"]) == 6 and first["computed"]["evals"]
     for row in first["acceptance"]:
         d = row["difference"]
         trained = json.loads((out / "evals" / f"accept__{row['cell']}__analytic__trained.json").read_text())
@@ -312,8 +313,10 @@ def test_frontier_grid_runs_accepts_and_resumes(tmp_path, monkeypatch):
         diffs = np.array(trained["result"]["returns"]) - np.array(pd["result"]["returns"])
         assert d["mean"] == pytest.approx(diffs.mean()) and d["n"] == 3
         assert row["accepted"] == (d["ci95"][0] > 0)
-    ops = {(p["alpha"], p["operator"]) for p in first["points"]}
-    assert ops == {(0.05, "w0.001"), (0.05, "w1"), (0.05, "pd"), (0.05, "zero")}
+    ops = {(p["cell"], p["operator"]) for p in first["points"]}
+    assert ops == {
+        (c, o) for c in ("dynamic_alpha0.05", "kinematic_alpha0_KI10") for o in ("w0.001", "w1", "pd", "zero")
+    }
     zero = next(p for p in first["points"] if p["operator"] == "zero")
     assert zero["mean_effort_l2"] == 0.0
     for name in ("acceptance.md", "frontier.md", "frontier.png", "learning_curves.png", "summary.json"):
