@@ -587,3 +587,45 @@ def test_frontier_records_name_the_run_directory_and_seed_sets_stay_apart(tmp_pa
     ):
         with pytest.raises(ValueError, match=match):
             fr.frontier(tmp_path / "o", **kwargs)
+
+
+# --- the shipped operators ----------------------------------------------------------------------------
+SWEEP = [("dynamic", a, None) for a in (10.0, 1.0, 0.1, 0.05, 0.01, 0.0)] + [
+    ("kinematic", 0.0, k) for k in (10.0, 1.0, 0.0)
+]
+
+
+@pytest.mark.parametrize("controller, alpha, KI", SWEEP)
+def test_every_cell_ships_an_operator_accepted_on_both_plants(controller, alpha, KI):
+    from baselines.experiments.benchmark import ALPHAS, KIS
+
+    assert {a for c, a, _ in SWEEP if c == "dynamic"} == set(ALPHAS) and {k for *_, k in SWEEP if k is not None} == set(
+        KIS
+    )
+    op = trained_policy(alpha, controller, KI=KI)
+    assert isinstance(op, LinearOperator) and op.path.name == shipped_name("cmaes", controller, alpha, KI)
+    meta = op.metadata
+    assert meta["env"]["target"] == "random" and meta["config"]["algo"] == "cmaes"
+    rows = meta["acceptance"]
+    assert {r["plant"] for r in rows} == {"pymunk", "analytic"}
+    for r in rows:
+        lo, hi = r["difference"]["ci95"]
+        assert r["accepted"] and lo > 0 and r["episodes"] >= 100
+        assert r["difference"]["mean"] == pytest.approx(r["trained_mean_return"] - r["pd_mean_return"], abs=1e-9)
+    # the held-out seeds of its evaluations are not training seeds
+    assert max(meta["eval_seeds"]) < TRAIN_SEED_LOW
+
+
+@pytest.mark.parametrize("controller, alpha, KI", [("dynamic", 0.05, None), ("kinematic", 0.0, 1.0)])
+def test_a_shipped_operator_reproduces_its_final_evaluation_and_beats_pd_on_fresh_seeds(controller, alpha, KI):
+    from baselines.experiments.evaluate import paired_difference
+
+    op = trained_policy(alpha, controller, KI=KI)
+    env = {k: v for k, v in op.metadata["env"].items()}
+    again = evaluate(op, seeds=op.metadata["eval_seeds"], **env)
+    assert again["mean_return"] == op.metadata["final_eval"]["mean_return"]
+    fresh = list(range(40_000, 40_012))  # used by no training, curve, acceptance or frontier set
+    trained = evaluate(op, seeds=fresh, **env)
+    pd = evaluate("pd", seeds=fresh, **env)
+    diff = paired_difference(trained, pd)["metrics"]["return"]
+    assert diff["ci95"][0] > 0, diff
