@@ -85,11 +85,13 @@ def citations(text: str) -> list[tuple[int, str]]:
 
 def _text_files() -> list[Path]:
     files = []
-    for folder in ("consensus_env", "baselines"):
+    for folder in ("consensus_env", "baselines", "tests", "docs", "examples"):
         for path in sorted((ROOT / folder).rglob("*")):
             if path.is_file() and path.suffix in TEXT_SUFFIXES and "__pycache__" not in path.parts:
                 files.append(path)
-    return files
+    files += [ROOT / name for name in ("README.md", "CHANGELOG.md", "mkdocs.yml", "pyproject.toml")]
+    # this file quotes what it looks for
+    return [p for p in files if p != Path(__file__).resolve()]
 
 
 def test_sources_cite_no_issue_numbers_or_outside_design_files():

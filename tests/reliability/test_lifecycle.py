@@ -313,7 +313,7 @@ def test_vector_and_aec_close_twice_and_render_after_close():
     ids=["make", "make_vec"],
 )
 def test_gymnasium_finds_the_env_by_id_without_importing_the_package(call):
-    """Issue 3 asks that gymnasium.make find the env by id in a fresh interpreter that never
+    """gymnasium.make must find the env by id in a fresh interpreter that never
     imported the package (a training script, a Ray worker, a zoo config).  Gymnasium 1.x no
     longer reads package entry points, so the documented way is the module-prefixed id, which
     imports (and so registers) the package first."""
