@@ -244,6 +244,16 @@ def frontier(
             raise ValueError(f"{name} contains a value more than once: {list(values)!r}")
     if not alphas and not KIs:
         raise ValueError("the grid is empty: give at least one alpha or one KI")
+    from consensus_env.envs.core import make_config
+
+    # every value is checked by the env's own rules before any run starts
+    for a in alphas:
+        make_config(alpha=a)
+    for k in KIs:
+        make_config(controller="kinematic", alpha=0.0, KI=k)
+    for w in w_efforts:
+        make_config(w_effort=w)
+    make_config(plant=plant, **({} if substeps is None else {"substeps": substeps}))
     for name, value in (("accept_episodes", accept_episodes), ("frontier_episodes", frontier_episodes)):
         if not isinstance(value, int) or isinstance(value, bool) or not 2 <= value <= 10_000:
             raise ValueError(f"{name} must be an integer in [2, 10000] (a paired interval needs two), got {value!r}")
