@@ -629,3 +629,27 @@ def test_a_shipped_operator_reproduces_its_final_evaluation_and_beats_pd_on_fres
     pd = evaluate("pd", seeds=fresh, **env)
     diff = paired_difference(trained, pd)["metrics"]["return"]
     assert diff["ci95"][0] > 0, diff
+
+
+def test_a_candidate_that_breaks_the_network_gets_the_worst_return_in_training():
+    """The hostile pull toward the base (PD plus a bias of -2 saturates the force at (-1, -1))
+    folds the elbow at alpha = 1.  In CMA-ES's batched rollout its return must be exactly the
+    failure bound -T * worst_step_cost (the closed form of the price), below PD's: a candidate
+    never gains rank by breaking the network."""
+    from baselines.training.es import rollout_returns
+    from consensus_env.envs import OperatorVectorEnv
+    from consensus_env.envs.core import worst_step_cost
+
+    pd = _pd()
+    hostile = np.zeros(N_PARAMETERS)
+    hostile[-2:] = -2.0
+    thetas = np.stack([np.zeros(N_PARAMETERS), hostile])
+    seeds = [3, 4]
+    venv = OperatorVectorEnv(num_envs=4, alpha=1.0, target="random", duration=10.0, plant="analytic", substeps=1)
+    returns, failed, _ = rollout_returns(venv, thetas, seeds, pd)
+    assert failed[1].all() and not failed[0].any()
+    cfg = venv.task.cfg
+    venv.reset(seed=seeds * 2)  # a failed world restarted on a new target: read the episodes' own
+    targets = venv.task.targets[2:, 0]
+    np.testing.assert_allclose(returns[1], -cfg.max_agent_steps * worst_step_cost(cfg, targets), rtol=1e-12)
+    assert np.all(returns[1] < returns[0])
