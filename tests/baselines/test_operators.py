@@ -363,6 +363,14 @@ def test_frontier_refuses_bad_settings(tmp_path, kwargs, match):
         frontier(tmp_path / "out", **kwargs)
 
 
+def _tiny_ppo(tmp_path, name, **kwargs):
+    """A 64-step PPO run on SHORT episodes into ``tmp_path / name``."""
+    from baselines.training.run import train
+
+    tiny = dict(n_envs=2, n_steps=32, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
+    return train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / name, **{**tiny, **kwargs})
+
+
 # --- residual SB3 runs and TensorBoard ---------------------------------------------------------------
 @pytest.mark.train
 def test_a_residual_ppo_run_starts_as_pd_and_acts_as_base_plus_model(tmp_path):
@@ -379,40 +387,12 @@ def test_a_residual_ppo_run_starts_as_pd_and_acts_as_base_plus_model(tmp_path):
     np.testing.assert_array_equal(operator_actions(model, obs, base), base(obs))
     env.close()
     # a trained residual model loads with its base and acts as base + model
-    from baselines.training.run import train
 
-    result = train(
-        "ppo",
-        alpha=0.05,
-        timesteps=64,
-        seed=0,
-        out=tmp_path / "r",
-        n_envs=2,
-        n_steps=32,
-        batch_size=32,
-        eval_episodes=1,
-        n_evals=1,
-        progress=False,
-        **SHORT,
-    )
+    result = _tiny_ppo(tmp_path, "r")
     policy = trained_policy(path=result["files"]["model"])
     assert base_record(policy.base) == result["base"] == base_record(base)
     np.testing.assert_array_equal(policy(obs), operator_actions(policy.model, obs, base))
-    none = train(
-        "ppo",
-        alpha=0.05,
-        timesteps=64,
-        seed=0,
-        out=tmp_path / "n",
-        n_envs=2,
-        n_steps=32,
-        batch_size=32,
-        eval_episodes=1,
-        n_evals=1,
-        progress=False,
-        base="none",
-        **SHORT,
-    )
+    none = _tiny_ppo(tmp_path, "n", base="none")
     assert none["base"] is None and trained_policy(path=none["files"]["model"]).base is None
 
 
@@ -420,22 +400,8 @@ def test_a_residual_ppo_run_starts_as_pd_and_acts_as_base_plus_model(tmp_path):
 def test_runs_write_a_tensorboard_log_when_tensorboard_is_installed(tmp_path):
     pytest.importorskip("tensorboard")
     pytest.importorskip("stable_baselines3")
-    from baselines.training.run import train
 
-    train(
-        "ppo",
-        alpha=0.05,
-        timesteps=64,
-        seed=0,
-        out=tmp_path / "ppo",
-        n_envs=2,
-        n_steps=32,
-        batch_size=32,
-        eval_episodes=1,
-        n_evals=1,
-        progress=False,
-        **SHORT,
-    )
+    _tiny_ppo(tmp_path, "ppo")
     _tiny(tmp_path, "es")
     for run in ("ppo", "es"):
         logs = list((tmp_path / run / "tensorboard").rglob("events.out.tfevents.*"))
@@ -521,22 +487,11 @@ def test_commands_the_cli_cannot_express_are_none():
 @pytest.mark.train
 def test_a_warm_start_keeps_the_models_base(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from baselines.training.run import train
 
-    tiny = dict(n_envs=2, n_steps=32, batch_size=32, eval_episodes=1, n_evals=1, progress=False, **SHORT)
-    plain = train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "plain", base="none", **tiny)
+    plain = _tiny_ppo(tmp_path, "plain", base="none")
     with pytest.raises(ValueError, match="base"):
-        train("ppo", alpha=0.05, timesteps=64, seed=0, out=tmp_path / "warm", init=plain["files"]["model"], **tiny)
-    again = train(
-        "ppo",
-        alpha=0.05,
-        timesteps=64,
-        seed=0,
-        out=tmp_path / "warm",
-        init=plain["files"]["model"],
-        base="none",
-        **tiny,
-    )
+        _tiny_ppo(tmp_path, "warm", init=plain["files"]["model"])
+    again = _tiny_ppo(tmp_path, "warm", init=plain["files"]["model"], base="none")
     assert again["base"] is None
 
 
