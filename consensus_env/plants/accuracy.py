@@ -23,7 +23,7 @@ from ..model import PAPER_ARMS, coriolis, inertia, vartheta_of
 from ..physics import DEFAULT_SUBSTEPS, World
 from .analytic import AnalyticWorld
 
-__all__ = ["accuracy_report", "format_report", "reference_period", "main"]
+__all__ = ["accuracy_report", "format_report", "reference_period", "kinetic_energy", "main"]
 
 DT = 0.005
 
@@ -48,7 +48,8 @@ def reference_period(q, dq, tau, vt, dt=DT, steps=4 * DEFAULT_SUBSTEPS):
     return q, dq
 
 
-def _kinetic(q, dq, vt):
+def kinetic_energy(q, dq, vt):
+    """The arms' kinetic energy ``q'^T M(q) q' / 2``, one per arm."""
     return 0.5 * np.einsum("ni,nij,nj->n", dq, inertia(q, vt), dq)
 
 
@@ -100,7 +101,7 @@ def energy_drift(seconds=60.0, seed=5) -> dict:
     a.restore(0, np.concatenate([q0, dq0], axis=1))
     p = World(arms, q0)
     _set_pymunk_velocities(p, dq0)
-    e0 = _kinetic(q0, dq0, vt)
+    e0 = kinetic_energy(q0, dq0, vt)
     zero = np.zeros_like(q0)
     drift = {"analytic": 0.0, "pymunk": 0.0}
     for k in range(int(round(seconds / DT))):
@@ -108,7 +109,7 @@ def energy_drift(seconds=60.0, seed=5) -> dict:
         p.step(zero)
         if k % 20 == 19:
             for name, w in (("analytic", a), ("pymunk", p)):
-                drift[name] = max(drift[name], float(np.abs(_kinetic(w.q, w.dq, vt) / e0 - 1).max()))
+                drift[name] = max(drift[name], float(np.abs(kinetic_energy(w.q, w.dq, vt) / e0 - 1).max()))
     return {"seconds": seconds, **drift}
 
 

@@ -17,15 +17,15 @@ import consensus_env as ce
 from consensus_env import _kernels
 from consensus_env.envs.registration import GYM_ID
 from consensus_env.model import (
-    coriolis,
     forward_kinematics,
     inertia,
     jacobian,
     theta_of,
     vartheta_of,
 )
-from consensus_env.physics import DEFAULT_SUBSTEPS, World
+from consensus_env.physics import World
 from consensus_env.plants import analytic
+from consensus_env.plants.accuracy import kinetic_energy, reference_period
 from consensus_env.plants.analytic import AnalyticWorld
 from consensus_env.scenarios import PRESETS
 from consensus_env.simulation import make_world
@@ -37,30 +37,7 @@ BACKENDS = ["numpy"] + (["numba"] if _kernels.AVAILABLE else [])
 needs_numba = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba kernels unavailable")
 
 
-# --- independent reference -------------------------------------------------------------------------
-def accel(q, dq, tau, vt):
-    M = inertia(q, vt)
-    Cdq = np.einsum("nij,nj->ni", coriolis(q, dq, vt), dq)
-    return np.linalg.solve(M, (tau - Cdq)[..., None])[..., 0]
-
-
-def reference_period(q, dq, tau, vt, dt=DT, steps=4 * DEFAULT_SUBSTEPS):
-    """RK4 of model.py's equations over one period with tau held, ``steps`` steps."""
-    h = dt / steps
-    for _ in range(steps):
-        k1q, k1w = dq, accel(q, dq, tau, vt)
-        k2q, k2w = dq + h / 2 * k1w, accel(q + h / 2 * k1q, dq + h / 2 * k1w, tau, vt)
-        k3q, k3w = dq + h / 2 * k2w, accel(q + h / 2 * k2q, dq + h / 2 * k2w, tau, vt)
-        k4q, k4w = dq + h * k3w, accel(q + h * k3q, dq + h * k3w, tau, vt)
-        q = q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
-        dq = dq + h / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
-    return q, dq
-
-
-def kinetic_energy(q, dq, vt):
-    return 0.5 * np.einsum("ni,nij,nj->n", dq, inertia(q, vt), dq)
-
-
+# --- inputs -----------------------------------------------------------------------------------------
 def torque_schedule(seed, periods, hold=20, amplitude=3.0, n=6):
     """Random joint torques, uniform in +-amplitude, each held for ``hold`` control periods."""
     rng = np.random.default_rng(seed)
