@@ -1,8 +1,9 @@
 """The analytic plant (``Scenario(plant="analytic")``) against closed forms and the pymunk plant.
 
-The yardstick is an independent RK4 integration of ``M(q) q'' + C(q, q') q' = tau`` written here
-from :func:`consensus_env.model.inertia` and :func:`~consensus_env.model.coriolis` with a LAPACK
-solve, at a quarter of the plant's step.  Every comparison with the pymunk plant measures both
+The yardstick is an independent RK4 integration of ``M(q) q'' + C(q, q') q' = tau``
+(:func:`consensus_env.plants.accuracy.reference_period`, written from
+:func:`consensus_env.model.inertia` and :func:`~consensus_env.model.coriolis` with a LAPACK
+solve, at a quarter of the plant's step).  Every comparison with the pymunk plant measures both
 plants in the same test.
 """
 
