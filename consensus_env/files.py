@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "require_matplotlib"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "require_matplotlib", "agg_figure", "png_bytes"]
 
 
 def atomic_write(path, write: Callable[[BinaryIO], object]) -> None:
@@ -53,3 +53,24 @@ def require_matplotlib() -> None:
         raise ImportError(
             "the figures need matplotlib: pip install 'consensus_env[plot]' (or pass figures=False / --no-figures)"
         ) from exc
+
+
+def agg_figure(**figure_kwargs):
+    """A matplotlib ``Figure`` on the headless Agg canvas (no pyplot, no global state), for every
+    command that writes figures; ImportError saying how to get matplotlib if it is missing."""
+    require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**figure_kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def png_bytes(fig, dpi: int = 110) -> bytes:
+    """``fig`` as the bytes of a PNG file."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import agg_figure
 from .network import Bernoulli, Jitter, Network, SwitchingNetwork, _paper_split
 from .scenarios import PLANTS, paper_scenario
 from .simulation import PDOperator, simulate
@@ -144,11 +145,7 @@ def switching_study(plant: str = "pymunk", duration: float = 120.0) -> dict:
 
 # --- figures -----------------------------------------------------------------------------------------
 def _figure(path: Path, draw, size=(7.0, 4.0)) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = agg_figure(figsize=size, layout="constrained")
     draw(fig)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, format="png", dpi=90)

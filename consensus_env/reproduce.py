@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from . import backends
-from .files import atomic_write, atomic_write_text, require_matplotlib
+from .files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
 from .scenarios import PLANTS, PRESETS, preset
 from .simulation import PDOperator, simulate
 
@@ -357,11 +357,7 @@ def _title(name: str, axis: str) -> str:
 
 def _plot(path: Path, name: str, t: np.ndarray, values: np.ndarray, axis: str, refs: list) -> None:
     """One PNG: ``values`` (T, n) against ``t`` with reference lines ``(value, label, colour, style)``."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7.0, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = agg_figure(figsize=(7.0, 4.2), layout="constrained")
     ax = fig.add_subplot()
     for i in range(values.shape[1]):
         ax.plot(t, values[:, i], lw=1.3, label=f"robot {i + 1}")

@@ -75,7 +75,7 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
-from consensus_env.files import atomic_write, atomic_write_text, require_matplotlib
+from consensus_env.files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
 from consensus_env.network import PRESETS as NETWORK_PRESETS
 from consensus_env.network import Network
 from consensus_env.recording import encode
@@ -829,12 +829,8 @@ _LABELS = {
 
 
 def _figure(size=(6.4, 4.2)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
+    fig = agg_figure(figsize=size)
     fig.set_layout_engine("constrained", rect=(0.0, 0.03, 1.0, 0.97))  # room for the footnote
-    FigureCanvasAgg(fig)
     return fig
 
 

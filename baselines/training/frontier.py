@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
-from consensus_env.files import atomic_write_bytes, atomic_write_text
+from consensus_env.files import agg_figure, atomic_write_bytes, atomic_write_text, png_bytes
 
 from ..arguments import arg_int, arg_int_list
 from ..experiments.benchmark import ALPHAS, KIS
@@ -525,24 +525,12 @@ def frontier_table(points) -> str:
     return "\n".join(lines)
 
 
-def _figure(**kwargs):
-    from consensus_env.files import require_matplotlib
-
-    require_matplotlib()
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(**kwargs)
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def _label(p) -> str:
     return f"alpha = {p['alpha']:g}" if p["controller"] == "dynamic" else f"kinematic KI = {p['KI']:g}"
 
 
 def _plot_frontier(path: Path, points) -> None:
-    fig = _figure(figsize=(12, 4.6), layout="constrained")
+    fig = agg_figure(figsize=(12, 4.6), layout="constrained")
     axes = fig.subplots(1, 2)
     names = list(dict.fromkeys(p["cell"] for p in points))
     colours = {c: f"C{i}" for i, c in enumerate(names)}
@@ -572,14 +560,14 @@ def _plot_frontier(path: Path, points) -> None:
         "Effort-accuracy frontier: trained operators at w_effort in {1e-4 .. 1e-1}, one curve per cell "
         "(dynamic alpha: solid; kinematic KI: dashed)"
     )
-    atomic_write_bytes(path, _png(fig))
+    atomic_write_bytes(path, png_bytes(fig))
 
 
 def _plot_curves(path: Path, curves: dict, seeds) -> None:
     n = len(curves)
     cols = min(3, n)
     rows = math.ceil(n / cols)
-    fig = _figure(figsize=(4 * cols, 2.8 * rows), layout="constrained")
+    fig = agg_figure(figsize=(4 * cols, 2.8 * rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
     for ax, (name, runs) in zip(axes, curves.items()):
         t = np.array(runs[0]["timesteps"]) / 1e6
@@ -594,15 +582,7 @@ def _plot_curves(path: Path, curves: dict, seeds) -> None:
     for ax in axes[n:]:
         ax.set_visible(False)
     axes[0].legend(fontsize=7)
-    atomic_write_bytes(path, _png(fig))
-
-
-def _png(fig) -> bytes:
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    return buf.getvalue()
+    atomic_write_bytes(path, png_bytes(fig))
 
 
 # --- command line ----------------------------------------------------------------------------------

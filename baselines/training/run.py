@@ -92,7 +92,7 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
-from consensus_env.files import atomic_write_bytes
+from consensus_env.files import agg_figure, atomic_write_bytes, png_bytes
 
 from ..experiments.evaluate import compact
 from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
@@ -175,12 +175,8 @@ def curve_csv_bytes(rows) -> bytes:
 
 
 def curve_png_bytes(rows, reference: dict, title: str) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     t = np.array([r["timesteps"] for r in rows], dtype=float)
-    fig = Figure(figsize=(9, 3.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = agg_figure(figsize=(9, 3.6), layout="constrained")
     for ax, key, label in zip(
         fig.subplots(1, 2), ("return", "effort_l2"), ("mean eval return", "mean effort_l2 (N$^2$ s)")
     ):
@@ -194,9 +190,7 @@ def curve_png_bytes(rows, reference: dict, title: str) -> bytes:
         ax.grid(alpha=0.3)
     fig.axes[0].legend(loc="lower right", fontsize=8)
     fig.suptitle(title, fontsize=9)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def _save_model(model, path: Path, metadata: dict) -> None:
