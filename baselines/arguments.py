@@ -31,6 +31,7 @@ __all__ = [
     "arg_float",
     "arg_target",
     "arg_int_list",
+    "arg_float_list",
     "arg_float_pair",
 ]
 
@@ -183,3 +184,10 @@ def arg_target(flag: str = "--target", words=("random", "paper")):
 def arg_int_list(flag: str):
     """argparse type: comma-separated integers."""
     return _typed(flag, lambda text: [int(v) for v in text.split(",")], "comma-separated integers", None)
+
+
+def arg_float_list(flag: str):
+    """argparse type: comma-separated numbers (an empty text is the empty list)."""
+    return _typed(
+        flag, lambda text: [float(v) for v in text.split(",")] if text else [], "comma-separated numbers", None
+    )

@@ -52,7 +52,7 @@ import numpy as np
 from consensus_env import backends
 from consensus_env.files import agg_figure, atomic_write_bytes, atomic_write_text, png_bytes
 
-from ..arguments import arg_int, arg_int_list
+from ..arguments import arg_float_list, arg_int, arg_int_list
 from ..experiments.benchmark import ALPHAS, KIS
 from ..experiments.evaluate import confidence_interval, evaluate, paired_difference
 from .config import TRAIN_SEED_LOW
@@ -586,22 +586,15 @@ def _plot_curves(path: Path, curves: dict, seeds) -> None:
 
 
 # --- command line ----------------------------------------------------------------------------------
-def _float_list(flag: str):
-    def parse(text: str):
-        try:
-            return [float(v) for v in text.split(",")] if text else []
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} takes comma-separated numbers, got {text!r}") from None
-
-    return parse
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output directory (default {DEFAULT_OUT})")
-    parser.add_argument("--alphas", type=_float_list("--alphas"), default=list(ALPHAS), help="dynamic alphas")
-    parser.add_argument("--KIs", type=_float_list("--KIs"), default=list(KIS), help="kinematic KIs (alpha = 0)")
+    parser.add_argument("--alphas", type=arg_float_list("--alphas"), default=list(ALPHAS), help="dynamic alphas")
+    parser.add_argument("--KIs", type=arg_float_list("--KIs"), default=list(KIS), help="kinematic KIs (alpha = 0)")
     parser.add_argument(
-        "--w-efforts", type=_float_list("--w-efforts"), default=list(W_EFFORTS), help="effort weights of the frontier"
+        "--w-efforts",
+        type=arg_float_list("--w-efforts"),
+        default=list(W_EFFORTS),
+        help="effort weights of the frontier",
     )
     parser.add_argument("--seeds", type=arg_int_list("--seeds"), default=list(SEEDS), help="training seeds")
     parser.add_argument(
