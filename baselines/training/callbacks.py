@@ -14,7 +14,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ..policies.trained import operator_actions
-from .config import CSV_COLUMNS, TrainConfig, evaluate_policy
+from .config import CSV_COLUMNS, TrainConfig, curve_row, evaluate_policy
 
 __all__ = ["TrainingCallback", "CSV_COLUMNS", "evaluate_policy"]
 
@@ -54,14 +54,7 @@ class TrainingCallback(BaseCallback):
         summary = evaluate_policy(self._policy, self.cfg)
         recent = [ep["r"] for ep in self.model.ep_info_buffer or ()]
         train_return = float(np.mean(recent)) if recent else float("nan")
-        self.rows.append(
-            {
-                "timesteps": t,
-                **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
-                "train_return": train_return,
-                "failures": summary["failures"],
-            }
-        )
+        self.rows.append(curve_row(t, summary, train_return))
         self.on_eval(self.rows)
         if self._bar is not None:
             self._bar.set_postfix(

@@ -34,6 +34,7 @@ __all__ = [
     "HYPERPARAMETERS",
     "split_kwargs",
     "evaluate_policy",
+    "curve_row",
 ]
 
 #: Env options the ``consensus-env train`` command line takes, with their flags.
@@ -339,6 +340,16 @@ def split_kwargs(kwargs: dict) -> tuple[dict, dict]:
     if "net_arch" in hyper:
         hyper["net_arch"] = tuple(hyper["net_arch"])
     return hyper, {k: v for k, v in kwargs.items() if k not in hyper}
+
+
+def curve_row(timesteps: int, summary: dict, train_return: float) -> dict:
+    """One learning-curve row (:data:`CSV_COLUMNS` and the failures) from an evaluation summary."""
+    return {
+        "timesteps": int(timesteps),
+        **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
+        "train_return": train_return,
+        "failures": summary["failures"],
+    }
 
 
 def evaluate_policy(policy, cfg: TrainConfig) -> dict:

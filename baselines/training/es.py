@@ -30,7 +30,6 @@ reproducible on one machine.  Files as for the SB3 runs, with ``model.json`` (pl
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -41,9 +40,8 @@ import numpy as np
 from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
 
-from ..experiments.evaluate import compact
 from ..policies.linear import N_PARAMETERS, PARAMETER_SCALES, LinearOperator, linear_actions, save_operator
-from .config import CSV_COLUMNS, TRAIN_SEED_LOW, TrainConfig, evaluate_policy
+from .config import TRAIN_SEED_LOW, TrainConfig, curve_row, evaluate_policy
 
 __all__ = ["train_es", "generations", "rollout_returns", "SEED_STREAM", "SAMPLE_STREAM"]
 
@@ -134,19 +132,13 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     Returns what :func:`~baselines.training.run.train_config` returns."""
     from consensus_env.envs import OperatorVectorEnv
 
-    from ..policies.trained import base_record
-    from .run import base_operator, curve_csv_bytes, curve_png_bytes, library_versions, pd_operator
+    from .run import base_operator, curve_csv_bytes, finish_run, pd_operator, run_files, run_settings
 
     out = backends.check_output_dir(Path("runs") / cfg.run_name if out is None else out, "out")
     env_opts = cfg.env_options()
     venv = OperatorVectorEnv(num_envs=cfg.popsize * cfg.n_envs, **env_opts)  # bad options fail here
     backends.prepare_output_dir(out, "out")
-    files = {
-        "model": out / "model.json",
-        "csv": out / "learning_curve.csv",
-        "png": out / "learning_curve.png",
-        "settings": out / "settings.json",
-    }
+    files = run_files(out, "model.json")
     base = base_operator(cfg)
     T = venv.task.cfg.max_agent_steps
     n_gen = generations(cfg, T)
@@ -164,14 +156,7 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
 
     def evaluate_mean(mean):
         summary = evaluate_policy(LinearOperator.from_vector(mean, base), cfg)
-        rows.append(
-            {
-                "timesteps": done_steps,
-                **{k: summary[k] for k in CSV_COLUMNS[1:-1]},
-                "train_return": train_return,
-                "failures": summary["failures"],
-            }
-        )
+        rows.append(curve_row(done_steps, summary, train_return))
         atomic_write_bytes(files["csv"], curve_csv_bytes(rows))
         if writer is not None:
             for key in ("return", "effort_l2", "final_distance"):
@@ -211,29 +196,17 @@ def train_es(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
             writer.close()
     seconds = time.perf_counter() - t0
     operator = LinearOperator.from_vector(es.mean, base)
-    final = {k: rows[-1][k] for k in (*CSV_COLUMNS, "failures")}
-    settings = {
-        "run_name": cfg.run_name,
-        "config": cfg.to_json(),
-        "env": {k: (list(v) if isinstance(v, tuple) else v) for k, v in env_opts.items()},
-        "command": cfg.command(out),
-        "timesteps_done": done_steps,
-        "generations": n_gen,
-        "train_seconds": round(seconds, 1),
-        "steps_per_second": round(done_steps / seconds, 1),
-        "eval_seeds": list(cfg.eval_seeds),
-        "train_seeds": f"{cfg.n_envs} new seeds per generation in [{TRAIN_SEED_LOW}, 2**31), drawn from seed {cfg.seed}",
-        "final_eval": final,
-        "pd_reference": compact(reference),
-        "base": base_record(base),
-        "versions": library_versions(),
-    }
-    save_operator(files["model"], operator, **settings)
-    atomic_write_bytes(files["png"], curve_png_bytes(rows, reference, cfg.run_name))
-    atomic_write_bytes(
-        files["settings"],
-        (
-            json.dumps({**settings, "files": {k: str(v) for k, v in files.items()}}, indent=2, sort_keys=True) + "\n"
-        ).encode(),
+    settings = run_settings(
+        cfg,
+        out,
+        rows,
+        reference,
+        base,
+        seconds,
+        done_steps,
+        env={k: (list(v) if isinstance(v, tuple) else v) for k, v in env_opts.items()},
+        generations=n_gen,
+        train_seeds=f"{cfg.n_envs} new seeds per generation in [{TRAIN_SEED_LOW}, 2**31), drawn from seed {cfg.seed}",
     )
-    return {**settings, "out": str(out), "files": {k: str(v) for k, v in files.items()}, "curve": rows}
+    save_operator(files["model"], operator, **settings)
+    return finish_run(cfg, out, files, settings, rows, reference)

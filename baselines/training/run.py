@@ -96,7 +96,7 @@ from consensus_env.files import agg_figure, atomic_write_bytes, png_bytes
 
 from ..experiments.evaluate import compact
 from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
-from .config import EVAL_SEED, TrainConfig, evaluate_policy, split_kwargs
+from .config import CSV_COLUMNS, EVAL_SEED, TrainConfig, evaluate_policy, split_kwargs
 
 __all__ = [
     "train",
@@ -341,6 +341,49 @@ def _build_model(cfg: TrainConfig, env, init_data: bytes | None = None):
     )
 
 
+def run_files(out: Path, model_name: str) -> dict[str, Path]:
+    """The files a run writes into ``out`` (``model_name``: model.zip or model.json)."""
+    return {
+        "model": out / model_name,
+        "csv": out / "learning_curve.csv",
+        "png": out / "learning_curve.png",
+        "settings": out / "settings.json",
+    }
+
+
+def run_settings(cfg: TrainConfig, out, rows, reference: dict, base, seconds: float, steps: int, **extra) -> dict:
+    """The record of a finished run (``settings.json`` and the model's metadata): the
+    settings, the command, the cost, the final evaluation (the last curve row), the PD
+    reference, the base and the library versions, plus ``extra``."""
+    from ..policies.trained import base_record
+
+    return {
+        "run_name": cfg.run_name,
+        "config": cfg.to_json(),
+        "command": cfg.command(out),
+        "timesteps_done": int(steps),
+        "train_seconds": round(seconds, 1),
+        "steps_per_second": round(steps / seconds, 1),
+        "eval_seeds": list(cfg.eval_seeds),
+        **extra,
+        "final_eval": {k: rows[-1][k] for k in (*CSV_COLUMNS, "failures")},
+        "pd_reference": compact(reference),
+        "base": base_record(base),
+        "versions": library_versions(),
+    }
+
+
+def finish_run(cfg: TrainConfig, out: Path, files: dict, settings: dict, rows, reference: dict) -> dict:
+    """Write the learning-curve figure and ``settings.json`` (the model is written by the
+    caller); return what :func:`train_config` returns."""
+    atomic_write_bytes(files["png"], curve_png_bytes(rows, reference, cfg.run_name))
+    paths = {k: str(v) for k, v in files.items()}
+    atomic_write_bytes(
+        files["settings"], (json.dumps({**settings, "files": paths}, indent=2, sort_keys=True) + "\n").encode()
+    )
+    return {**settings, "out": str(out), "files": paths, "curve": rows}
+
+
 def tensorboard_available() -> bool:
     """Whether ``tensorboard`` is installed: runs then also write a TensorBoard log into
     ``DIR/tensorboard`` (``tensorboard --logdir DIR``)."""
@@ -371,20 +414,14 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    from ..policies.trained import base_record
-    from .callbacks import CSV_COLUMNS, TrainingCallback
+    from .callbacks import TrainingCallback
 
     out = backends.check_output_dir(Path("runs") / cfg.run_name if out is None else out, "out")
     # check init and build the envs first: bad input fails before anything is written or trained
     init_data = None if cfg.init is None else _init_bytes(cfg)
     env = make_training_env(cfg)
     backends.prepare_output_dir(out, "out")
-    files = {
-        "model": out / "model.zip",
-        "csv": out / "learning_curve.csv",
-        "png": out / "learning_curve.png",
-        "settings": out / "settings.json",
-    }
+    files = run_files(out, "model.zip")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # reproducible (and no faster with more threads for nets this small)
     try:
@@ -410,21 +447,8 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
         torch.set_num_threads(threads)
         env.close()
     rows = callback.rows
-    final = {k: rows[-1][k] for k in (*CSV_COLUMNS, "failures")}
-    settings = {
-        "run_name": cfg.run_name,
-        "config": cfg.to_json(),
-        "command": cfg.command(out),
-        "timesteps_done": int(model.num_timesteps),
-        "train_seconds": round(seconds, 1),
-        "steps_per_second": round(model.num_timesteps / seconds, 1),
-        "eval_seeds": list(cfg.eval_seeds),
-        "init_sha256": None if init_data is None else hashlib.sha256(init_data).hexdigest(),
-        "final_eval": final,
-        "pd_reference": compact(reference),
-        "base": base_record(base),
-        "versions": library_versions(),
-    }
+    init_sha = None if init_data is None else hashlib.sha256(init_data).hexdigest()
+    settings = run_settings(cfg, out, rows, reference, base, seconds, model.num_timesteps, init_sha256=init_sha)
     if cfg.normalize_obs:  # the policy's input transform, shipped inside the model zip
         settings["obs_normalization"] = {
             "mean": env.obs_rms.mean.tolist(),
@@ -433,14 +457,7 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
             "clip_obs": float(env.clip_obs),
         }
     _save_model(model, files["model"], settings)
-    atomic_write_bytes(files["png"], curve_png_bytes(rows, reference, cfg.run_name))
-    atomic_write_bytes(
-        files["settings"],
-        (
-            json.dumps({**settings, "files": {k: str(v) for k, v in files.items()}}, indent=2, sort_keys=True) + "\n"
-        ).encode(),
-    )
-    return {**settings, "out": str(out), "files": {k: str(v) for k, v in files.items()}, "curve": rows}
+    return finish_run(cfg, out, files, settings, rows, reference)
 
 
 def train(
