@@ -460,6 +460,13 @@ def train_config(cfg: TrainConfig, out=None, progress: bool = True) -> dict:
     return finish_run(cfg, out, files, settings, rows, reference)
 
 
+def _config(algo: str, kwargs: dict, **fields) -> TrainConfig:
+    """The :class:`TrainConfig` of :func:`train` and :func:`train_shared`: ``fields`` and the
+    hyperparameters among ``kwargs``; the other ``kwargs`` are env options."""
+    hyper, env_kwargs = split_kwargs(kwargs)
+    return TrainConfig(algo=algo, env_kwargs=env_kwargs, **fields, **hyper)
+
+
 def train(
     algo: str = "ppo",
     *,
@@ -487,9 +494,9 @@ def train(
     docstring; an ``out`` that is an existing file raises ValueError before anything runs) and
     returns the settings, the final evaluation, the PD reference, the learning
     curve rows and the file paths."""
-    hyper, env_kwargs = split_kwargs(kwargs)
-    cfg = TrainConfig(
-        algo=algo,
+    cfg = _config(
+        algo,
+        kwargs,
         alpha=alpha,
         controller=controller,
         KI=KI,
@@ -498,8 +505,6 @@ def train(
         n_envs=n_envs,
         eval_episodes=eval_episodes,
         eval_seed=eval_seed,
-        env_kwargs=env_kwargs,
-        **hyper,
     )
     return train_config(cfg, out, progress)
 
@@ -526,9 +531,9 @@ def train_shared(
     :func:`train`."""
     if not isinstance(operators, Mapping) or not operators:
         raise ValueError(f"operators must be a non-empty mapping agent name -> arm index, got {operators!r}")
-    hyper, env_kwargs = split_kwargs(kwargs)
-    cfg = TrainConfig(
-        algo=algo,
+    cfg = _config(
+        algo,
+        kwargs,
         alpha=alpha,
         controller=controller,
         KI=KI,
@@ -538,7 +543,5 @@ def train_shared(
         eval_episodes=eval_episodes,
         eval_seed=eval_seed,
         operators=operators,
-        env_kwargs=env_kwargs,
-        **hyper,
     )
     return train_config(cfg, out, progress)
