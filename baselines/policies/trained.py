@@ -34,6 +34,7 @@ from .scripted import base_policy, base_record
 __all__ = [
     "ALGOS",
     "MODELS_DIR",
+    "FIXED_TARGET_DIR",
     "MAX_MODEL_BYTES",
     "METADATA_MEMBER",
     "TrainedPolicy",
@@ -54,6 +55,11 @@ __all__ = [
 ALGOS = ("cmaes", "ppo", "sac")
 #: Where the shipped models live (inside the package).
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+#: The three retired PPO operators trained on the paper's fixed target only (dynamic
+#: controller, alpha in {10, 0.05, 0}: ``ppo_dynamic_alpha<A>.zip``).  Not shipped models of a
+#: cell (``trained_policy(algo="ppo")`` finds the random-target ones); load one with
+#: ``trained_policy(path=FIXED_TARGET_DIR / "ppo_dynamic_alpha0.05.zip")``.
+FIXED_TARGET_DIR = MODELS_DIR / "fixed_target"
 #: Size limit of a shipped model, bytes.
 MAX_MODEL_BYTES = 2_000_000
 #: Base operators a residual model adds its action to (``TrainConfig.base``): the paper's PD

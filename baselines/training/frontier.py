@@ -1,12 +1,17 @@
 """The trained operators of every cell, their acceptance against PD, and the effort-accuracy
 frontier: one resumable grid of training runs and evaluations.
 
-    consensus-env frontier [--out runs/frontier] [--alphas 10,1,...] [--KIs 10,1,0]
-        [--w-efforts 1e-4,1e-3,1e-2,1e-1] [--seeds 1,2,3] [--timesteps N]
+    consensus-env frontier [--algo cmaes|ppo|sac] [--out runs/frontier] [--alphas 10,1,...]
+        [--KIs 10,1,0] [--w-efforts 1e-4,1e-3,1e-2,1e-1] [--seeds 1,2,3] [--timesteps N]
         [--backend local|ray] [--workers N] [--address ADDR] [--ship]
 
-What it runs (every run is ``consensus-env train --algo cmaes`` with its defaults: random
-targets, PD as the base; on the plant ``--plant``, analytic by default, at ``--substeps``):
+What it runs (every run is ``consensus-env train --algo ALGO`` with its defaults: random
+targets, PD as the base; on the plant ``--plant``, analytic by default, at ``--substeps``).
+``--algo`` chooses the learner (:data:`ALGO_DEFAULTS`): ``cmaes`` (the default: the linear
+operators, three seeds, the whole frontier), or ``ppo``/``sac`` (stable-baselines3 with
+``consensus-env train``'s defaults; one seed and only the env's effort weight unless
+``--seeds``/``--w-efforts`` say otherwise; a run is exactly the plain
+``consensus-env train --algo ppo --alpha A --timesteps T --seed S``):
 
 * **cells**: every cell of the benchmark's sweep (dynamic alpha in :data:`ALPHAS`, kinematic
   KI in :data:`KIS` at alpha = 0), one run per seed of ``--seeds`` at the env's effort weight
@@ -68,6 +73,8 @@ __all__ = [
     "DEFAULT_TIMESTEPS",
     "ACCEPT_SEED",
     "FRONTIER_SEED",
+    "ALGOS",
+    "ALGO_DEFAULTS",
     "Cell",
     "plan_runs",
     "frontier",
@@ -76,6 +83,8 @@ __all__ = [
 ]
 
 W_EFFORTS = (1e-4, 1e-3, 1e-2, 1e-1)
+#: The learners of the grid.
+ALGOS = ("cmaes", "ppo", "sac")
 #: The env's effort weight: the shipped operators are trained (and accepted) at it.
 SHIP_W_EFFORT = 1e-3
 SEEDS = (1, 2, 3)
@@ -87,6 +96,14 @@ ACCEPT_EPISODES = 100
 FRONTIER_SEED = 30_000
 FRONTIER_EPISODES = 32
 DEFAULT_OUT = "runs/frontier"
+#: Per learner: agent steps per run, training seeds, effort weights and output directory of a
+#: grid that names none.  PPO and SAC: the budgets at which ``consensus-env train``'s defaults
+#: pass PD at alpha = 0.05 (docs/training.md), one seed, the env's effort weight only.
+ALGO_DEFAULTS = {
+    "cmaes": {"timesteps": DEFAULT_TIMESTEPS, "seeds": SEEDS, "w_efforts": W_EFFORTS, "out": DEFAULT_OUT},
+    "ppo": {"timesteps": 1_200_000, "seeds": (1,), "w_efforts": (1e-3,), "out": "runs/frontier_ppo"},
+    "sac": {"timesteps": 200_000, "seeds": (1,), "w_efforts": (1e-3,), "out": "runs/frontier_sac"},
+}
 
 
 @dataclass(frozen=True)
@@ -113,21 +130,28 @@ def _run_dir(cell: Cell, w_effort: float, seed: int) -> str:
     return f"{cell.name}__w{w_effort:g}__seed{seed}"
 
 
-def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", substeps=1) -> dict:
-    """``{run directory name: TrainConfig}`` of the grid (see the module doc)."""
-    from .config import TrainConfig
+def plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant="analytic", substeps=1, algo="cmaes") -> dict:
+    """``{run directory name: TrainConfig}`` of the grid (see the module doc).  For PPO and SAC
+    a run on the training plant's defaults (analytic, one substep) is the plain ``consensus-env
+    train`` command's configuration (no env options recorded)."""
+    from .config import TRAIN_ENV, TRAIN_SUBSTEPS, TrainConfig
 
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     env = {"plant": plant, **({} if substeps is None else {"substeps": substeps})}
+    plain = {"plant": TRAIN_ENV["plant"], "substeps": TRAIN_SUBSTEPS.get(TRAIN_ENV["plant"])}
+    if algo != "cmaes" and all(plain[k] == v for k, v in env.items()):
+        env = {}
     runs = {}
     for cell in cells(alphas, KIs):
         for seed in seeds:
-            cfg = TrainConfig(algo="cmaes", seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
+            cfg = TrainConfig(algo=algo, seed=seed, timesteps=timesteps, env_kwargs={**env}, **cell.options())
             runs[_run_dir(cell, SHIP_W_EFFORT, seed)] = cfg
     for cell in cells(alphas, KIs):
         for w in w_efforts:
             if w != SHIP_W_EFFORT:
                 cfg = TrainConfig(
-                    algo="cmaes",
+                    algo=algo,
                     seed=seeds[0],
                     timesteps=timesteps,
                     env_kwargs={**env, "w_effort": w},
@@ -149,7 +173,17 @@ def _train_task(cfg) -> dict:
 
 def _evaluate_task(task: dict) -> dict:
     operator = task["operator"]
-    if isinstance(operator, dict):  # a trained operator's parameters (a worker may not see OUT)
+    if isinstance(operator, dict) and "model_zip" in task:  # an SB3 model's bytes (a worker may not see OUT)
+        import torch
+
+        from ..policies.trained import trained_policy
+
+        torch.set_num_threads(1)  # one worker per core
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "model.zip"
+            path.write_bytes(task["model_zip"])
+            operator = trained_policy(path=path)
+    elif isinstance(operator, dict):  # a trained operator's parameters (a worker may not see OUT)
         from ..policies.linear import LinearOperator
         from ..policies.scripted import base_policy
 
@@ -172,9 +206,16 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _model_file(algo: str) -> str:
+    """The model file of a run directory: ``model.json`` (CMA-ES) or ``model.zip`` (SB3)."""
+    from ..policies.trained import SUFFIX
+
+    return "model" + SUFFIX[algo]
+
+
 def _done_run(out: Path, name: str, cfg) -> bool:
     settings = out / "runs" / name / "settings.json"
-    if not settings.is_file() or not (out / "runs" / name / "model.json").is_file():
+    if not settings.is_file() or not (out / "runs" / name / _model_file(cfg.algo)).is_file():
         return False
     try:
         return json.loads(settings.read_text()).get("config") == cfg.to_json()
@@ -183,16 +224,26 @@ def _done_run(out: Path, name: str, cfg) -> bool:
 
 
 def relocate(files: dict, cfg, run_dir: Path) -> dict:
-    """A run's files (name -> bytes) with the command and file paths of ``model.json`` and
-    ``settings.json`` naming ``run_dir`` (a worker trains in a temporary directory)."""
+    """A run's files (name -> bytes) with the command and file paths of ``settings.json`` and
+    the model's record (``model.json``, or an SB3 ``model.zip``'s ``consensus_env.json``
+    member) naming ``run_dir`` (a worker trains in a temporary directory)."""
     files = dict(files)
-    for rel in ("model.json", "settings.json"):
-        record = json.loads(files[rel])
-        record["command"] = cfg.command(run_dir)
+
+    def moved(record: dict) -> dict:
+        record = {**record, "command": cfg.command(run_dir)}
         if "files" in record:
             record["files"] = {k: str(run_dir / Path(v).name) for k, v in record["files"].items()}
-        indent = 1 if rel == "model.json" else 2
-        files[rel] = (json.dumps(record, indent=indent, sort_keys=True, allow_nan=False) + "\n").encode()
+        return record
+
+    for rel in ("model.json", "settings.json"):
+        if rel in files:
+            indent = 1 if rel == "model.json" else 2
+            record = moved(json.loads(files[rel]))
+            files[rel] = (json.dumps(record, indent=indent, sort_keys=True, allow_nan=False) + "\n").encode()
+    if "model.zip" in files:  # an SB3 model: its metadata member
+        from ..policies.trained import read_model_zip
+
+        files["model.zip"] = with_metadata(files["model.zip"], moved(read_model_zip(files["model.zip"])["metadata"]))
     return files
 
 
@@ -206,19 +257,25 @@ def _check_disjoint(ranges) -> None:
 
 
 def _model_record(path: Path) -> dict:
-    """What an evaluation needs of a trained operator's file: its parameters and base."""
+    """What an evaluation needs of a trained operator's file: its parameters and base (a
+    CMA-ES ``.json``), or for an SB3 ``.zip`` the file's algorithm (the worker gets its bytes)."""
+    if path.suffix == ".zip":
+        from ..policies.trained import read_model_zip
+
+        return {"algo": read_model_zip(path)["algo"]}
     record = json.loads(path.read_text())
     return {"weights": record["weights"], "bias": record["bias"], "base": record["base"]}
 
 
 def frontier(
-    out=DEFAULT_OUT,
+    out=None,
     *,
+    algo: str = "cmaes",
     alphas=ALPHAS,
     KIs=KIS,
-    w_efforts=W_EFFORTS,
-    seeds=SEEDS,
-    timesteps: int = DEFAULT_TIMESTEPS,
+    w_efforts=None,
+    seeds=None,
+    timesteps: int | None = None,
     plant: str = "analytic",
     substeps: int | None = 1,
     accept_episodes: int = ACCEPT_EPISODES,
@@ -230,7 +287,16 @@ def frontier(
     ship: bool = False,
     progress: bool = True,
 ) -> dict:
-    """Run the grid into ``out`` (resuming); return the summary (also ``out/summary.json``)."""
+    """Run the grid of ``algo`` into ``out`` (resuming); return the summary (also
+    ``out/summary.json``).  ``out``, ``w_efforts``, ``seeds`` and ``timesteps`` default to
+    ``ALGO_DEFAULTS[algo]``."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    defaults = ALGO_DEFAULTS[algo]
+    out = defaults["out"] if out is None else out
+    w_efforts = defaults["w_efforts"] if w_efforts is None else w_efforts
+    seeds = defaults["seeds"] if seeds is None else seeds
+    timesteps = defaults["timesteps"] if timesteps is None else timesteps
     backends.check_options(backend, workers, address)
     for name, values in (("seeds", seeds), ("w_efforts", w_efforts)):
         if not values or len(set(values)) != len(values):
@@ -260,7 +326,7 @@ def frontier(
             raise ValueError(f"{name} must be an integer in [2, 10000] (a paired interval needs two), got {value!r}")
     if substeps is not None and (not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1):
         raise ValueError(f"substeps must be None or a positive integer, got {substeps!r}")
-    runs = plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant, substeps)
+    runs = plan_runs(alphas, KIs, w_efforts, seeds, timesteps, plant, substeps, algo)
     held = [range(ACCEPT_SEED, ACCEPT_SEED + accept_episodes), range(FRONTIER_SEED, FRONTIER_SEED + frontier_episodes)]
     held += [cfg.eval_seeds for cfg in runs.values()]
     _check_disjoint(held + [range(TRAIN_SEED_LOW, 2**31)])
@@ -296,7 +362,7 @@ def frontier(
     accept_seeds = list(range(ACCEPT_SEED, ACCEPT_SEED + accept_episodes))
     point_seeds = list(range(FRONTIER_SEED, FRONTIER_SEED + frontier_episodes))
     for cell in cells(alphas, KIs):
-        model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / "model.json"
+        model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / _model_file(algo)
         for p in accept_plants:
             # each plant at its own default substeps (10 per control period), not the training's
             opts = {**cell.options(), "plant": p}
@@ -309,7 +375,7 @@ def frontier(
                 }
     for cell in cells(alphas, KIs):
         for w in w_efforts:
-            model = out / "runs" / _run_dir(cell, w, seeds[0]) / "model.json"
+            model = out / "runs" / _run_dir(cell, w, seeds[0]) / _model_file(algo)
             evals[f"point__{cell.name}__w{w:g}"] = {
                 "operator": model,
                 "label": f"trained, w_effort {w:g}",
@@ -323,9 +389,12 @@ def frontier(
                 "options": {**cell.options(), **env},
                 "seeds": point_seeds,
             }
-    for task in evals.values():
+    blobs = {}  # an SB3 model's bytes, by evaluation: sent to the worker, not saved with the task
+    for name, task in evals.items():
         if isinstance(task["operator"], Path):
             task["model_sha256"] = _sha(task["operator"])
+            if task["operator"].suffix == ".zip":
+                blobs[name] = task["operator"].read_bytes()
             task["operator"] = _model_record(task["operator"])
         else:
             task["model_sha256"] = None
@@ -343,18 +412,20 @@ def frontier(
                 pass
         pending.append(name)
     bar = _bar(progress, len(pending), "evaluate")
-    by_id = {id(evals[n]): n for n in pending}
+    sent = {n: {**evals[n], "model_zip": blobs[n]} if n in blobs else evals[n] for n in pending}
+    by_id = {id(sent[n]): n for n in pending}
 
     def on_evaluated(task, result):
         name = by_id[id(task)]
         results[name] = result
-        atomic_write_text(out / "evals" / f"{name}.json", json.dumps({"task": task, "result": result}) + "\n")
+        saved = json.dumps({"task": evals[name], "result": result})
+        atomic_write_text(out / "evals" / f"{name}.json", saved + "\n")
         if bar is not None:
             bar.update(1)
 
     (out / "evals").mkdir(exist_ok=True)
     backends.run_tasks(
-        _evaluate_task, [evals[n] for n in pending], on_evaluated, backend=backend, workers=workers, address=address
+        _evaluate_task, [sent[n] for n in pending], on_evaluated, backend=backend, workers=workers, address=address
     )
     if bar is not None:
         bar.close()
@@ -421,6 +492,7 @@ def frontier(
     cost = {name: json.loads((out / "runs" / name / "settings.json").read_text())["train_seconds"] for name in runs}
     summary = {
         "settings": {
+            "algo": algo,
             "alphas": list(alphas),
             "KIs": list(KIs),
             "w_efforts": list(w_efforts),
@@ -439,7 +511,7 @@ def frontier(
         "train_wall_seconds": round(train_seconds, 1),
     }
     if ship:
-        summary["shipped"], summary["not_shipped"] = _ship(out, alphas, KIs, seeds[0], acceptance)
+        summary["shipped"], summary["not_shipped"] = _ship(out, alphas, KIs, seeds[0], acceptance, algo)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "acceptance.md", acceptance_table(acceptance) + "\n")
     atomic_write_text(out / "frontier.md", frontier_table(points) + "\n")
@@ -466,23 +538,51 @@ def _read_curve(run_dir: Path) -> dict:
     }
 
 
-def _ship(out: Path, alphas, KIs, seed: int, acceptance) -> tuple[list[str], list[str]]:
+def _ship(out: Path, alphas, KIs, seed: int, acceptance, algo: str = "cmaes") -> tuple[list[str], list[str]]:
     """Copy each accepted cell's operator (accepted on every plant of the acceptance) to
-    ``baselines/models/``, with its acceptance rows in the file; the others are not shipped."""
+    ``baselines/models/``, with its acceptance rows in the file (an SB3 zip: in its
+    ``consensus_env.json`` member); the others are not shipped, and a shipped file of a cell
+    that is no longer accepted is removed (so ``trained_policy`` never finds a refused model)."""
     from ..policies import trained
 
     shipped, refused = [], []
     for cell in cells(alphas, KIs):
         rows = [r for r in acceptance if r["cell"] == cell.name]
+        dest = trained.MODELS_DIR / trained.shipped_name(algo, cell.controller, cell.alpha, cell.KI)
         if not rows or not all(r["accepted"] for r in rows):
             refused.append(cell.name)
+            dest.unlink(missing_ok=True)
             continue
-        record = json.loads((out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seed) / "model.json").read_text())
-        record["acceptance"] = rows
-        dest = trained.MODELS_DIR / trained.shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
-        atomic_write_text(dest, json.dumps(record, indent=1, sort_keys=True, allow_nan=False) + "\n")
+        src = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seed) / _model_file(algo)
+        if algo == "cmaes":
+            record = json.loads(src.read_text())
+            record["acceptance"] = rows
+            atomic_write_text(dest, json.dumps(record, indent=1, sort_keys=True, allow_nan=False) + "\n")
+        else:
+            data = with_metadata(src.read_bytes(), {"acceptance": rows})
+            if len(data) >= trained.MAX_MODEL_BYTES:
+                raise ValueError(f"{src} is {len(data)} bytes, over the shipped-model limit {trained.MAX_MODEL_BYTES}")
+            atomic_write_bytes(dest, data)
         shipped.append(str(dest))
     return shipped, refused
+
+
+def with_metadata(data: bytes, extra: dict) -> bytes:
+    """The SB3 model zip ``data`` with ``extra`` merged into its ``consensus_env.json`` member
+    (every other member copied byte for byte)."""
+    import io
+    import zipfile
+
+    from ..policies.trained import METADATA_MEMBER, read_model_zip
+
+    meta = {**read_model_zip(data)["metadata"], **extra}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if info.filename != METADATA_MEMBER:
+                dst.writestr(info, src.read(info.filename))
+        dst.writestr(METADATA_MEMBER, json.dumps(meta, indent=1, sort_keys=True, allow_nan=False))
+    return buf.getvalue()
 
 
 # --- tables and figures ----------------------------------------------------------------------------
@@ -587,18 +687,42 @@ def _plot_curves(path: Path, curves: dict, seeds) -> None:
 
 
 # --- command line ----------------------------------------------------------------------------------
+def _per_algo(key: str) -> str:
+    return "; ".join(f"{a} {_show(d[key])}" for a, d in ALGO_DEFAULTS.items())
+
+
+def _show(value) -> str:
+    return ",".join(f"{v:g}" for v in value) if isinstance(value, tuple) else str(value)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    OUT.add(parser, default=DEFAULT_OUT)
+    parser.add_argument(
+        "--algo",
+        choices=ALGOS,
+        default="cmaes",
+        help="the learner: cmaes (the linear operators, default), ppo or sac (stable-baselines3, the train defaults)",
+    )
+    OUT.add(parser, help=f"output directory (default per algo: {_per_algo('out')})")
     parser.add_argument("--alphas", type=arg_float_list("--alphas"), default=list(ALPHAS), help="dynamic alphas")
     parser.add_argument("--KIs", type=arg_float_list("--KIs"), default=list(KIS), help="kinematic KIs (alpha = 0)")
     parser.add_argument(
         "--w-efforts",
         type=arg_float_list("--w-efforts"),
-        default=list(W_EFFORTS),
-        help="effort weights of the frontier",
+        default=None,
+        help=f"effort weights of the frontier (default per algo: {_per_algo('w_efforts')})",
     )
-    parser.add_argument("--seeds", type=arg_int_list("--seeds"), default=list(SEEDS), help="training seeds")
-    TIMESTEPS.add(parser, type=arg_int("--timesteps"), default=DEFAULT_TIMESTEPS, help="agent steps per training run")
+    parser.add_argument(
+        "--seeds",
+        type=arg_int_list("--seeds"),
+        default=None,
+        help=f"training seeds (default per algo: {_per_algo('seeds')})",
+    )
+    TIMESTEPS.add(
+        parser,
+        type=arg_int("--timesteps"),
+        default=None,
+        help=f"agent steps per training run (default per algo: {_per_algo('timesteps')})",
+    )
     PLANT.add(parser, default="analytic", help="training plant (default analytic)")
     SUBSTEPS.add(parser, default=1, help="plant steps per control period in training")
     parser.add_argument("--accept-episodes", type=arg_int("--accept-episodes"), default=ACCEPT_EPISODES)
@@ -620,6 +744,7 @@ def run(args) -> int:
     try:
         summary = frontier(
             args.out,
+            algo=args.algo,
             alphas=args.alphas,
             KIs=args.KIs,
             w_efforts=args.w_efforts,
@@ -643,5 +768,6 @@ def run(args) -> int:
     print()
     print(frontier_table(summary["points"]))
     t = summary["train_seconds"]
-    print(f"\n{t['runs']} training runs, {t['total'] / 3600:.2f} h of single-core training; files in {args.out}")
+    out = ALGO_DEFAULTS[args.algo]["out"] if args.out is None else args.out
+    print(f"\n{t['runs']} training runs, {t['total'] / 3600:.2f} h of single-core training; files in {out}")
     return 0

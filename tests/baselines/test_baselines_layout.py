@@ -120,9 +120,18 @@ def test_cli_points_at_the_new_modules():
 
 
 def test_models_ship_inside_the_package():
-    from baselines.policies.trained import MODELS_DIR
+    """Every file under baselines/models/ is package data (a wheel carries it)."""
+    import tomllib
 
-    assert MODELS_DIR == REPO / "baselines" / "models" and sorted(MODELS_DIR.glob("*.zip"))
+    from baselines.policies.trained import FIXED_TARGET_DIR, MODELS_DIR
+
+    assert MODELS_DIR == REPO / "baselines" / "models" and FIXED_TARGET_DIR.parent == MODELS_DIR
+    assert sorted(MODELS_DIR.glob("*.json")) and sorted(FIXED_TARGET_DIR.glob("*.zip"))
+    patterns = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["baselines"]
+    root = REPO / "baselines"
+    files = [p for p in MODELS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    missing = [str(p.relative_to(root)) for p in files if not any(p.relative_to(root).match(pat) for pat in patterns)]
+    assert not missing, f"not package data in pyproject.toml: {missing}"
 
 
 def test_the_command_line_parser_imports_neither_torch_nor_sb3():

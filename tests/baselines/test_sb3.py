@@ -7,6 +7,7 @@ import hashlib
 import json
 import shlex
 import zipfile
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -459,34 +460,44 @@ def test_command_is_none_for_options_the_cli_lacks():
     assert sb3.TrainConfig(alpha=0.05, env_kwargs={"duration": 2.0}).command("x") is None
 
 
-# --- shipped operators ---------------------------------------------------------------------------
-SHIPPED_ALPHAS = (10.0, 0.05, 0.0)
+# --- the retired fixed-target operators ------------------------------------------------------------------
+FIXED_TARGET_ALPHAS = (10.0, 0.05, 0.0)
 
 
-@pytest.mark.parametrize("alpha", SHIPPED_ALPHAS)
-def test_shipped_operator_small_loads_and_acts(alpha):
-    name = sb3.shipped_name("ppo", "dynamic", alpha)
-    info = sb3.shipped_models().get(name[:-4])
-    assert info is not None, f"{name} is not shipped in {sb3.MODELS_DIR}"
-    assert info["bytes"] < sb3.MAX_MODEL_BYTES
-    assert info["alpha"] == alpha and info["controller"] == "dynamic" and info["algo"] == "ppo"
-    assert info["command"].startswith(f"consensus-env train --algo ppo --alpha {alpha:g} ")
-    policy = sb3.trained_policy(alpha=alpha, algo="ppo")
+def _fixed_target(alpha: float):
+    from baselines.policies.trained import FIXED_TARGET_DIR
+
+    return FIXED_TARGET_DIR / sb3.shipped_name("ppo", "dynamic", alpha)
+
+
+@pytest.mark.parametrize("alpha", FIXED_TARGET_ALPHAS)
+def test_fixed_target_operator_small_loads_and_acts_and_is_not_a_cells_model(alpha):
+    path = _fixed_target(alpha)
+    assert path.is_file() and path.stat().st_size < sb3.MAX_MODEL_BYTES
+    from baselines.policies.trained import read_metadata
+
+    meta = read_metadata(path)
+    assert meta["config"]["algo"] == "ppo" and meta["config"]["alpha"] == alpha
+    assert meta["command"].startswith(f"consensus-env train --algo ppo --alpha {alpha:g} ")
+    assert "target" not in meta["config"]["env_kwargs"]  # trained when the fixed target was the default
+    # retired: trained_policy(algo="ppo") never finds it
+    for info in sb3.shipped_models().values():
+        assert Path(info["path"]).parent == sb3.MODELS_DIR
+    policy = sb3.trained_policy(path=path)
     check_policy(policy)
     env = gymnasium.make(sb3.ENV_ID, alpha=alpha)
     obs, _ = env.reset(seed=sb3.EVAL_SEED)
-    a = policy(obs)
-    assert env.action_space.contains(a)
+    assert env.action_space.contains(policy(obs))
 
 
 @pytest.mark.slow
-def test_shipped_ppo_beats_pd_at_alpha_005():
-    """Acceptance: at alpha = 0.05 the shipped PPO operator earns a higher mean return than the
-    paper's PD operator over 10 held-out seeds, with less effort, and reaches the target: it
-    closes most of the gap the network leaves without an operator."""
+def test_fixed_target_ppo_beats_pd_at_alpha_005_on_its_target():
+    """On the paper's fixed target it was trained for, the retired alpha = 0.05 operator earns a
+    higher mean return than the paper's PD operator over 10 held-out seeds, with less effort,
+    and closes most of the gap the network leaves without an operator."""
     seeds = range(sb3.EVAL_SEED, sb3.EVAL_SEED + 10)
     env = gymnasium.make(sb3.ENV_ID, alpha=0.05)
-    ppo = sb3.evaluate(sb3.trained_policy(alpha=0.05, algo="ppo"), seeds=seeds, alpha=0.05)
+    ppo = sb3.evaluate(sb3.trained_policy(path=_fixed_target(0.05)), seeds=seeds, alpha=0.05)
     pd = sb3.evaluate(PDPolicy.for_env(env), seeds=seeds, alpha=0.05)
     zero = sb3.evaluate(lambda obs: np.zeros((len(obs), 2), dtype=np.float32), seeds=seeds, alpha=0.05)
     assert ppo["episodes"] == pd["episodes"] == 10

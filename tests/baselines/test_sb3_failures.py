@@ -12,6 +12,7 @@ pytest.importorskip("stable_baselines3")
 from sb3_settings import TINY_PPO  # noqa: E402
 
 from baselines import sb3  # noqa: E402
+from baselines.policies.trained import FIXED_TARGET_DIR  # noqa: E402
 from baselines.training import run as training_run  # noqa: E402
 from consensus_env.envs import GYM_ID  # noqa: E402
 
@@ -183,7 +184,7 @@ def test_training_throughput_compares_against_a_zero_cost_env():
 def test_trained_policy_rows_do_not_depend_on_the_batch():
     """Each row of a batch gets the action its observation gets alone (bit for bit), so a vector
     env's world i scores as a single env with its seed."""
-    policy = sb3.trained_policy(alpha=10.0, algo="ppo")
+    policy = sb3.trained_policy(path=FIXED_TARGET_DIR / "ppo_dynamic_alpha10.zip")
     obs = np.random.default_rng(3).uniform(-1, 1, (7, 9)).astype(np.float32)
     batch = policy(obs)
     assert batch.shape == (7, 2) and batch.dtype == np.float32
