@@ -59,7 +59,8 @@ KIS = (10.0, 1.0, 0.0)
 SCRIPTED_OPERATORS = registry.operator_names("scripted")
 #: The operators a sweep accepts: the registered scripted, trained and human ones.
 OPERATORS = registry.operator_names("scripted", "trained", "human")
-#: The operators of a sweep that names none: the scripted ones and ``trained`` where a model ships.
+#: The operators of a sweep that names none: the scripted ones and ``trained`` where a model ships
+#: (``cmaes``, ``ppo`` and ``sac``, each algorithm's own shipped models, run when named).
 DEFAULT_OPERATORS = SCRIPTED_OPERATORS + ("trained",)
 #: Episodes (seeds) per cell of the default sweep.
 DEFAULT_EPISODES = 4
@@ -183,32 +184,44 @@ def _model_record(policy) -> dict | None:
     return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
-def trained_cells(settings) -> tuple[dict, str]:
-    """The cells ``(controller, alpha, KI)`` of ``settings`` with a shipped trained operator that
-    loads (:func:`baselines.policies.trained.trained_policy` with the cell's KI), each mapped to
-    its model record (file name and SHA-256), and a note on what was found and skipped."""
-    found, note, _ = _trained_cells(settings)
+def trained_cells(settings, operator: str = "trained") -> tuple[dict, str]:
+    """The cells ``(controller, alpha, KI)`` of ``settings`` where the trained operator
+    ``operator`` (``"trained"``, ``"cmaes"``, ``"ppo"`` or ``"sac"``) has a shipped model that
+    loads (:func:`baselines.policies.trained.trained_policy` with the cell's KI, and for the
+    algorithm's names ``algo=operator``), each mapped to its model record (file name and
+    SHA-256), and a note on what was found and skipped."""
+    found, note, _ = _trained_cells(settings, operator)
     return found, note
 
 
-def trained_alphas(alphas) -> tuple[tuple[float, ...], str]:
-    """The dynamic alphas with a shipped trained operator that loads, and a note (see :func:`trained_cells`)."""
-    found, note, _ = _trained_cells([("dynamic", float(a), None) for a in alphas])
+def trained_alphas(alphas, operator: str = "trained") -> tuple[tuple[float, ...], str]:
+    """The dynamic alphas where ``operator`` has a shipped model that loads, and a note (see :func:`trained_cells`)."""
+    found, note, _ = _trained_cells([("dynamic", float(a), None) for a in alphas], operator)
     return tuple(a for _, a, _ in found), note
 
 
-def _trained_cells(settings) -> tuple[dict, str, bool]:
-    """As :func:`trained_cells`, and whether trained operators cannot load at all."""
+def _trained_operators(ops) -> tuple[str, ...]:
+    """The trained operators among ``ops`` (registry kind ``"trained"``), in their order."""
+    trained = registry.operator_names("trained")
+    return tuple(o for o in ops if o in trained)
+
+
+def _trained_cells(settings, operator: str = "trained") -> tuple[dict, str, bool]:
+    """As :func:`trained_cells`, and whether ``operator``'s models cannot load at all."""
+    if operator not in registry.operator_names("trained"):
+        raise ValueError(f"operator must be a trained operator {registry.operator_names('trained')}, got {operator!r}")
+    algo = None if operator == "trained" else operator
+    what = f"{operator} operator"
     settings = [(c, float(a), None if k is None else float(k)) for c, a, k in settings]
     try:
         from ..policies.trained import trained_policy
     except ImportError as exc:
-        return {}, f"trained operator skipped: baselines.policies.trained is not importable ({exc})", True
+        return {}, f"{what} skipped: baselines.policies.trained is not importable ({exc})", True
     found: dict = {}
     unloadable = []
     for controller, alpha, KI in settings:
         try:
-            policy = trained_policy(alpha, controller, KI=KI)
+            policy = trained_policy(alpha, controller, KI=KI, algo=algo)
         except FileNotFoundError:
             continue
         except (ImportError, ValueError) as exc:  # an SB3 zip without stable-baselines3, a broken file
@@ -219,10 +232,10 @@ def _trained_cells(settings) -> tuple[dict, str, bool]:
     cannot = "; cannot load " + "; ".join(unloadable) if unloadable else ""
     if not found:
         if unloadable and len(unloadable) == len(settings):
-            return {}, f"trained operator skipped: no shipped model loads{cannot}", True
-        return {}, f"trained operator skipped: no shipped model for {', '.join(missing)}{cannot}", False
+            return {}, f"{what} skipped: no shipped model loads{cannot}", True
+        return {}, f"{what} skipped: no shipped model for {', '.join(missing)}{cannot}", False
     have = ", ".join(_cell_label(*cell) + ("" if rec is None else f" ({rec['file']})") for cell, rec in found.items())
-    note = f"trained operator: shipped models for {have}" + (f"; none for {', '.join(missing)}" if missing else "")
+    note = f"{what}: shipped models for {have}" + (f"; none for {', '.join(missing)}" if missing else "")
     return found, note + cannot, False
 
 
@@ -248,10 +261,13 @@ def grid(
 ) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs, then the
     ``joint_pd`` dampings ``joint_pd_KDs``; operators in the given order), and notes.
-    ``certificates``: every cell also measures its episodes' gain certificates.  ``operators=None``: the scripted ones plus ``trained`` where a model
-    ships.  ``trained`` cells exist only for the settings (controller, alpha, KI), dynamic or
-    kinematic, with a shipped model that loads (:func:`trained_cells`); the note names the
-    others.  A trained cell's settings name its model file and the file's SHA-256.  ``plant``:
+    ``certificates``: every cell also measures its episodes' gain certificates.
+    ``operators=None``: the scripted ones plus ``trained`` where a model ships.  A trained
+    operator's cells (``trained``, ``cmaes``, ``ppo``, ``sac``: the registry's kind
+    ``"trained"``) exist only for the settings (controller, alpha, KI), dynamic or kinematic,
+    where that operator has a shipped model that loads (:func:`trained_cells`); one note per
+    trained operator names the others.  A trained cell's settings name its model file and the
+    file's SHA-256.  ``plant``:
     None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`."""
     alphas = _check_values("alphas", alphas, "alpha")
     KIs = _check_values("KIs", KIs, "KI")
@@ -276,12 +292,13 @@ def grid(
         raise ValueError("the grid is empty: give at least one alpha, one KI or one joint_pd K_D")
     notes = []
     settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
-    with_model: dict = {}
-    if "trained" in ops:
-        with_model, note, unavailable = _trained_cells(settings)
+    trained_ops = _trained_operators(ops)
+    with_model: dict = {}  # trained operator -> its cells with a model -> the model record
+    for op in trained_ops:
+        with_model[op], note, unavailable = _trained_cells(settings, op)
         if explicit and unavailable:
             raise ImportError(
-                f"operator 'trained' needs baselines.policies.trained (and, for SB3 models, the 'train' extra): {note}"
+                f"operator {op!r} needs baselines.policies.trained (and, for SB3 models, the 'train' extra): {note}"
             )
         notes.append(note)
     if (
@@ -295,21 +312,21 @@ def grid(
     for config in configs:
         for controller, alpha, KI in settings:
             for op in ops:
-                if op == "trained" and (controller, alpha, KI) not in with_model:
+                if op in with_model and (controller, alpha, KI) not in with_model[op]:
                     continue
                 if config != "paper" and op not in ROBUST_OPERATORS:
                     continue
                 cell = _settings(
                     controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config, network, certificates
                 )
-                if op == "trained":  # the model file: a cell made with another one is recomputed
-                    cell["model"] = with_model[(controller, alpha, KI)]
+                if op in with_model:  # the model file: a cell made with another one is recomputed
+                    cell["model"] = with_model[op][(controller, alpha, KI)]
                 cells.append(cell)
         if config != "paper":
             continue
         for KD in KDs:  # Remark 5's teleoperator: the paper configuration, no trained operator
             for op in ops:
-                if op != "trained":
+                if op not in with_model:
                     cells.append(
                         _settings(
                             "joint_pd",
@@ -327,8 +344,8 @@ def grid(
                             KD,
                         )
                     )
-    if KDs and "trained" in ops:
-        notes.append("trained operator skipped for the joint_pd cells: no model ships for Remark 5's teleoperator")
+    for op in trained_ops if KDs else ():
+        notes.append(f"{op} operator skipped for the joint_pd cells: no model ships for Remark 5's teleoperator")
     return cells, notes
 
 

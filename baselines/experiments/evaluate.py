@@ -1,9 +1,10 @@
 """Evaluate an operator policy on the operator envs: return, effort, shift, gain and failures.
 
-    consensus-env evaluate --operator {zero,pd,proportional,trained,delayed_pd,crossover,impedance,
-                                       recording:DIR,human:FILE} --alpha A
+    consensus-env evaluate --operator {zero,pd,proportional,trained,cmaes,ppo,sac,delayed_pd,crossover,
+                                       impedance,recording:DIR,human:FILE} --alpha A
         [--controller dynamic|kinematic] [--KI K] [--plant pymunk|analytic] [--episodes N] [--seed S]
-        [--target paper|random|X,Y] [--duration T] [--model PATH] [--out FILE.json] [--json]
+        [--target paper|random|X,Y] [--duration T] [--model PATH | --algo cmaes|ppo|sac]
+        [--out FILE.json] [--json]
         [--record DIR] [--video DIR] [--against OPERATOR]
 
 or from Python::
@@ -55,7 +56,8 @@ the gain, ``mean_<metric>``, ``std_<metric>`` (population standard deviation, dd
 ``[low, high]``, None with one episode); the gain has ``gain`` (the mean of the defined
 per-episode gains, None if there is none), ``std_gain``, ``ci95_gain`` and ``gain_episodes``.
 It also has the settings (``operator``, ``label`` (the name it is shown and paired under: the
-model file's stem for ``"trained"`` with ``model``, else the operator's name), ``alpha``, ``controller``, ``KI``, ``plant``,
+model file's stem for a trained operator with ``model``, ``"trained (<shipped file's stem>)"``
+for ``"trained"``, else the operator's name; :func:`operator_label`), ``algo``, ``alpha``, ``controller``, ``KI``, ``plant``,
 ``episodes``, ``seed`` (the first), ``seeds``, ``target``, ``operators`` and the env's effective
 ``duration`` etc.), ``returns`` (one per episode), ``failures`` (how many episodes failed),
 ``statuses`` (one per episode, "ok", "diverged", "singular" or "saturated"), ``all_ok``, ``units`` and
@@ -69,9 +71,13 @@ lower effort, lower final distance).  ``consensus-env evaluate --against pd`` al
 on the same seeds and settings and prints both summaries and the paired block (its ``--json``
 and ``--out`` output adds ``against``, PD's result, and ``paired``).
 
-``operator="trained"`` loads the shipped model of the evaluated cell (alpha, controller, and for
+The trained operators load the shipped model of the evaluated cell (alpha, controller, and for
 the kinematic controller the PI servo's KI, the scenario's 10 when ``KI`` is None) through
-:func:`baselines.policies.trained.trained_policy`, or the file ``model``.
+:func:`baselines.policies.trained.trained_policy`: ``"cmaes"``, ``"ppo"`` and ``"sac"`` that
+algorithm's, ``"trained"`` the first shipped of cmaes, ppo, sac (or ``algo``'s: ``--operator
+trained --algo ppo`` is ``--operator ppo``); any of them loads the file ``model`` instead.  A
+missing model raises FileNotFoundError naming the algorithm, the cell and the ``consensus-env
+train`` command that ships it.
 
 The statistics (:func:`summarise`, :func:`t_quantile`, :func:`confidence_interval`,
 :func:`paired_difference`, ...) live in :mod:`baselines.experiments.statistics`, the rollouts
@@ -229,33 +235,64 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
 
 
 # --- operators ----------------------------------------------------------------------------------------
-def make_operator(operator, env, *, alpha: float, controller: str, model: str | None = None, KI: float | None = None):
-    """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
-    itself if it is callable.  ``"trained"`` loads the shipped operator of the cell ``(alpha,
-    controller, KI)`` (``KI``: the kinematic controller's PI integral gain, None for the dynamic
-    controller; or the model file ``model``) through
-    :func:`baselines.policies.trained.trained_policy`; raises ImportError if the module (or, for
-    an SB3 model, stable-baselines3) is missing, FileNotFoundError if no model matches and
-    ValueError if ``model`` is not a model file."""
-    if callable(operator):
+def _trained_names() -> tuple[str, ...]:
+    return registry.operator_names("trained")  # read now: one registered later counts
+
+
+def _check_model_options(operator, model, algo) -> None:
+    """``model`` only with a trained operator; ``algo`` only with ``"trained"`` and without ``model``."""
+    trained = _trained_names()
+    if model is not None and operator not in trained:
+        raise ValueError(f"model applies only to the trained operators {trained}, got operator={operator!r}")
+    if algo is not None:
+        if operator != "trained":
+            hint = (
+                f" (the shipped {algo} model is operator {algo!r})" if isinstance(algo, str) and algo in trained else ""
+            )
+            raise ValueError(f"algo applies only to operator='trained', got operator={operator!r}{hint}")
         if model is not None:
-            raise ValueError("model applies only to operator='trained'")
+            raise ValueError(
+                f"algo picks a shipped model and model names your own file: give one, got algo={algo!r}, model={model!r}"
+            )
+
+
+def make_operator(
+    operator,
+    env,
+    *,
+    alpha: float,
+    controller: str,
+    model: str | None = None,
+    KI: float | None = None,
+    algo: str | None = None,
+):
+    """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
+    itself if it is callable.  A trained operator (``"trained"``, ``"cmaes"``, ``"ppo"``,
+    ``"sac"``: :data:`baselines.policies.registry.TRAINED_ALGOS`) loads the shipped model of the
+    cell ``(alpha, controller, KI)`` (``KI``: the kinematic controller's PI integral gain, None
+    for the dynamic controller) through :func:`baselines.policies.trained.trained_policy`: that
+    algorithm's, or for ``"trained"`` the first shipped of cmaes, ppo, sac (``algo``'s if
+    given); or the model file ``model``.  Raises ImportError if the module (or, for an SB3 model,
+    stable-baselines3) is missing, FileNotFoundError if no model matches and ValueError if
+    ``model`` is not a model file of the operator's algorithm."""
+    if callable(operator):
+        if model is not None or algo is not None:
+            raise ValueError("model and algo apply only to the trained operators, not to a callable")
         return operator
     if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
         from consensus_env.recording import RecordedPolicy
 
+        _check_model_options(operator, model, algo)
         return RecordedPolicy(operator[len(RECORDING_PREFIX) :], env)
     if isinstance(operator, str) and operator.startswith(HUMAN_PREFIX):
-        if model is not None:
-            raise ValueError(f"model applies only to operator='trained', got operator={operator!r}")
+        _check_model_options(operator, model, algo)
         name, parameters = load_fitted(operator[len(HUMAN_PREFIX) :])
         return registry.make_operator(name, env, **parameters)
     names = registry.operator_names("scripted", "trained", "human")  # read now: one registered later counts
     if operator not in names:
         raise ValueError(f"operator must be one of {names} or a callable obs -> action, got {operator!r}")
-    if model is not None and operator != "trained":
-        raise ValueError(f"model applies only to operator='trained', got operator={operator!r}")
-    options = {} if model is None else {"model": model}
+    _check_model_options(operator, model, algo)
+    options = {k: v for k, v in dict(model=model, algo=algo).items() if v is not None}
     return registry.make_operator(operator, env, cell=dict(alpha=alpha, controller=controller, KI=KI), **options)
 
 
@@ -272,11 +309,16 @@ def _operator_name(operator) -> str:
     return "callable:" + getattr(operator, "__qualname__", type(operator).__qualname__)
 
 
-def operator_label(operator, model=None) -> str:
-    """The name a result is shown under: the operator's name, or for ``"trained"`` with a model
-    file that file's stem (two trained operators, a file and the shipped one, read apart)."""
-    if operator == "trained" and model is not None:
+def operator_label(operator, model=None, policy=None) -> str:
+    """The name a result is shown under: for a trained operator with a model file, that file's
+    stem; for ``"trained"`` without one, ``"trained (<stem of the shipped file it loaded>)"`` when
+    ``policy`` (the loaded operator) has a file, so that the algorithm shows; else the
+    operator's name.  Two trained operators, a file and a shipped one, read apart."""
+    if model is not None and operator in _trained_names():
         return Path(model).stem
+    path = getattr(policy, "path", None)
+    if operator == "trained" and path is not None:
+        return f"trained ({Path(path).stem})"
     return _operator_name(operator)
 
 
@@ -294,6 +336,7 @@ def evaluate(
     operators: Mapping | None = None,
     num_envs: int | None = None,
     model: str | None = None,
+    algo: str | None = None,
     trajectories: bool = False,
     progress: bool = False,
     record=None,
@@ -303,8 +346,10 @@ def evaluate(
 ) -> dict:
     """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
 
-    ``operator``: ``"zero"``, ``"pd"``, ``"proportional"``, ``"trained"`` (see
-    :func:`make_operator`; ``model`` is its optional model file) or a callable mapping batched
+    ``operator``: a registered name (``"zero"``, ``"pd"``, ``"proportional"``, the trained
+    ``"trained"``, ``"cmaes"``, ``"ppo"``, ``"sac"``, the human models; see :func:`make_operator`:
+    ``model`` is a trained operator's own model file, ``algo`` the algorithm whose shipped model
+    ``"trained"`` loads) or a callable mapping batched
     observations ``(B, D)`` to actions ``(B, 2)``.  Seeds: ``episodes`` and ``seed`` (seeds
     ``seed, ..., seed + episodes - 1``) or ``seeds``.  ``alpha``, ``controller`` and ``KI`` (the PI
     servo's integral gain, kinematic mode only) set the controller; None keeps the scenario's
@@ -385,7 +430,7 @@ def evaluate(
             env = consensus_env.parallel_env(operators=operators, target=tgt, **scen, **env_kwargs)
             try:
                 cfg = env.config
-                policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
+                policy = make_operator(operator, env, model=model, algo=algo, **_operator_cell(cfg))
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -400,7 +445,7 @@ def evaluate(
                 try:
                     if policy is None:
                         cfg = env.config
-                        policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
+                        policy = make_operator(operator, env, model=model, algo=algo, **_operator_cell(cfg))
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
@@ -423,7 +468,7 @@ def evaluate(
     statuses = [e["status"] for e in per_episode]
     settings = {
         "operator": _operator_name(operator),
-        "label": operator_label(operator, model),
+        "label": operator_label(operator, model, policy),
         "alpha": sc.alpha,
         "controller": sc.controller,
         "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None,
@@ -440,6 +485,7 @@ def evaluate(
         "w_track": cfg.w_track,
         "w_effort": cfg.w_effort,
         "model": model,
+        "algo": algo,
         "env_kwargs": jsonable(env_kwargs),
     }
     return {
@@ -589,15 +635,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     MODEL.add(
         parser,
-        help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
-        "load only files you trust)",
+        help=f"model file for a trained --operator ({', '.join(registry.operator_names('trained'))}; default: the "
+        "shipped one of the cell; SB3 files are pickles: load only files you trust)",
+    )
+    parser.add_argument(
+        "--algo",
+        choices=registry.TRAINED_ALGOS,
+        default=None,
+        help="with --operator trained: load the shipped model of this algorithm (default: the first shipped of "
+        f"{', '.join(registry.TRAINED_ALGOS)}); the same as --operator ALGO",
     )
     parser.add_argument(
         "--against",
         metavar="OPERATOR",
         choices=OPERATORS,
         default=None,
-        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model for trained) on the same "
+        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model of the cell for a trained "
+        "one) on the same "
         "seeds and settings and report the paired difference operator - OPERATOR with its 95%% t confidence "
         "interval (the JSON gets keys 'against' and 'paired')",
     )
@@ -636,9 +690,11 @@ def run(args: argparse.Namespace) -> int:
         if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
             seeding = {}  # the recorded seeds
         settings = dict(alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target, **env_kwargs)
+        _check_model_options(args.operator, args.model, args.algo)
         result = evaluate(
             args.operator,
             model=args.model,
+            algo=args.algo,
             progress=not args.no_progress,
             record=args.record,
             video=args.video,

@@ -16,12 +16,23 @@ from .tables import ci_key
 
 __all__ = ["write_figures"]
 
-_COLOURS = {"zero": "0.45", "pd": "tab:blue", "proportional": "tab:orange", "trained": "tab:green"}
+_COLOURS = {
+    "zero": "0.45",
+    "pd": "tab:blue",
+    "proportional": "tab:orange",
+    "trained": "tab:green",
+    "cmaes": "tab:olive",
+    "ppo": "tab:purple",
+    "sac": "tab:brown",
+}
 _LABELS = {
     "zero": "zero",
     "pd": "PD (paper's human)",
     "proportional": "proportional (consensus)",
     "trained": "trained (shipped model)",
+    "cmaes": "CMA-ES (shipped linear operator)",
+    "ppo": "PPO (shipped model)",
+    "sac": "SAC (shipped model)",
 }
 
 

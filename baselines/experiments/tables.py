@@ -11,6 +11,7 @@ import io
 
 from consensus_env.scenarios import CONFIGURATIONS
 
+from ..policies import registry
 from .statistics import METRICS, paired_difference
 
 __all__ = [
@@ -317,11 +318,25 @@ _PAIRED_COLUMNS = (
 _PAIRED_SHORT = {"return": "return", "effort_l2": "effort", "final_distance": "distance"}
 
 
+def _operator_text(operator: str) -> str:
+    """How the summary speaks of a trained operator: "the trained operator", "the ppo operator"."""
+    return f"the {operator} operator"
+
+
 def _paired_table(paired: list[dict]) -> str:
-    """The trained - PD paired differences as a Markdown table."""
-    head = ["controller", "alpha", "KI", "model"] + [h for _, h, _ in _PAIRED_COLUMNS] + ["trained better on"]
+    """The trained - PD paired differences as a Markdown table (with an operator column when
+    operators other than ``trained`` are paired)."""
+    named = any(p.get("operator", "trained") != "trained" for p in paired)
+    head = (
+        ["controller", "alpha", "KI"]
+        + (["operator"] if named else [])
+        + ["model"]
+        + [h for _, h, _ in _PAIRED_COLUMNS]
+        + ["better on" if named else "trained better on"]
+    )
+    title = "Trained operators - PD" if named else "Trained - PD"
     lines = [
-        "**Trained - PD, paired over the same seeds** (per-seed differences: mean [95% t confidence interval of "
+        f"**{title}, paired over the same seeds** (per-seed differences: mean [95% t confidence interval of "
         "the mean difference; n/a with one seed]; better: higher return, lower effort, lower distance):",
         "",
         "| " + " | ".join(head) + " |",
@@ -333,6 +348,7 @@ def _paired_table(paired: list[dict]) -> str:
             p["controller"],
             f"{p['alpha']:g}",
             "-" if p["KI"] is None else f"{p['KI']:g}",
+            *([p.get("operator", "trained")] if named else []),
             p.get("model") or "-",
         ]
         for m, _, spec in _PAIRED_COLUMNS:
@@ -344,14 +360,16 @@ def _paired_table(paired: list[dict]) -> str:
 
 
 def paired_with_pd(cells: list[dict]) -> list[dict]:
-    """The trained cells' paired differences against the PD cell of the same configuration,
-    setting and seeds (:func:`baselines.experiments.evaluate.paired_difference` of the two
-    results): one record per trained cell with a PD cell, with the cell's ``config``,
-    ``controller``, ``alpha``, ``KI`` and ``model`` (file name) added, in table order."""
+    """The trained cells' (every trained operator's: ``trained``, ``cmaes``, ``ppo``, ``sac``)
+    paired differences against the PD cell of the same configuration, setting and seeds
+    (:func:`baselines.experiments.evaluate.paired_difference` of the two results): one record per
+    trained cell with a PD cell, with the cell's ``config``, ``controller``, ``alpha``, ``KI`` and
+    ``model`` (file name) added, in table order."""
     out = []
+    trained = registry.operator_names("trained")
     for c in cells:
         s = c["settings"]
-        if s["operator"] != "trained":
+        if s["operator"] not in trained:
             continue
         key = ("config", "controller", "alpha", "KI", "episodes", "seed", "duration", "target", "plant", "network")
         ref = next(
@@ -399,7 +417,8 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
     shift strictly increasing as alpha decreases), ``gain_grows_as_alpha_falls``,
     ``gain_largest_at_alpha_0``, ``effort_falls_as_alpha_falls``, ``KI_lowers_shift`` (kinematic
     shift at the largest KI below that at the smallest) and ``KI_lowers_gain``; and per trained
-    cell ``trained_beats_pd_at_alpha_<a>`` (dynamic) or ``trained_beats_pd_at_kinematic_KI_<k>``:
+    cell ``<operator>_beats_pd_at_alpha_<a>`` (dynamic) or ``<operator>_beats_pd_at_kinematic_KI_<k>``
+    (``<operator>``: ``trained``, ``cmaes``, ``ppo`` or ``sac``):
     the trained operator's return is higher than PD's, by the mean of the per-seed differences
     when ``paired`` (:func:`paired_with_pd`, same seeds) has the cell, else by the means.
     ``paired`` is returned under ``"paired"`` (the paper configuration's records).  When the rows
@@ -468,9 +487,15 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             if hi["gain"] is not None and lo["gain"] is not None
             else "."
         )
-    by_cell = {(p["controller"], p["alpha"], p["KI"]): p for p in (paired or []) if p.get("config", "paper") == "paper"}
-    trained = [r for r in rows if r["operator"] == "trained" and r.get("config", "paper") == "paper"]
+    by_cell = {
+        (p.get("operator", "trained"), p["controller"], p["alpha"], p["KI"]): p
+        for p in (paired or [])
+        if p.get("config", "paper") == "paper"
+    }
+    names = registry.operator_names("trained")
+    trained = [r for r in rows if r["operator"] in names and r.get("config", "paper") == "paper"]
     for t in trained:
+        op, who = t["operator"], _operator_text(t["operator"])
         pd = _find(rows, "pd", t["controller"], alpha=t["alpha"], KI=t["KI"])
         if pd is None:
             continue
@@ -480,11 +505,11 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             else f"kinematic alpha = {t['alpha']:g}, KI = {t['KI']:g}"
         )
         key = (
-            f"trained_beats_pd_at_alpha_{t['alpha']:g}"
+            f"{op}_beats_pd_at_alpha_{t['alpha']:g}"
             if t["controller"] == "dynamic"
-            else f"trained_beats_pd_at_kinematic_KI_{t['KI']:g}"
+            else f"{op}_beats_pd_at_kinematic_KI_{t['KI']:g}"
         )
-        p = by_cell.get((t["controller"], t["alpha"], t["KI"]))
+        p = by_cell.get((op, t["controller"], t["alpha"], t["KI"]))
         if p is not None:
             ms = p["metrics"]
             better = ms["return"]["mean"] > 0
@@ -499,7 +524,7 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
                 else " (the interval includes 0: not distinguishable on these seeds)"
             )
             parts.append(
-                f"At {where} the trained operator earns a {'higher' if better else 'lower'} return than PD on the "
+                f"At {where} {who} earns a {'higher' if better else 'lower'} return than PD on the "
                 f"same {p['n']} seed(s): paired difference {ms['return']['mean']:+.3f} {_ci_text(ci, '.3f')}{sure}, "
                 f"better on {ms['return']['better']}/{p['n']}; effort ∫‖F‖² dt "
                 f"{ms['effort_l2']['mean']:+.4g} {_ci_text(ms['effort_l2']['ci95'], '.4g')} N² s, final distance "
@@ -509,7 +534,7 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             better = t["mean_return"] > pd["mean_return"]
             less = t["mean_effort_l2"] < pd["mean_effort_l2"]
             parts.append(
-                f"At {where} the trained operator earns a {'higher' if better else 'lower'} mean "
+                f"At {where} {who} earns a {'higher' if better else 'lower'} mean "
                 f"return than PD ({_mci(t, 'mean_return', '.3f')} vs {_mci(pd, 'mean_return', '.3f')}) with "
                 f"{'less' if less else 'more'} effort ({_mci(t, 'mean_effort_l2', '.4g')} vs "
                 f"{_mci(pd, 'mean_effort_l2', '.4g')} N² s), ending {_mci(t, 'mean_final_distance', '.3f')} m (vs "

@@ -8,13 +8,15 @@ An operator is registered once, with a factory and a description::
 ``factory(context, seed, **options)`` builds the policy for one env: ``context`` is an
 :class:`OperatorContext` (the env, its task config and the controller setting it acts on),
 ``seed`` seeds whatever the policy draws at construction, and ``options`` are the keyword
-arguments the entry declares (``options=("model",)`` for ``trained``; others are refused).  The
+arguments the entry declares (``options=("model", "algo")`` for ``trained``; others are refused).  The
 policy maps observations ``(D,)`` or ``(B, D)`` to normalised actions ``(..., 2)``.  A stateful
 policy (delays, filters, noise) also has ``reset(seeds)``: ``seeds`` an int (world ``i`` of the
 next batch is seeded from ``(seed, i)``) or one seed per world; the evaluation calls it before
 each batch of episodes, so a seeded run is reproducible however the episodes are batched.
 
-``kind`` groups the names: ``"scripted"`` (memoryless laws), ``"trained"`` (a shipped model),
+``kind`` groups the names: ``"scripted"`` (memoryless laws), ``"trained"`` (a shipped model:
+``trained``, the first shipped of CMA-ES, PPO and SAC for the cell, or ``algo``'s; ``cmaes``,
+``ppo`` and ``sac``, that algorithm's; each also loads a file you name with ``model``),
 ``"human"`` (the models of :mod:`baselines.policies.human`) and ``"hostile"`` (the policies of
 :mod:`baselines.policies.hostile` that try to break the network).
 """
@@ -42,10 +44,15 @@ __all__ = [
     "reset_operator",
     "episode_policy",
     "KINDS",
+    "TRAINED_ALGOS",
 ]
 
 #: The kinds an operator is registered under.
 KINDS = ("scripted", "trained", "human", "hostile")
+#: The trained operators named after their training algorithm (``baselines.policies.trained.ALGOS``,
+#: not imported here: that module loads only when a trained operator is made): each loads the
+#: shipped model of the evaluated cell for that algorithm, as ``trained`` with ``algo``.
+TRAINED_ALGOS = ("cmaes", "ppo", "sac")
 
 
 @dataclass(frozen=True)
@@ -158,21 +165,55 @@ def _scripted(name: str) -> Callable:
     return factory
 
 
-def _trained(context: OperatorContext, seed: int, *, model: str | None = None):
+def _model_algo(path) -> str | None:
+    """The algorithm of the model file ``path``, read without unpickling anything: ``"cmaes"``
+    for a JSON linear operator, the SB3 zip's own record otherwise (None for a missing file)."""
+    from pathlib import Path
+
+    from .trained import read_model_zip
+
+    path = Path(path)
+    if not path.is_file():
+        return None
+    return "cmaes" if path.suffix == ".json" else read_model_zip(path)["algo"]
+
+
+def _load_trained(name: str, context: OperatorContext, algo: str | None, model) -> object:
+    """The trained operator ``name`` of the cell of ``context``: the file ``model``, or the shipped
+    model of ``algo`` (None: the first shipped of cmaes, ppo, sac)."""
     try:
         from .trained import trained_policy
 
-        return trained_policy(context.alpha, context.controller, model, KI=context.KI)
-    except FileNotFoundError as exc:  # said here, where it is the trained operator that is missing
-        ki = "" if context.KI is None else f", KI={float(context.KI):g}"
-        raise FileNotFoundError(
-            f"no trained operator for alpha={float(context.alpha):g}, controller={context.controller!r}{ki}: {exc}"
-        ) from exc
+        if algo is not None and algo not in TRAINED_ALGOS:
+            raise ValueError(f"algo must be one of {list(TRAINED_ALGOS)}, got {algo!r}")
+        if model is not None:
+            found = _model_algo(model)
+            if name != "trained" and found is not None and found != name:
+                raise ValueError(f"operator {name!r} loads {name} models; {model} is a {found} model")
+            return trained_policy(path=model, algo=None if name == "trained" else name)
+        return trained_policy(context.alpha, context.controller, KI=context.KI, algo=algo)
+    except FileNotFoundError as exc:  # trained_policy names the algorithm, the cell and the train command
+        raise FileNotFoundError(f"operator {name!r}: {exc}") from exc
     except ImportError as exc:
         raise ImportError(
-            f"operator 'trained' needs baselines.policies.trained (and, for an SB3 model, "
+            f"operator {name!r} needs baselines.policies.trained (and, for an SB3 model, "
             f"stable-baselines3: the 'train' extra, pip install 'consensus_env[train]'): {exc}"
         ) from exc
+
+
+def _trained(context: OperatorContext, seed: int, *, model: str | None = None, algo: str | None = None):
+    if model is not None and algo is not None:
+        raise ValueError(
+            f"give algo (which shipped model) or model (your own file), not both; got algo={algo!r}, model={model!r}"
+        )
+    return _load_trained("trained", context, algo, model)
+
+
+def _trained_algo(algo: str) -> Callable:
+    def factory(context: OperatorContext, seed: int, *, model: str | None = None):
+        return _load_trained(algo, context, algo, model)
+
+    return factory
 
 
 def _hostile(name: str) -> Callable:
@@ -190,8 +231,21 @@ _SCRIPTED_DESCRIPTIONS = {
 for _name in SCRIPTED:
     register_operator(_name, _scripted(_name), description=_SCRIPTED_DESCRIPTIONS[_name])
 register_operator(
-    "trained", _trained, description="the shipped trained operator of the cell", kind="trained", options=("model",)
+    "trained",
+    _trained,
+    description="the shipped trained operator of the cell: the first shipped of cmaes, ppo, sac (or algo's)",
+    kind="trained",
+    options=("model", "algo"),
 )
+_TRAINED_DESCRIPTIONS = {
+    "cmaes": "the shipped CMA-ES operator of the cell (a linear residual on PD, a JSON file)",
+    "ppo": "the shipped PPO operator of the cell (an SB3 model zip)",
+    "sac": "the shipped SAC operator of the cell (an SB3 model zip)",
+}
+for _name in TRAINED_ALGOS:
+    register_operator(
+        _name, _trained_algo(_name), description=_TRAINED_DESCRIPTIONS[_name], kind="trained", options=("model",)
+    )
 for _name in hostile_policies(1):
     register_operator(
         _name, _hostile(_name), description="a hostile policy (tries to break the network)", kind="hostile"

@@ -230,6 +230,14 @@ class TrainedPolicy:
         return f"TrainedPolicy({str(self.path)!r})"
 
 
+def _train_command(algo: str | None, controller: str, alpha: float, KI: float | None) -> str:
+    """The ``consensus-env train`` command that ships the model of a cell (``algo`` None: CMA-ES,
+    the first of :data:`ALGOS`)."""
+    cell = f"--alpha {float(alpha):g}" + ("" if controller == "dynamic" else f" --controller {controller}")
+    cell += "" if KI is None else f" --KI {float(KI):g}"
+    return f"consensus-env train --algo {algo or ALGOS[0]} {cell} --timesteps T --seed S --ship"
+
+
 def trained_policy(
     alpha: float | None = None,
     controller: str = "dynamic",
@@ -263,8 +271,8 @@ def trained_policy(
                 f"no shipped {algo or 'trained'} operator for alpha={float(alpha):g} (controller={controller!r}"
                 + ("" if KI is None else f", KI={float(KI):g}")
                 + f"): {', '.join(p.name for p in candidates)} not in "
-                f"{MODELS_DIR}; shipped: {have}. Train one with `consensus-env train --alpha {float(alpha):g} ... "
-                f"--ship` or pass path="
+                f"{MODELS_DIR}; shipped: {have}. Train one with `{_train_command(algo, controller, alpha, KI)}` "
+                "or pass path="
             )
         path = found[0]
     else:

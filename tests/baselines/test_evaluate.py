@@ -297,7 +297,7 @@ def test_trained_operator_goes_through_trained_policy(monkeypatch, capsys):
             ["--operator", "trained", "--alpha", "10", "--episodes", "1", "--duration", "0.05", "--no-progress"]
         )
     )
-    assert rc == 2 and "no trained operator" in capsys.readouterr().err
+    assert rc == 2 and "operator 'trained': no shipped model for alpha=10" in capsys.readouterr().err
 
 
 def _zero_linear_operator(path, **env_kwargs):
