@@ -2,7 +2,7 @@
 
     consensus-env benchmark [--quick] [--out DIR] [--backend local|ray] [--address ADDR]
         [--episodes N] [--seed S] [--duration T] [--target paper|random|X,Y] [--plant pymunk|analytic]
-        [--operators zero,pd,...] [--joint-pd KD,KD,...] [--certificates] [--workers N]
+        [--operators zero,pd,cmaes,ppo,sac,...] [--joint-pd KD,KD,...] [--certificates] [--workers N]
         [--no-figures] [--no-progress]
 
 or from Python::
@@ -21,7 +21,10 @@ crossed with the operators zero, pd, proportional (:mod:`baselines.policies.scri
 for every setting (dynamic or kinematic) where :func:`baselines.policies.trained.trained_policy`
 can load a shipped model of that setting (``trained_policy(alpha, controller, KI=KI)``: a JSON
 linear operator, or an SB3 zip with stable-baselines3 installed), trained; the notes name the
-settings skipped.  A trained cell's settings name its model file and SHA-256.  Each (setting, operator) pair is a
+settings skipped.  ``operators`` may also name one algorithm's trained operators, ``cmaes``,
+``ppo`` and ``sac`` (``--operators zero,pd,cmaes,ppo,sac``): each gets cells only where that
+algorithm's model ships and loads (``trained_policy(..., algo=name)``), with a note of its own.
+A trained cell's settings name its model file and SHA-256.  Each (setting, operator) pair is a
 *cell*: :func:`run_cell` evaluates it with :func:`baselines.experiments.evaluate.evaluate` over
 ``episodes`` episodes with seeds ``seed``, ``seed + 1``, ... on the single-operator Gymnasium env
 (default: the paper's target x_h = (2.6, 0.9), the pymunk plant and 30 s episodes after the env's
@@ -415,7 +418,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_arg_operators,
         default=None,
         help="comma-separated operators (default: zero,pd,proportional and trained where a "
-        "model ships; --quick: zero,pd)",
+        "model ships; --quick: zero,pd); cmaes, ppo and sac run that algorithm's shipped models where they ship",
     )
     parser.add_argument(
         "--joint-pd",

@@ -128,7 +128,16 @@ from ..arguments import (
     jsonable,
 )
 from ..policies import registry
-from ..policies.human import load_fitted
+from .operator_choice import (
+    HUMAN_PREFIX,
+    OPERATORS,
+    RECORDING_PREFIX,
+    check_operator_options,
+    make_operator,
+    operator_cell,
+    operator_label,
+    operator_name,
+)
 from .rollouts import certificate_ratios, run_episodes, run_parallel_episodes
 from .statistics import (
     BETTER,
@@ -151,6 +160,12 @@ __all__ = [
     "certificate_ratios",
     "run_parallel_episodes",
     "make_operator",
+    "check_operator_options",
+    "operator_cell",
+    "operator_name",
+    "operator_label",
+    "RECORDING_PREFIX",
+    "HUMAN_PREFIX",
     "summarise",
     "episode_gain",
     "t_quantile",
@@ -173,15 +188,6 @@ __all__ = [
     "CONTROLLERS",
 ]
 
-#: Operator names understood by :func:`evaluate` (and ``--operator``): the registered scripted,
-#: trained and human operators (:mod:`baselines.policies.registry`); ``"recording:DIR"``
-#: replays a recorded episode (:data:`RECORDING_PREFIX`).
-OPERATORS = registry.operator_names("scripted", "trained", "human")
-#: ``operator="recording:DIR"`` replays the episodes recorded in DIR (``consensus-env play
-#: --record DIR``, ``evaluate --record DIR``) as an operator, refusing other settings or seeds.
-RECORDING_PREFIX = "recording:"
-#: ``operator="human:FILE"`` runs the human operator model fitted in FILE (``consensus-env fit-human``).
-HUMAN_PREFIX = "human:"
 #: Worlds stepped together by one vector env.
 MAX_NUM_ENVS = 8
 #: The paper's integral gain of Sec. V-A (the env's default).
@@ -232,94 +238,6 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
     episodes = check_episodes(episodes)
     seed = check_seed(seed)
     return list(range(seed, seed + episodes))
-
-
-# --- operators ----------------------------------------------------------------------------------------
-def _trained_names() -> tuple[str, ...]:
-    return registry.operator_names("trained")  # read now: one registered later counts
-
-
-def _check_model_options(operator, model, algo) -> None:
-    """``model`` only with a trained operator; ``algo`` only with ``"trained"`` and without ``model``."""
-    trained = _trained_names()
-    if model is not None and operator not in trained:
-        raise ValueError(f"model applies only to the trained operators {trained}, got operator={operator!r}")
-    if algo is not None:
-        if operator != "trained":
-            hint = (
-                f" (the shipped {algo} model is operator {algo!r})" if isinstance(algo, str) and algo in trained else ""
-            )
-            raise ValueError(f"algo applies only to operator='trained', got operator={operator!r}{hint}")
-        if model is not None:
-            raise ValueError(
-                f"algo picks a shipped model and model names your own file: give one, got algo={algo!r}, model={model!r}"
-            )
-
-
-def make_operator(
-    operator,
-    env,
-    *,
-    alpha: float,
-    controller: str,
-    model: str | None = None,
-    KI: float | None = None,
-    algo: str | None = None,
-):
-    """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
-    itself if it is callable.  A trained operator (``"trained"``, ``"cmaes"``, ``"ppo"``,
-    ``"sac"``: :data:`baselines.policies.registry.TRAINED_ALGOS`) loads the shipped model of the
-    cell ``(alpha, controller, KI)`` (``KI``: the kinematic controller's PI integral gain, None
-    for the dynamic controller) through :func:`baselines.policies.trained.trained_policy`: that
-    algorithm's, or for ``"trained"`` the first shipped of cmaes, ppo, sac (``algo``'s if
-    given); or the model file ``model``.  Raises ImportError if the module (or, for an SB3 model,
-    stable-baselines3) is missing, FileNotFoundError if no model matches and ValueError if
-    ``model`` is not a model file of the operator's algorithm."""
-    if callable(operator):
-        if model is not None or algo is not None:
-            raise ValueError("model and algo apply only to the trained operators, not to a callable")
-        return operator
-    if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
-        from consensus_env.recording import RecordedPolicy
-
-        _check_model_options(operator, model, algo)
-        return RecordedPolicy(operator[len(RECORDING_PREFIX) :], env)
-    if isinstance(operator, str) and operator.startswith(HUMAN_PREFIX):
-        _check_model_options(operator, model, algo)
-        name, parameters = load_fitted(operator[len(HUMAN_PREFIX) :])
-        return registry.make_operator(name, env, **parameters)
-    names = registry.operator_names("scripted", "trained", "human")  # read now: one registered later counts
-    if operator not in names:
-        raise ValueError(f"operator must be one of {names} or a callable obs -> action, got {operator!r}")
-    _check_model_options(operator, model, algo)
-    options = {k: v for k, v in dict(model=model, algo=algo).items() if v is not None}
-    return registry.make_operator(operator, env, cell=dict(alpha=alpha, controller=controller, KI=KI), **options)
-
-
-def _operator_cell(cfg) -> dict:
-    """The cell of a trained operator, from an env's config: its scenario's alpha, controller and
-    (kinematic controller only) the PI servo's effective KI, the scenario's default included."""
-    sc = cfg.scenario
-    return dict(alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None)
-
-
-def _operator_name(operator) -> str:
-    if isinstance(operator, str):
-        return operator
-    return "callable:" + getattr(operator, "__qualname__", type(operator).__qualname__)
-
-
-def operator_label(operator, model=None, policy=None) -> str:
-    """The name a result is shown under: for a trained operator with a model file, that file's
-    stem; for ``"trained"`` without one, ``"trained (<stem of the shipped file it loaded>)"`` when
-    ``policy`` (the loaded operator) has a file, so that the algorithm shows; else the
-    operator's name.  Two trained operators, a file and a shipped one, read apart."""
-    if model is not None and operator in _trained_names():
-        return Path(model).stem
-    path = getattr(policy, "path", None)
-    if operator == "trained" and path is not None:
-        return f"trained ({Path(path).stem})"
-    return _operator_name(operator)
 
 
 # --- the evaluation -----------------------------------------------------------------------------------
@@ -422,7 +340,7 @@ def evaluate(
         if progress:
             from tqdm.auto import tqdm
 
-            return tqdm(total=total_steps, desc=f"evaluate {_operator_name(operator)}", unit="step", file=sys.stderr)
+            return tqdm(total=total_steps, desc=f"evaluate {operator_name(operator)}", unit="step", file=sys.stderr)
         return None
 
     try:
@@ -430,7 +348,7 @@ def evaluate(
             env = consensus_env.parallel_env(operators=operators, target=tgt, **scen, **env_kwargs)
             try:
                 cfg = env.config
-                policy = make_operator(operator, env, model=model, algo=algo, **_operator_cell(cfg))
+                policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -445,7 +363,7 @@ def evaluate(
                 try:
                     if policy is None:
                         cfg = env.config
-                        policy = make_operator(operator, env, model=model, algo=algo, **_operator_cell(cfg))
+                        policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
@@ -467,7 +385,7 @@ def evaluate(
     sc = cfg.scenario
     statuses = [e["status"] for e in per_episode]
     settings = {
-        "operator": _operator_name(operator),
+        "operator": operator_name(operator),
         "label": operator_label(operator, model, policy),
         "alpha": sc.alpha,
         "controller": sc.controller,
@@ -502,7 +420,7 @@ def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> No
     """Re-run the (deterministic) episodes of ``policy`` in single envs to record and film them."""
     from consensus_env import recording
 
-    name = _operator_name(operator)
+    name = operator_name(operator)
     if record is not None:
         recording.record_episodes(registry.episode_policy(policy, seeds), seeds, record, operator=name, **env_kwargs)
     if video is not None:
@@ -690,7 +608,7 @@ def run(args: argparse.Namespace) -> int:
         if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
             seeding = {}  # the recorded seeds
         settings = dict(alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target, **env_kwargs)
-        _check_model_options(args.operator, args.model, args.algo)
+        check_operator_options(args.operator, args.model, args.algo)
         result = evaluate(
             args.operator,
             model=args.model,

@@ -145,7 +145,7 @@ def test_the_command_line_parser_imports_neither_torch_nor_sb3():
 @pytest.mark.parametrize(
     "module, parts",
     [
-        ("baselines.experiments.evaluate", ["statistics", "rollouts"]),
+        ("baselines.experiments.evaluate", ["statistics", "rollouts", "operator_choice"]),
         ("baselines.experiments.benchmark", ["cells", "tables", "figures"]),
     ],
 )

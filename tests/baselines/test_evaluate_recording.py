@@ -59,7 +59,8 @@ def test_cli_record_into_a_relative_directory(tmp_path, monkeypatch, capsys):
 
 
 def test_against_labels_a_model_file_apart_from_the_shipped_operator(tmp_path, capsys):
-    """``--model FILE --against trained``: the paired block reads ``<file stem> - trained``."""
+    """``--model FILE --against trained``: the paired block reads ``<file stem> - trained (<shipped
+    file's stem>)``."""
     import shutil
 
     from baselines.policies.trained import MODELS_DIR, shipped_name
@@ -70,6 +71,7 @@ def test_against_labels_a_model_file_apart_from_the_shipped_operator(tmp_path, c
     argv = ["evaluate", "--operator", "trained", "--model", str(mine), "--against", "trained"]
     assert main([*argv, "--alpha", "0.05", "--episodes", "2", "--duration", "0.5", "--no-progress"]) in (0, 1)
     out = capsys.readouterr().out
-    assert "(my_operator - trained, per seed)" in out and "trained - trained" not in out
+    shipped = shipped_name("cmaes", "dynamic", 0.05, None).removesuffix(".json")
+    assert f"(my_operator - trained ({shipped}), per seed)" in out and "trained - trained" not in out
     assert "operator my_operator on the dynamic controller" in out
-    assert "operator trained on the dynamic controller" in out
+    assert f"operator trained ({shipped}) on the dynamic controller" in out
