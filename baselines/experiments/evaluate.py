@@ -1,9 +1,10 @@
 """Evaluate an operator policy on the operator envs: return, effort, shift, gain and failures.
 
-    consensus-env evaluate --operator {zero,pd,proportional,trained,delayed_pd,crossover,impedance,
-                                       recording:DIR,human:FILE} --alpha A
+    consensus-env evaluate --operator {zero,pd,proportional,trained,cmaes,ppo,sac,delayed_pd,crossover,
+                                       impedance,recording:DIR,human:FILE} --alpha A
         [--controller dynamic|kinematic] [--KI K] [--plant pymunk|analytic] [--episodes N] [--seed S]
-        [--target paper|random|X,Y] [--duration T] [--model PATH] [--out FILE.json] [--json]
+        [--target paper|random|X,Y] [--duration T] [--model PATH | --algo cmaes|ppo|sac]
+        [--out FILE.json] [--json]
         [--record DIR] [--video DIR] [--against OPERATOR]
 
 or from Python::
@@ -55,7 +56,8 @@ the gain, ``mean_<metric>``, ``std_<metric>`` (population standard deviation, dd
 ``[low, high]``, None with one episode); the gain has ``gain`` (the mean of the defined
 per-episode gains, None if there is none), ``std_gain``, ``ci95_gain`` and ``gain_episodes``.
 It also has the settings (``operator``, ``label`` (the name it is shown and paired under: the
-model file's stem for ``"trained"`` with ``model``, else the operator's name), ``alpha``, ``controller``, ``KI``, ``plant``,
+model file's stem for a trained operator with ``model``, ``"trained (<shipped file's stem>)"``
+for ``"trained"``, else the operator's name; :func:`operator_label`), ``algo``, ``alpha``, ``controller``, ``KI``, ``plant``,
 ``episodes``, ``seed`` (the first), ``seeds``, ``target``, ``operators`` and the env's effective
 ``duration`` etc.), ``returns`` (one per episode), ``failures`` (how many episodes failed),
 ``statuses`` (one per episode, "ok", "diverged", "singular" or "saturated"), ``all_ok``, ``units`` and
@@ -69,9 +71,13 @@ lower effort, lower final distance).  ``consensus-env evaluate --against pd`` al
 on the same seeds and settings and prints both summaries and the paired block (its ``--json``
 and ``--out`` output adds ``against``, PD's result, and ``paired``).
 
-``operator="trained"`` loads the shipped model of the evaluated cell (alpha, controller, and for
+The trained operators load the shipped model of the evaluated cell (alpha, controller, and for
 the kinematic controller the PI servo's KI, the scenario's 10 when ``KI`` is None) through
-:func:`baselines.policies.trained.trained_policy`, or the file ``model``.
+:func:`baselines.policies.trained.trained_policy`: ``"cmaes"``, ``"ppo"`` and ``"sac"`` that
+algorithm's, ``"trained"`` the first shipped of cmaes, ppo, sac (or ``algo``'s: ``--operator
+trained --algo ppo`` is ``--operator ppo``); any of them loads the file ``model`` instead.  A
+missing model raises FileNotFoundError naming the algorithm, the cell and the ``consensus-env
+train`` command that ships it.
 
 The statistics (:func:`summarise`, :func:`t_quantile`, :func:`confidence_interval`,
 :func:`paired_difference`, ...) live in :mod:`baselines.experiments.statistics`, the rollouts
@@ -122,7 +128,16 @@ from ..arguments import (
     jsonable,
 )
 from ..policies import registry
-from ..policies.human import load_fitted
+from .operator_choice import (
+    HUMAN_PREFIX,
+    OPERATORS,
+    RECORDING_PREFIX,
+    check_operator_options,
+    make_operator,
+    operator_cell,
+    operator_label,
+    operator_name,
+)
 from .rollouts import certificate_ratios, run_episodes, run_parallel_episodes
 from .statistics import (
     BETTER,
@@ -145,6 +160,12 @@ __all__ = [
     "certificate_ratios",
     "run_parallel_episodes",
     "make_operator",
+    "check_operator_options",
+    "operator_cell",
+    "operator_name",
+    "operator_label",
+    "RECORDING_PREFIX",
+    "HUMAN_PREFIX",
     "summarise",
     "episode_gain",
     "t_quantile",
@@ -167,15 +188,6 @@ __all__ = [
     "CONTROLLERS",
 ]
 
-#: Operator names understood by :func:`evaluate` (and ``--operator``): the registered scripted,
-#: trained and human operators (:mod:`baselines.policies.registry`); ``"recording:DIR"``
-#: replays a recorded episode (:data:`RECORDING_PREFIX`).
-OPERATORS = registry.operator_names("scripted", "trained", "human")
-#: ``operator="recording:DIR"`` replays the episodes recorded in DIR (``consensus-env play
-#: --record DIR``, ``evaluate --record DIR``) as an operator, refusing other settings or seeds.
-RECORDING_PREFIX = "recording:"
-#: ``operator="human:FILE"`` runs the human operator model fitted in FILE (``consensus-env fit-human``).
-HUMAN_PREFIX = "human:"
 #: Worlds stepped together by one vector env.
 MAX_NUM_ENVS = 8
 #: The paper's integral gain of Sec. V-A (the env's default).
@@ -228,58 +240,6 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
     return list(range(seed, seed + episodes))
 
 
-# --- operators ----------------------------------------------------------------------------------------
-def make_operator(operator, env, *, alpha: float, controller: str, model: str | None = None, KI: float | None = None):
-    """The policy ``obs (B, D) -> actions (B, 2)`` named ``operator`` for ``env``, or ``operator``
-    itself if it is callable.  ``"trained"`` loads the shipped operator of the cell ``(alpha,
-    controller, KI)`` (``KI``: the kinematic controller's PI integral gain, None for the dynamic
-    controller; or the model file ``model``) through
-    :func:`baselines.policies.trained.trained_policy`; raises ImportError if the module (or, for
-    an SB3 model, stable-baselines3) is missing, FileNotFoundError if no model matches and
-    ValueError if ``model`` is not a model file."""
-    if callable(operator):
-        if model is not None:
-            raise ValueError("model applies only to operator='trained'")
-        return operator
-    if isinstance(operator, str) and operator.startswith(RECORDING_PREFIX):
-        from consensus_env.recording import RecordedPolicy
-
-        return RecordedPolicy(operator[len(RECORDING_PREFIX) :], env)
-    if isinstance(operator, str) and operator.startswith(HUMAN_PREFIX):
-        if model is not None:
-            raise ValueError(f"model applies only to operator='trained', got operator={operator!r}")
-        name, parameters = load_fitted(operator[len(HUMAN_PREFIX) :])
-        return registry.make_operator(name, env, **parameters)
-    names = registry.operator_names("scripted", "trained", "human")  # read now: one registered later counts
-    if operator not in names:
-        raise ValueError(f"operator must be one of {names} or a callable obs -> action, got {operator!r}")
-    if model is not None and operator != "trained":
-        raise ValueError(f"model applies only to operator='trained', got operator={operator!r}")
-    options = {} if model is None else {"model": model}
-    return registry.make_operator(operator, env, cell=dict(alpha=alpha, controller=controller, KI=KI), **options)
-
-
-def _operator_cell(cfg) -> dict:
-    """The cell of a trained operator, from an env's config: its scenario's alpha, controller and
-    (kinematic controller only) the PI servo's effective KI, the scenario's default included."""
-    sc = cfg.scenario
-    return dict(alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None)
-
-
-def _operator_name(operator) -> str:
-    if isinstance(operator, str):
-        return operator
-    return "callable:" + getattr(operator, "__qualname__", type(operator).__qualname__)
-
-
-def operator_label(operator, model=None) -> str:
-    """The name a result is shown under: the operator's name, or for ``"trained"`` with a model
-    file that file's stem (two trained operators, a file and the shipped one, read apart)."""
-    if operator == "trained" and model is not None:
-        return Path(model).stem
-    return _operator_name(operator)
-
-
 # --- the evaluation -----------------------------------------------------------------------------------
 def evaluate(
     operator,
@@ -294,6 +254,7 @@ def evaluate(
     operators: Mapping | None = None,
     num_envs: int | None = None,
     model: str | None = None,
+    algo: str | None = None,
     trajectories: bool = False,
     progress: bool = False,
     record=None,
@@ -303,8 +264,10 @@ def evaluate(
 ) -> dict:
     """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
 
-    ``operator``: ``"zero"``, ``"pd"``, ``"proportional"``, ``"trained"`` (see
-    :func:`make_operator`; ``model`` is its optional model file) or a callable mapping batched
+    ``operator``: a registered name (``"zero"``, ``"pd"``, ``"proportional"``, the trained
+    ``"trained"``, ``"cmaes"``, ``"ppo"``, ``"sac"``, the human models; see :func:`make_operator`:
+    ``model`` is a trained operator's own model file, ``algo`` the algorithm whose shipped model
+    ``"trained"`` loads) or a callable mapping batched
     observations ``(B, D)`` to actions ``(B, 2)``.  Seeds: ``episodes`` and ``seed`` (seeds
     ``seed, ..., seed + episodes - 1``) or ``seeds``.  ``alpha``, ``controller`` and ``KI`` (the PI
     servo's integral gain, kinematic mode only) set the controller; None keeps the scenario's
@@ -377,7 +340,7 @@ def evaluate(
         if progress:
             from tqdm.auto import tqdm
 
-            return tqdm(total=total_steps, desc=f"evaluate {_operator_name(operator)}", unit="step", file=sys.stderr)
+            return tqdm(total=total_steps, desc=f"evaluate {operator_name(operator)}", unit="step", file=sys.stderr)
         return None
 
     try:
@@ -385,7 +348,7 @@ def evaluate(
             env = consensus_env.parallel_env(operators=operators, target=tgt, **scen, **env_kwargs)
             try:
                 cfg = env.config
-                policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
+                policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -400,7 +363,7 @@ def evaluate(
                 try:
                     if policy is None:
                         cfg = env.config
-                        policy = make_operator(operator, env, model=model, **_operator_cell(cfg))
+                        policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
@@ -422,8 +385,8 @@ def evaluate(
     sc = cfg.scenario
     statuses = [e["status"] for e in per_episode]
     settings = {
-        "operator": _operator_name(operator),
-        "label": operator_label(operator, model),
+        "operator": operator_name(operator),
+        "label": operator_label(operator, model, policy),
         "alpha": sc.alpha,
         "controller": sc.controller,
         "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None,
@@ -440,6 +403,7 @@ def evaluate(
         "w_track": cfg.w_track,
         "w_effort": cfg.w_effort,
         "model": model,
+        "algo": algo,
         "env_kwargs": jsonable(env_kwargs),
     }
     return {
@@ -456,7 +420,7 @@ def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> No
     """Re-run the (deterministic) episodes of ``policy`` in single envs to record and film them."""
     from consensus_env import recording
 
-    name = _operator_name(operator)
+    name = operator_name(operator)
     if record is not None:
         recording.record_episodes(registry.episode_policy(policy, seeds), seeds, record, operator=name, **env_kwargs)
     if video is not None:
@@ -589,15 +553,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     MODEL.add(
         parser,
-        help="model file for --operator trained (default: the shipped one; SB3 files are pickles: "
-        "load only files you trust)",
+        help=f"model file for a trained --operator ({', '.join(registry.operator_names('trained'))}; default: the "
+        "shipped one of the cell; SB3 files are pickles: load only files you trust)",
+    )
+    parser.add_argument(
+        "--algo",
+        choices=registry.TRAINED_ALGOS,
+        default=None,
+        help="with --operator trained: load the shipped model of this algorithm (default: the first shipped of "
+        f"{', '.join(registry.TRAINED_ALGOS)}); the same as --operator ALGO",
     )
     parser.add_argument(
         "--against",
         metavar="OPERATOR",
         choices=OPERATORS,
         default=None,
-        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model for trained) on the same "
+        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model of the cell for a trained "
+        "one) on the same "
         "seeds and settings and report the paired difference operator - OPERATOR with its 95%% t confidence "
         "interval (the JSON gets keys 'against' and 'paired')",
     )
@@ -636,9 +608,11 @@ def run(args: argparse.Namespace) -> int:
         if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
             seeding = {}  # the recorded seeds
         settings = dict(alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target, **env_kwargs)
+        check_operator_options(args.operator, args.model, args.algo)
         result = evaluate(
             args.operator,
             model=args.model,
+            algo=args.algo,
             progress=not args.no_progress,
             record=args.record,
             video=args.video,
