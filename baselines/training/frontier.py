@@ -361,14 +361,19 @@ def frontier(
     env = {"plant": plant, **({} if substeps is None else {"substeps": substeps})}
     accept_seeds = list(range(ACCEPT_SEED, ACCEPT_SEED + accept_episodes))
     point_seeds = list(range(FRONTIER_SEED, FRONTIER_SEED + frontier_episodes))
+    from ..policies import trained as shipped
+
     for cell in cells(alphas, KIs):
         model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / _model_file(algo)
+        # a deep operator is also paired against the cell's shipped CMA-ES operator (the linear baseline)
+        linear = shipped.MODELS_DIR / shipped.shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
+        against = {"trained": model, "pd": "pd", **({"cmaes": linear} if algo != "cmaes" and linear.is_file() else {})}
         for p in accept_plants:
             # each plant at its own default substeps (10 per control period), not the training's
             opts = {**cell.options(), "plant": p}
-            for op in ("trained", "pd"):
+            for op, operator in against.items():
                 evals[f"accept__{cell.name}__{p}__{op}"] = {
-                    "operator": model if op == "trained" else "pd",
+                    "operator": operator,
                     "label": op,
                     "options": opts,
                     "seeds": accept_seeds,
@@ -452,6 +457,7 @@ def frontier(
                     "pd_failures": pd["failures"],
                     "difference": diff,
                     "accepted": diff["ci95"] is not None and diff["ci95"][0] > 0,
+                    "against_cmaes": _against(tr, results.get(f"accept__{cell.name}__{p}__cmaes")),
                 }
             )
     from consensus_env.envs.core import make_config
@@ -518,6 +524,15 @@ def frontier(
     _plot_frontier(out / "frontier.png", points)
     _plot_curves(out / "learning_curves.png", curves, seeds)
     return summary
+
+
+def _against(trained: dict, linear: dict | None) -> dict | None:
+    """The paired difference of the returns, trained minus the shipped CMA-ES operator on the
+    same episodes (None without one: a CMA-ES grid, or a cell that ships no CMA-ES operator)."""
+    if linear is None:
+        return None
+    paired = paired_difference(trained, linear)["metrics"]["return"]
+    return {"mean_return": linear["mean_return"], **{k: paired[k] for k in ("mean", "ci95", "better", "n")}}
 
 
 def _bar(progress: bool, total: int, desc: str):
@@ -598,16 +613,28 @@ def acceptance_table(rows) -> str:
         "trained effort (N² s) | PD effort | trained final dist. (m) | PD final dist. | failures (trained/PD) | accepted |\n"
         "|---|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---|"
     )
+    linear = any(r.get("against_cmaes") for r in rows)
+    if linear:  # a deep grid: the shipped CMA-ES operator on the same episodes
+        head = head.replace(" accepted |\n", " accepted | CMA-ES return | trained - CMA-ES (95 % CI) | better |\n")
+        head += "---:|---|---:|"
     lines = [head]
     for r in rows:
         d = r["difference"]
-        lines.append(
+        line = (
             f"| {r['cell']} | {r['plant']} | {r['episodes']} | {r['trained_mean_return']:.3f} "
             f"{_ci(r['trained_ci95_return'])} | {r['pd_mean_return']:.3f} {_ci(r['pd_ci95_return'])} | "
             f"{d['mean']:+.3f} {_ci(d['ci95'])} | {d['better']}/{d['n']} | {r['trained_mean_effort_l2']:.0f} | "
             f"{r['pd_mean_effort_l2']:.0f} | {r['trained_mean_final_distance']:.3f} | {r['pd_mean_final_distance']:.3f} | "
             f"{r['trained_failures']}/{r['pd_failures']} | {'yes' if r['accepted'] else 'no'} |"
         )
+        if linear:
+            c = r.get("against_cmaes")
+            line += (
+                " n/a | n/a | n/a |"
+                if c is None
+                else f" {c['mean_return']:.3f} | {c['mean']:+.3f} {_ci(c['ci95'])} | {c['better']}/{c['n']} |"
+            )
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -74,6 +74,15 @@ def test_a_ppo_grid_trains_accepts_ships_only_accepted_cells_and_resumes(tmp_pat
     models = tmp_path / "models"
     models.mkdir()
     monkeypatch.setattr(trained_mod, "MODELS_DIR", models)
+    # the cell's "CMA-ES operator": a zero correction of PD, so it is PD exactly
+    import consensus_env
+    from baselines.policies.linear import LinearOperator, save_operator
+    from baselines.policies.scripted import PDPolicy
+
+    pd_base = PDPolicy.for_env(consensus_env.parallel_env())
+    save_operator(
+        models / shipped_name("cmaes", "dynamic", 0.05), LinearOperator(np.zeros((2, 9)), np.zeros(2), pd_base)
+    )
     out = tmp_path / "grid"
     kwargs = dict(
         algo="ppo",
@@ -98,6 +107,10 @@ def test_a_ppo_grid_trains_accepts_ships_only_accepted_cells_and_resumes(tmp_pat
         diffs = np.array(trained["result"]["returns"]) - np.array(pd["result"]["returns"])
         assert row["difference"]["mean"] == pytest.approx(diffs.mean()) and row["difference"]["n"] == 3
         assert row["accepted"] == (row["difference"]["ci95"][0] > 0)
+        # paired against the shipped CMA-ES operator too: here PD itself, so the same differences
+        linear = row["against_cmaes"]
+        assert linear["mean_return"] == row["pd_mean_return"] and linear["n"] == 3
+        assert linear["mean"] == row["difference"]["mean"] and linear["ci95"] == row["difference"]["ci95"]
         # the saved task names the model by its SHA-256, not by its bytes
         assert trained["task"]["operator"] == {"algo": "ppo"} and len(trained["task"]["model_sha256"]) == 64
     # the evaluated operator is the run's model: its returns are the model's own on those seeds
@@ -114,6 +127,7 @@ def test_a_ppo_grid_trains_accepts_ships_only_accepted_cells_and_resumes(tmp_pat
     again_grid = fr.frontier(out, **kwargs)
     assert again_grid["computed"] == {"runs": [], "evals": []}
     assert again_grid["acceptance"] == first["acceptance"]
+    assert "trained - CMA-ES (95 % CI)" in (out / "acceptance.md").read_text()
 
     # shipping: an accepted cell's zip goes in with its acceptance rows; a refused one is removed
     rows = [{**r, "accepted": True} for r in first["acceptance"]]
