@@ -2,8 +2,9 @@
 before any model file is unpickled.
 
 * :func:`trained_policy` loads a shipped operator (``baselines/models/``: one
-  ``cmaes_*.json`` linear residual operator per cell of the benchmark's sweep, and three
-  fixed-target PPO zips) or a file you name, as a
+  ``cmaes_*.json`` linear residual operator per cell of the benchmark's sweep, and the
+  ``ppo_*.zip``/``sac_*.zip`` deep operators of the cells where they passed PD; the retired
+  fixed-target PPO zips are in :data:`FIXED_TARGET_DIR`) or a file you name, as a
   :class:`~baselines.policies.linear.LinearOperator` (JSON, no pickle) or a
   :class:`TrainedPolicy` (an SB3 zip); :func:`shipped_models` lists the shipped ones.
 * :func:`read_model_zip` checks that a file is an SB3 model zip (its ``data`` and
