@@ -123,10 +123,10 @@ def check_target(target, *, allow_mapping: bool = False):
 
 def check_scenario_field(name: str, value):
     """``value`` as the :class:`~consensus_env.scenarios.Scenario` field ``name`` holds it, checked
-    by the Scenario itself (the paper's scenario with that one change)."""
-    from consensus_env.scenarios import paper_scenario
+    by the Scenario itself (:func:`consensus_env.scenarios.check_field`)."""
+    from consensus_env.scenarios import check_field
 
-    return getattr(paper_scenario(**{name: value}), name)
+    return check_field(name, value)
 
 
 def check_env_option(name: str, value):

@@ -25,6 +25,7 @@ __all__ = [
     "Scenario",
     "PAPER_Q0",
     "paper_scenario",
+    "check_field",
     "tiled_scenario",
     "teleoperator_scenario",
     "teleoperator_network",
@@ -392,6 +393,12 @@ def robust_scenario(**changes) -> Scenario:
 def paper_scenario(**changes) -> Scenario:
     """Sec. V-A: six Table-I arms on the reconstructed graph, dynamic controller, alpha = 10."""
     return Scenario().replace(**changes) if changes else Scenario()
+
+
+def check_field(name: str, value):
+    """``value`` as the :class:`Scenario` field ``name`` holds it, checked by the Scenario itself
+    (the paper's scenario with that one change): a ValueError naming the field and the value."""
+    return getattr(paper_scenario(**{name: value}), name)
 
 
 def tiled_scenario(n: int, network: Network | None = None, **changes) -> Scenario:

@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env.cell import DYNAMIC, Cell
 from consensus_env.envs.core import OBS, OperatorTask, make_config
 from consensus_env.files import atomic_write_text
 from consensus_env.margins import FAILURES, MARGINS
@@ -240,7 +241,7 @@ def attack(
     *,
     config="robust",
     alpha: float = 1.0,
-    controller: str = "dynamic",
+    controller: str = DYNAMIC,
     KI: float | None = None,
     network: str = "paper",
     arms=(0,),
@@ -274,6 +275,7 @@ def attack(
         raise ValueError(f"sigma0 must be a number > 0, got {sigma0!r}")
     if network not in NETWORK_PRESETS:
         raise ValueError(f"network must be one of {tuple(NETWORK_PRESETS)}, got {network!r}")
+    Cell(controller, alpha, KI)  # the env's rules for the setting (KI None: the configuration's or the scenario's)
     fields = load_config(config)
     arms = _check_arms(arms)
     s = {

@@ -93,6 +93,7 @@ import time
 from pathlib import Path
 
 from consensus_env import backends
+from consensus_env.cell import DYNAMIC, KINEMATIC
 from consensus_env.files import atomic_write, atomic_write_text, require_matplotlib
 from consensus_env.network import Network  # noqa: F401 - re-exported
 from consensus_env.recording import encode  # noqa: F401 - re-exported
@@ -293,8 +294,8 @@ def benchmark(
         "settings": {
             "quick": bool(quick),
             "configs": list(dict.fromkeys(s["config"] for s in cells)),
-            "alphas": sorted({s["alpha"] for s in cells if s["controller"] == "dynamic"}, reverse=True),
-            "KIs": sorted({s["KI"] for s in cells if s["controller"] == "kinematic"}, reverse=True),
+            "alphas": sorted({s["alpha"] for s in cells if s["controller"] == DYNAMIC}, reverse=True),
+            "KIs": sorted({s["KI"] for s in cells if s["controller"] == KINEMATIC}, reverse=True),
             "joint_pd_KDs": list(dict.fromkeys(s["KD"] for s in cells if s["controller"] == "joint_pd")),
             "certificates": bool(certificates),
             "operators": list(dict.fromkeys(s["operator"] for s in cells)),

@@ -22,6 +22,7 @@ import math
 import time
 from pathlib import Path
 
+from consensus_env.cell import ALPHAS, DYNAMIC, KIS, Cell, sweep_cells
 from consensus_env.network import Network
 from consensus_env.recording import encode
 from consensus_env.scenarios import CONFIGURATIONS, TELEOPERATOR, paper_scenario, teleoperator_scenario
@@ -51,10 +52,6 @@ __all__ = [
     "check_joint_pd_KDs",
 ]
 
-#: Integral gains of the dynamic sweep.
-ALPHAS = (10.0, 1.0, 0.1, 0.05, 0.01, 0.0)
-#: PI-servo integral gains of the kinematic sweep (alpha = 0).
-KIS = (10.0, 1.0, 0.0)
 #: The registered scripted operators (:mod:`baselines.policies.registry`).
 SCRIPTED_OPERATORS = registry.operator_names("scripted")
 #: The operators a sweep accepts: the registered scripted, trained and human ones.
@@ -168,10 +165,6 @@ def _settings(
     return out
 
 
-def _cell_label(controller: str, alpha: float, KI) -> str:
-    return f"{controller} alpha = {alpha:g}" + ("" if KI is None else f" KI = {KI:g}")
-
-
 def _model_record(policy) -> dict | None:
     """What a loaded trained operator stands for: its file's name and SHA-256 (so a cell made with
     another model file is recomputed), or None for a policy without a file."""
@@ -185,7 +178,8 @@ def _model_record(policy) -> dict | None:
 
 
 def trained_cells(settings, operator: str = "trained") -> tuple[dict, str]:
-    """The cells ``(controller, alpha, KI)`` of ``settings`` where the trained operator
+    """The cells (:class:`~consensus_env.cell.Cell`; ``settings`` may spell them
+    ``(controller, alpha, KI)``) of ``settings`` where the trained operator
     ``operator`` (``"trained"``, ``"cmaes"``, ``"ppo"`` or ``"sac"``) has a shipped model that
     loads (:func:`baselines.policies.trained.trained_policy` with the cell's KI, and for the
     algorithm's names ``algo=operator``), each mapped to its model record (file name and
@@ -196,7 +190,7 @@ def trained_cells(settings, operator: str = "trained") -> tuple[dict, str]:
 
 def trained_alphas(alphas, operator: str = "trained") -> tuple[tuple[float, ...], str]:
     """The dynamic alphas where ``operator`` has a shipped model that loads, and a note (see :func:`trained_cells`)."""
-    found, note, _ = _trained_cells([("dynamic", float(a), None) for a in alphas], operator)
+    found, note, _ = _trained_cells([Cell(DYNAMIC, a) for a in alphas], operator)
     return tuple(a for _, a, _ in found), note
 
 
@@ -212,29 +206,29 @@ def _trained_cells(settings, operator: str = "trained") -> tuple[dict, str, bool
         raise ValueError(f"operator must be a trained operator {registry.operator_names('trained')}, got {operator!r}")
     algo = None if operator == "trained" else operator
     what = f"{operator} operator"
-    settings = [(c, float(a), None if k is None else float(k)) for c, a, k in settings]
+    settings = [Cell.of(c) for c in settings]
     try:
         from ..policies.trained import trained_policy
     except ImportError as exc:
         return {}, f"{what} skipped: baselines.policies.trained is not importable ({exc})", True
     found: dict = {}
     unloadable = []
-    for controller, alpha, KI in settings:
+    for cell in settings:
         try:
-            policy = trained_policy(alpha, controller, KI=KI, algo=algo)
+            policy = trained_policy(cell.alpha, cell.controller, KI=cell.KI, algo=algo)
         except FileNotFoundError:
             continue
         except (ImportError, ValueError) as exc:  # an SB3 zip without stable-baselines3, a broken file
-            unloadable.append(f"{_cell_label(controller, alpha, KI)} ({type(exc).__name__}: {exc})")
+            unloadable.append(f"{cell.label} ({type(exc).__name__}: {exc})")
             continue
-        found[(controller, alpha, KI)] = _model_record(policy)
-    missing = [_cell_label(*cell) for cell in settings if cell not in found]
+        found[cell] = _model_record(policy)
+    missing = [cell.label for cell in settings if cell not in found]
     cannot = "; cannot load " + "; ".join(unloadable) if unloadable else ""
     if not found:
         if unloadable and len(unloadable) == len(settings):
             return {}, f"{what} skipped: no shipped model loads{cannot}", True
         return {}, f"{what} skipped: no shipped model for {', '.join(missing)}{cannot}", False
-    have = ", ".join(_cell_label(*cell) + ("" if rec is None else f" ({rec['file']})") for cell, rec in found.items())
+    have = ", ".join(cell.label + ("" if rec is None else f" ({rec['file']})") for cell, rec in found.items())
     note = f"{what}: shipped models for {have}" + (f"; none for {', '.join(missing)}" if missing else "")
     return found, note + cannot, False
 
@@ -291,7 +285,7 @@ def grid(
     if not alphas and not KIs and not KDs:
         raise ValueError("the grid is empty: give at least one alpha, one KI or one joint_pd K_D")
     notes = []
-    settings = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
+    settings = sweep_cells(alphas, KIs)
     trained_ops = _trained_operators(ops)
     with_model: dict = {}  # trained operator -> its cells with a model -> the model record
     for op in trained_ops:
@@ -310,17 +304,15 @@ def grid(
         raise ValueError(f"configs must name configurations from {list(CONFIGURATIONS)}, each once, got {configs!r}")
     cells = []
     for config in configs:
-        for controller, alpha, KI in settings:
+        for setting in settings:
             for op in ops:
-                if op in with_model and (controller, alpha, KI) not in with_model[op]:
+                if op in with_model and setting not in with_model[op]:
                     continue
                 if config != "paper" and op not in ROBUST_OPERATORS:
                     continue
-                cell = _settings(
-                    controller, alpha, KI, op, episodes, seed, duration, tgt, plant, config, network, certificates
-                )
+                cell = _settings(*setting, op, episodes, seed, duration, tgt, plant, config, network, certificates)
                 if op in with_model:  # the model file: a cell made with another one is recomputed
-                    cell["model"] = with_model[op][(controller, alpha, KI)]
+                    cell["model"] = with_model[op][setting]
                 cells.append(cell)
         if config != "paper":
             continue
@@ -358,11 +350,9 @@ def cell_name(s: dict) -> str:
         + (
             f"joint_pd_KD-{s['KD']:.12g}"
             if s["controller"] == "joint_pd"
-            else f"{s['controller']}_alpha-{s['alpha']:.12g}"
+            else Cell(s["controller"], s["alpha"], s["KI"]).stem
         )
     )
-    if s["KI"] is not None:
-        name += f"_KI-{s['KI']:.12g}"
     return f"{name}_{s['operator']}"
 
 

@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env.cell import DYNAMIC, KINEMATIC, Cell, sweep_cells, takes_KI
 from consensus_env.files import agg_figure, atomic_write, atomic_write_text
 from consensus_env.margins import MARGINS
 from consensus_env.options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, SEED, arg_float_list
@@ -109,38 +110,41 @@ def bisect(holds, lo: float, hi: float, resolution: float) -> dict:
 
 
 # --- the cells ------------------------------------------------------------------------------------
-def cells(alphas=ALPHAS, KIs=KIS) -> list[tuple]:
-    """``(controller, alpha, KI)`` of the sweep: dynamic alphas, then kinematic KIs at alpha = 0."""
+def cells(alphas=ALPHAS, KIs=KIS) -> list[Cell]:
+    """The :class:`~consensus_env.cell.Cell` of the sweep (:func:`~consensus_env.cell.sweep_cells`):
+    dynamic alphas, then kinematic KIs at alpha = 0."""
     for name, values in (("alphas", alphas), ("KIs", KIs)):
         if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
             raise ValueError(f"{name} must be a sequence of numbers >= 0, got {values!r}")
         for v in values:
             check_number(name, v, minimum=0.0)
-    out = [("dynamic", float(a), None) for a in alphas] + [("kinematic", 0.0, float(k)) for k in KIs]
+    out = sweep_cells(alphas, KIs)
     if not out:
         raise ValueError("the grid is empty: give at least one alpha or one KI")
     return out
 
 
 def cell_label(cell) -> str:
-    """``dynamic_alpha-0.05`` or ``kinematic_alpha-0_KI-10``."""
-    controller, alpha, KI = _check_cell(cell)
-    return f"{controller}_alpha-{alpha:.12g}" + ("" if KI is None else f"_KI-{KI:.12g}")
+    """``dynamic_alpha-0.05`` or ``kinematic_alpha-0_KI-10`` (:attr:`~consensus_env.cell.Cell.stem`)."""
+    return _check_cell(cell).stem
 
 
-def _check_cell(cell) -> tuple:
-    ok = isinstance(cell, (tuple, list)) and len(cell) == 3 and cell[0] in ("dynamic", "kinematic")
-    if ok:
-        try:
-            alpha = check_number("alpha", cell[1], minimum=0.0)
-            KI = None if cell[2] is None else check_number("KI", cell[2], minimum=0.0)
-        except ValueError:
-            ok = False
-    if not ok or (cell[0] == "kinematic") != (KI is not None):
+def _check_cell(cell) -> Cell:
+    """A :class:`~consensus_env.cell.Cell`, or ``(controller, alpha, KI)`` of the two sweeps'
+    controllers with KI given exactly for the kinematic one."""
+    if isinstance(cell, Cell):
+        return cell
+    try:
+        ok = isinstance(cell, (tuple, list)) and len(cell) == 3 and cell[0] in (DYNAMIC, KINEMATIC)
+        ok = ok and takes_KI(cell[0]) == (cell[2] is not None)
+        checked = Cell(*cell) if ok else None
+    except ValueError:
+        checked = None
+    if checked is None:
         raise ValueError(
-            f"cell must be ('dynamic', alpha, None) or ('kinematic', alpha, KI) with numbers >= 0, got {cell!r}"
+            f"cell must be ({DYNAMIC!r}, alpha, None) or ({KINEMATIC!r}, alpha, KI) with numbers >= 0, got {cell!r}"
         )
-    return cell[0], alpha, KI
+    return checked
 
 
 def _check_seeds(seeds) -> list[int]:
@@ -174,10 +178,7 @@ def _episode(cell, delay: float, seed: int, s: dict) -> dict:
 
     from consensus_env.envs import GYM_ID
 
-    controller, alpha, KI = cell
-    kw = dict(alpha=alpha, controller=controller, target="random", plant=s["plant"], duration=s["duration"])
-    if KI is not None:
-        kw["KI"] = KI
+    kw = dict(cell.options(), target="random", plant=s["plant"], duration=s["duration"])
     env = gymnasium.make(GYM_ID, **kw).unwrapped
     try:
         policy = DelayedPD.for_env(env, delay=delay, lag=s["lag"])
@@ -252,7 +253,7 @@ def mechanism(p: dict) -> str:
 
 
 def delay_margin(cell, seeds, *, max_delay=DEFAULTS["max_delay"], resolution=DEFAULTS["resolution"], **settings):
-    """The delay margin of ``cell`` ``(controller, alpha, KI)`` over ``seeds``: :func:`bisect` of
+    """The delay margin of ``cell`` (a :class:`~consensus_env.cell.Cell` or ``(controller, alpha, KI)``) over ``seeds``: :func:`bisect` of
     :func:`probe` on ``[0, max_delay]`` to ``resolution`` s.  Returns the bracket (``held``,
     ``lost``), every probe, and the mechanism of the loss at ``lost``."""
     cell = _check_cell(cell)
@@ -361,8 +362,8 @@ def format_markdown(payload: dict) -> str:
 def _figure(path: Path, payload: dict) -> None:
     fig = agg_figure(figsize=(7.0, 3.2))
     ax1, ax2 = fig.subplots(1, 2, sharey=True, gridspec_kw={"width_ratios": [2, 1]})
-    dyn = [r for r in payload["rows"] if r["cell"][0] == "dynamic"]
-    kin = [r for r in payload["rows"] if r["cell"][0] == "kinematic"]
+    dyn = [r for r in payload["rows"] if r["cell"][0] == DYNAMIC]
+    kin = [r for r in payload["rows"] if r["cell"][0] == KINEMATIC]
     for ax, rows, key, name in ((ax1, dyn, 1, "alpha"), (ax2, kin, 2, "KI")):
         xs = [f"{r['cell'][key]:g}" for r in rows]
         held = [np.nan if r["held"] is None else r["held"] for r in rows]

@@ -94,6 +94,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from consensus_env import STATUSES, backends  # noqa: F401 - STATUSES: re-exported
+from consensus_env.cell import DYNAMIC, KINEMATIC, scenario_KI, takes_KI
 from consensus_env.envs import GYM_ID
 from consensus_env.files import atomic_write_text
 from consensus_env.options import (
@@ -200,10 +201,10 @@ def _scenario_kwargs(alpha, controller, KI, scenario=None) -> dict:
     that KI comes with the kinematic controller (the only one with a PI servo)."""
     kwargs = {k: v for k, v in dict(alpha=alpha, controller=controller).items() if v is not None}
     if KI is not None:
-        effective = controller if controller is not None else getattr(scenario, "controller", "dynamic")
-        if effective != "kinematic":
+        effective = controller if controller is not None else getattr(scenario, "controller", DYNAMIC)
+        if not takes_KI(effective):
             raise ValueError(
-                f"KI (the PI servo's integral gain) applies only to controller='kinematic', "
+                f"KI (the PI servo's integral gain) applies only to controller={KINEMATIC!r}, "
                 f"got KI={KI!r} with controller={effective!r}"
             )
         kwargs["KI"] = KI
@@ -389,7 +390,7 @@ def evaluate(
         "label": operator_label(operator, model, policy),
         "alpha": sc.alpha,
         "controller": sc.controller,
-        "KI": jsonable(sc.KI) if sc.controller == "kinematic" else None,
+        "KI": jsonable(scenario_KI(sc)),
         "plant": getattr(sc, "plant", "pymunk"),
         "episodes": n,
         "seed": seed_list[0],
@@ -444,7 +445,7 @@ def format_summary(result: dict) -> str:
     """A readable multi-line summary of an :func:`evaluate` result: mean +- std and the 95 %
     confidence interval of the mean of each metric."""
     r = result
-    ki = f", KI = {r['KI']}" if r["controller"] == "kinematic" else ""
+    ki = "" if r["KI"] is None else f", KI = {r['KI']}"
     plant = "" if r.get("plant", "pymunk") == "pymunk" else f", {r['plant']} plant"
     tgt = (
         r["target"]

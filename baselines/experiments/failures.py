@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from consensus_env import backends
+from consensus_env.cell import DYNAMIC, Cell, sweep_cells
 from consensus_env.envs.core import make_config
 from consensus_env.files import atomic_write_text
 from consensus_env.options import ALPHA, BACKEND, CONTROLLER, KI, NO_PROGRESS, OUT, PLANT, QUICK, SEED, WORKERS
@@ -114,18 +115,14 @@ def run_task(s: dict) -> dict:
 
 
 def _tasks(configs, episodes, seed, plant, duration, alphas, KIs):
-    cells = [("dynamic", a, None) for a in alphas] + [("kinematic", 0.0, k) for k in KIs]
+    cells = sweep_cells(alphas, KIs)
     return [
-        _settings(c, ctl, a, k, op, episodes, seed, plant, duration)
-        for c in configs
-        for ctl, a, k in cells
-        for op in OPERATORS
+        _settings(c, *cell, op, episodes, seed, plant, duration) for c in configs for cell in cells for op in OPERATORS
     ]
 
 
 def _name(s: dict) -> str:
-    ki = "" if s["KI"] is None else f"_KI-{s['KI']:.12g}"
-    return f"{s['config']}_{s['controller']}_alpha-{s['alpha']:.12g}{ki}_{s['operator']}"
+    return f"{s['config']}_{Cell(s['controller'], s['alpha'], s['KI']).stem}_{s['operator']}"
 
 
 def _summary(results: list[dict]) -> list[dict]:
@@ -271,7 +268,7 @@ def trace(
     *,
     alpha: float,
     seed: int,
-    controller: str = "dynamic",
+    controller: str = DYNAMIC,
     KI=None,
     config: str = "paper",
     noise=NOISE,
@@ -294,9 +291,7 @@ def trace(
         raise ValueError(
             f"operator must be 'pd', 'zero', 'proportional' or one of {list(traced[3:])}, got {operator!r}"
         )
-    kw = dict(CONFIGS[config], alpha=alpha, controller=controller, target="random", noise=noise, **env_kwargs)
-    if KI is not None:
-        kw["KI"] = KI
+    kw = dict(CONFIGS[config], **Cell(controller, alpha, KI).options(), target="random", noise=noise, **env_kwargs)
     env = gymnasium.make(GYM_ID, **kw).unwrapped
     try:
         steps = env.config.max_agent_steps

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env.cell import DYNAMIC, KINEMATIC
 from consensus_env.files import agg_figure, atomic_write
 
 from .tables import ci_key
@@ -84,10 +85,7 @@ def _plot_vs_alpha(path: Path, rows: list[dict], key: str, ylabel: str, title: s
     dyn = [
         r
         for r in rows
-        if r["controller"] == "dynamic"
-        and r["operator"] not in skip
-        and r[key] is not None
-        and (not logy or r[key] > 0)
+        if r["controller"] == DYNAMIC and r["operator"] not in skip and r[key] is not None and (not logy or r[key] > 0)
     ]
     if not dyn:
         return False
@@ -144,7 +142,7 @@ def _plot_vs_alpha(path: Path, rows: list[dict], key: str, ylabel: str, title: s
 
 
 def _plot_ki(path: Path, rows: list[dict]) -> bool:
-    kin = [r for r in rows if r["controller"] == "kinematic"]
+    kin = [r for r in rows if r["controller"] == KINEMATIC]
     if not kin:
         return False
     KIs = sorted({r["KI"] for r in kin}, reverse=True)
@@ -187,8 +185,8 @@ def _plot_trajectories(path: Path, cells: list[dict]) -> bool:
     pd = [c for c in cells if c["settings"]["operator"] == "pd"]
     if not pd:
         return False
-    dyn = sorted((c for c in pd if c["settings"]["controller"] == "dynamic"), key=lambda c: -c["settings"]["alpha"])
-    kin = sorted((c for c in pd if c["settings"]["controller"] == "kinematic"), key=lambda c: -c["settings"]["KI"])
+    dyn = sorted((c for c in pd if c["settings"]["controller"] == DYNAMIC), key=lambda c: -c["settings"]["alpha"])
+    kin = sorted((c for c in pd if c["settings"]["controller"] == KINEMATIC), key=lambda c: -c["settings"]["KI"])
     cols = [
         (title, group)
         for title, group in (("dynamic controller", dyn), ("kinematic (alpha = 0, PI servo)", kin))
@@ -202,7 +200,7 @@ def _plot_trajectories(path: Path, cells: list[dict]) -> bool:
             for i, c in enumerate(group):
                 s, tr = c["settings"], c["trajectory"]
                 xy = np.asarray(tr["consensus"])
-                label = f"alpha = {s['alpha']:g}" if s["controller"] == "dynamic" else f"KI = {s['KI']:g}"
+                label = f"alpha = {s['alpha']:g}" if s["controller"] == DYNAMIC else f"KI = {s['KI']:g}"
                 ax.plot(tr["t"], xy[:, k], lw=1.3, label=label, color=f"C{i}")
             target = group[0]["trajectory"]["target"][k]
             ax.axhline(target, color="tab:red", ls="--", lw=1.0, label=f"target x_h: {target:.3g} m")

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from consensus_env.cell import scenario_KI
+
 from ..policies import registry
 from ..policies.human import load_fitted
 
@@ -99,7 +101,7 @@ def operator_cell(cfg) -> dict:
     """The cell of a trained operator, from an env's config: its scenario's alpha, controller and
     (kinematic controller only) the PI servo's effective KI, the scenario's default included."""
     sc = cfg.scenario
-    return dict(alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None)
+    return dict(alpha=sc.alpha, controller=sc.controller, KI=scenario_KI(sc))
 
 
 def operator_name(operator) -> str:

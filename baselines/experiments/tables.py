@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 
+from consensus_env.cell import DYNAMIC, KINEMATIC
 from consensus_env.scenarios import CONFIGURATIONS
 
 from ..policies import registry
@@ -426,7 +427,7 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
     certificate ratio is at most 1 (None if no episode meets a bound's assumptions)."""
     checks: dict = {}
     parts = []
-    dyn = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "dynamic"), key=lambda r: -r["alpha"])
+    dyn = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == DYNAMIC), key=lambda r: -r["alpha"])
     if len(dyn) >= 2:
         shifts = [r["mean_shift"] for r in dyn]
         gains = [r["gain"] for r in dyn]
@@ -469,7 +470,7 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
                     else "NOT the largest of the sweep."
                 )
             )
-    kin = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == "kinematic"), key=lambda r: -r["KI"])
+    kin = sorted((r for r in rows if r["operator"] == "pd" and r["controller"] == KINEMATIC), key=lambda r: -r["KI"])
     if len(kin) >= 2:
         hi, lo = kin[0], kin[-1]
         checks["KI_lowers_shift"] = hi["mean_shift"] < lo["mean_shift"]
@@ -501,12 +502,12 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             continue
         where = (
             f"alpha = {t['alpha']:g}"
-            if t["controller"] == "dynamic"
+            if t["controller"] == DYNAMIC
             else f"kinematic alpha = {t['alpha']:g}, KI = {t['KI']:g}"
         )
         key = (
             f"{op}_beats_pd_at_alpha_{t['alpha']:g}"
-            if t["controller"] == "dynamic"
+            if t["controller"] == DYNAMIC
             else f"{op}_beats_pd_at_kinematic_KI_{t['KI']:g}"
         )
         p = by_cell.get((op, t["controller"], t["alpha"], t["KI"]))

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from consensus_env.cell import Cell, scenario_KI
 from consensus_env.envs.core import OBS
 
 from .hostile import hostile_policies
@@ -67,6 +68,11 @@ class OperatorContext:
     alpha: float
     controller: str
     KI: float | None
+
+    @property
+    def cell(self) -> Cell:
+        """The controller setting as a :class:`~consensus_env.cell.Cell` (checked on reading)."""
+        return Cell(self.controller, self.alpha, self.KI)
 
 
 @dataclass(frozen=True)
@@ -125,7 +131,7 @@ def make_operator(name: str, env, *, seed: int = 0, cell: dict | None = None, **
         raise ValueError(f"operator {name!r} takes no option(s) {bad}; its options are {list(entry.options)}")
     cfg = config_of(env)
     sc = cfg.scenario
-    setting = dict(alpha=sc.alpha, controller=sc.controller, KI=sc.KI if sc.controller == "kinematic" else None)
+    setting = dict(alpha=sc.alpha, controller=sc.controller, KI=scenario_KI(sc))
     if cell is not None:
         unknown = sorted(set(cell) - set(setting))
         if unknown:

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env.cell import DYNAMIC, Cell
+
 from .scripted import base_policy, base_record
 
 __all__ = [
@@ -75,15 +77,17 @@ _SHIPPED_RE = re.compile(
 SUFFIX = {"cmaes": ".json", "ppo": ".zip", "sac": ".zip"}
 
 
-def shipped_name(algo: str = "cmaes", controller: str = "dynamic", alpha: float = 0.05, KI: float | None = None) -> str:
-    """File name of a shipped model, e.g. ``cmaes_dynamic_alpha0.05.json``, ``ppo_kinematic_alpha0_KI10.zip``."""
+def shipped_name(
+    algo: str = "cmaes", controller: str | Cell = DYNAMIC, alpha: float = 0.05, KI: float | None = None
+) -> str:
+    """File name of a shipped model, ``<algo>_<cell name>`` (:attr:`consensus_env.cell.Cell.name`),
+    e.g. ``cmaes_dynamic_alpha0.05.json``, ``ppo_kinematic_alpha0_KI10.zip``.  ``controller`` is
+    a :class:`~consensus_env.cell.Cell` or a controller name (then the cell of ``controller``,
+    ``alpha`` and ``KI``: a kinematic cell without KI is the scenario's default KI's)."""
     if algo not in SUFFIX:
         raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
-    if controller == "kinematic" and KI is None:  # the scenario's default KI names the same cell
-        from consensus_env.scenarios import Scenario
-
-        KI = float(Scenario.KI)  # type: ignore[arg-type]
-    return f"{algo}_{controller}_alpha{float(alpha):g}" + ("" if KI is None else f"_KI{float(KI):g}") + SUFFIX[algo]
+    cell = controller if isinstance(controller, Cell) else Cell(controller, alpha, KI)
+    return f"{algo}_{cell.name}{SUFFIX[algo]}"
 
 
 def read_model_zip(source, label: str | None = None) -> dict:
@@ -237,17 +241,17 @@ class TrainedPolicy:
         return f"TrainedPolicy({str(self.path)!r})"
 
 
-def _train_command(algo: str | None, controller: str, alpha: float, KI: float | None) -> str:
+def _train_command(algo: str | None, cell: Cell) -> str:
     """The ``consensus-env train`` command that ships the model of a cell (``algo`` None: CMA-ES,
     the first of :data:`ALGOS`)."""
-    cell = f"--alpha {float(alpha):g}" + ("" if controller == "dynamic" else f" --controller {controller}")
-    cell += "" if KI is None else f" --KI {float(KI):g}"
-    return f"consensus-env train --algo {algo or ALGOS[0]} {cell} --timesteps T --seed S --ship"
+    args = f"--alpha {cell.alpha:g}" + ("" if cell.controller == DYNAMIC else f" --controller {cell.controller}")
+    args += "" if cell.KI is None else f" --KI {cell.KI:g}"
+    return f"consensus-env train --algo {algo or ALGOS[0]} {args} --timesteps T --seed S --ship"
 
 
 def trained_policy(
-    alpha: float | None = None,
-    controller: str = "dynamic",
+    alpha: float | Cell | None = None,
+    controller: str = DYNAMIC,
     path: str | os.PathLike | None = None,
     *,
     KI: float | None = None,
@@ -257,7 +261,8 @@ def trained_policy(
     (a ``.json`` file, ``algo="cmaes"``) or a :class:`TrainedPolicy` (an SB3 ``.zip``).
 
     With ``path``: that file, and nothing else.  Without: the shipped model of the cell
-    ``controller``, ``alpha`` (and ``KI``, kinematic cells) in ``baselines/models/`` (see
+    ``controller``, ``alpha`` (and ``KI``, kinematic cells; or a :class:`~consensus_env.cell.Cell`
+    in place of ``alpha``: ``trained_policy(Cell("kinematic", 0.0, 1.0))``) in ``baselines/models/`` (see
     :func:`shipped_models`): of ``algo`` if given, else the first shipped of :data:`ALGOS`
     (cmaes, ppo, sac); FileNotFoundError (naming the cell) when none is shipped.  A file that is
     not a model raises ValueError naming it, before anything is unpickled.
@@ -270,15 +275,16 @@ def trained_policy(
             raise ValueError("trained_policy needs alpha (for a shipped model) or path (for your own file)")
         if algo is not None and algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {list(ALGOS)}")
-        candidates = [MODELS_DIR / shipped_name(a, controller, alpha, KI) for a in ((algo,) if algo else ALGOS)]
+        cell = alpha if isinstance(alpha, Cell) else Cell(controller, alpha, KI)
+        candidates = [MODELS_DIR / shipped_name(a, cell) for a in ((algo,) if algo else ALGOS)]
         found = [p for p in candidates if p.is_file()]
         if not found:
             have = sorted(shipped_models())
             raise FileNotFoundError(
-                f"no shipped {algo or 'trained'} operator for alpha={float(alpha):g} (controller={controller!r}"
-                + ("" if KI is None else f", KI={float(KI):g}")
+                f"no shipped {algo or 'trained'} operator for alpha={cell.alpha:g} (controller={cell.controller!r}"
+                + ("" if cell.KI is None else f", KI={cell.KI:g}")
                 + f"): {', '.join(p.name for p in candidates)} not in "
-                f"{MODELS_DIR}; shipped: {have}. Train one with `{_train_command(algo, controller, alpha, KI)}` "
+                f"{MODELS_DIR}; shipped: {have}. Train one with `{_train_command(algo, cell)}` "
                 "or pass path="
             )
         path = found[0]

@@ -49,12 +49,12 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from consensus_env import backends
+from consensus_env.cell import KINEMATIC, Cell, sweep_cells
 from consensus_env.files import agg_figure, atomic_write_bytes, atomic_write_text, png_bytes
 from consensus_env.options import ADDRESS, BACKEND, NO_PROGRESS, OUT, PLANT, WORKERS
 from consensus_env.scenarios import PLANTS
@@ -106,24 +106,8 @@ ALGO_DEFAULTS = {
 }
 
 
-@dataclass(frozen=True)
-class Cell:
-    """A controller setting of the sweep."""
-
-    controller: str
-    alpha: float
-    KI: float | None = None
-
-    @property
-    def name(self) -> str:
-        return f"{self.controller}_alpha{self.alpha:g}" + ("" if self.KI is None else f"_KI{self.KI:g}")
-
-    def options(self) -> dict:
-        return {"alpha": self.alpha, "controller": self.controller, **({} if self.KI is None else {"KI": self.KI})}
-
-
 def cells(alphas=ALPHAS, KIs=KIS) -> list[Cell]:
-    return [Cell("dynamic", float(a)) for a in alphas] + [Cell("kinematic", 0.0, float(k)) for k in KIs]
+    return sweep_cells(alphas, KIs)
 
 
 def _run_dir(cell: Cell, w_effort: float, seed: int) -> str:
@@ -317,7 +301,7 @@ def frontier(
     for a in alphas:
         make_config(alpha=a)
     for k in KIs:
-        make_config(controller="kinematic", alpha=0.0, KI=k)
+        make_config(controller=KINEMATIC, alpha=0.0, KI=k)
     for w in w_efforts:
         make_config(w_effort=w)
     make_config(plant=plant, **({} if substeps is None else {"substeps": substeps}))
@@ -366,7 +350,7 @@ def frontier(
     for cell in cells(alphas, KIs):
         model = out / "runs" / _run_dir(cell, SHIP_W_EFFORT, seeds[0]) / _model_file(algo)
         # a deep operator is also paired against the cell's shipped CMA-ES operator (the linear baseline)
-        linear = shipped.MODELS_DIR / shipped.shipped_name("cmaes", cell.controller, cell.alpha, cell.KI)
+        linear = shipped.MODELS_DIR / shipped.shipped_name("cmaes", cell)
         against = {"trained": model, "pd": "pd", **({"cmaes": linear} if algo != "cmaes" and linear.is_file() else {})}
         for p in accept_plants:
             # each plant at its own default substeps (10 per control period), not the training's
@@ -563,7 +547,7 @@ def _ship(out: Path, alphas, KIs, seed: int, acceptance, algo: str = "cmaes") ->
     shipped, refused = [], []
     for cell in cells(alphas, KIs):
         rows = [r for r in acceptance if r["cell"] == cell.name]
-        dest = trained.MODELS_DIR / trained.shipped_name(algo, cell.controller, cell.alpha, cell.KI)
+        dest = trained.MODELS_DIR / trained.shipped_name(algo, cell)
         if not rows or not all(r["accepted"] for r in rows):
             refused.append(cell.name)
             dest.unlink(missing_ok=True)

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import backends
+from ..cell import scenario_KI
 from ..files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
 from ..options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS
 from ..scenarios import PLANTS, PRESETS, configuration, preset
@@ -236,7 +237,7 @@ def _row(name: str, res: dict, duration: float, plant: str | None = None) -> dic
         controller=scenario.controller,
         plant=scenario.plant,
         alpha=scenario.alpha,
-        KI=_gain_value(scenario.KI) if scenario.controller == "kinematic" else None,
+        KI=None if scenario_KI(scenario) is None else _gain_value(scenario.KI),
         operator=bool(spec["operator"]),
         duration=float(duration),
         t_end=_num(res["t"][-1]),
@@ -350,7 +351,7 @@ def _title(name: str, axis: str) -> str:
     spec = PRESETS[name]
     sc = preset(name)
     parts = [f"{sc.controller} controller", f"alpha = {sc.alpha:g}"]
-    if sc.controller == "kinematic":
+    if scenario_KI(sc) is not None:
         parts.append(f"KI = {_fmt(_gain_value(sc.KI), 0)}")
     if sc.noise is not None:
         parts.append("measurement noise")

@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from .. import _kernels
+from ..cell import KINEMATIC
 from ..envs.gym_env import OperatorEnv
 from ..envs.registration import GYM_ID
 from ..options import JSON, QUICK
@@ -98,7 +99,7 @@ def run_benchmark(*, quick: bool = False, progress: bool = True) -> dict:
     add("bare world (n=6)", bare6, "bare world (n=6)", bare6, "control period")
     dyn = _loop(sc, k, reps)
     add("ClosedLoop.step, dynamic (n=6)", dyn, "bare world (n=6)", bare6, "control period")
-    kin = _loop(sc.replace(controller="kinematic", alpha=0.0), k, reps)
+    kin = _loop(sc.replace(controller=KINEMATIC, alpha=0.0), k, reps)
     add("ClosedLoop.step, kinematic (n=6)", kin, "bare world (n=6)", bare6, "control period")
 
     # agent steps: action_period / dt control periods each

@@ -127,6 +127,8 @@ def scene_from_task(task, b: int = 0, *, returns: dict | None = None, cursor=Non
     Every HUD number is read from ``task.info`` (so it equals the env's infos); ``return`` comes
     from ``info["return"]`` when the task provides it, else from ``returns[agent]`` when given,
     else it is unknown (``None``, drawn as "n/a")."""
+    from ..cell import scenario_KI
+
     cfg, n = task.cfg, task.n
     sc = cfg.scenario
     infos = {name: task.info(b, a) for a, name in enumerate(cfg.agents)}
@@ -158,7 +160,7 @@ def scene_from_task(task, b: int = 0, *, returns: dict | None = None, cursor=Non
         operators=operators,
         alpha=sc.alpha,
         controller=sc.controller,
-        KI=sc.KI if sc.controller == "kinematic" else None,
+        KI=scenario_KI(sc),
         weights=np.asarray(net.weights),
         delays=np.asarray(net.delays),
         gamma=np.asarray(net.gamma),
@@ -414,11 +416,11 @@ class Renderer:
             "status": scene.status,
             "shift_norm": float(scene.shift_norm),
         }
-        if scene.controller == "kinematic":
+        if scene.KI is not None:  # a controller with a PI servo
             hud["KI"] = scene.KI
         lines = [(f"t = {_fmt(scene.time, '.2f')} s   status: {scene.status}", TEXT if scene.status == "ok" else BAD)]
         gains = f"alpha = {_fmt(scene.alpha)}   {scene.controller}"
-        if scene.controller == "kinematic":
+        if scene.KI is not None:
             gains += f"   KI = {_fmt(scene.KI)}"
         lines.append((gains, TEXT))
         hud["failed"] = scene.failed
