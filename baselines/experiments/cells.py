@@ -178,14 +178,14 @@ def _model_record(policy) -> dict | None:
 
 
 def trained_cells(settings, operator: str = "trained") -> tuple[dict, str]:
-    """The cells (:class:`~consensus_env.cell.Cell`; ``settings`` may spell them
-    ``(controller, alpha, KI)``) of ``settings`` where the trained operator
+    """The cells ``(controller, alpha, KI)`` of ``settings`` (each a
+    :class:`~consensus_env.cell.Cell` or so spelled) where the trained operator
     ``operator`` (``"trained"``, ``"cmaes"``, ``"ppo"`` or ``"sac"``) has a shipped model that
     loads (:func:`baselines.policies.trained.trained_policy` with the cell's KI, and for the
     algorithm's names ``algo=operator``), each mapped to its model record (file name and
     SHA-256), and a note on what was found and skipped."""
     found, note, _ = _trained_cells(settings, operator)
-    return found, note
+    return {tuple(cell): record for cell, record in found.items()}, note
 
 
 def trained_alphas(alphas, operator: str = "trained") -> tuple[tuple[float, ...], str]:

@@ -97,7 +97,7 @@ def test_the_benchmark_cell_files_keep_their_names():
     assert (s["controller"], s["alpha"], s["KI"]) == ("kinematic", 0.0, 10.0)
     assert (cells[0]["controller"], cells[0]["alpha"], cells[0]["KI"]) == ("dynamic", 10.0, None)
     found, note = bm.trained_cells([("dynamic", 0.05, None), Cell("kinematic", 0.0, 1.0)], "cmaes")
-    assert set(found) == {Cell("dynamic", 0.05), Cell("kinematic", 0.0, 1.0)}
+    assert set(found) == {("dynamic", 0.05, None), ("kinematic", 0.0, 1.0)}
     assert "dynamic alpha = 0.05 (cmaes_dynamic_alpha0.05.json)" in note
     assert "kinematic alpha = 0 KI = 1 (cmaes_kinematic_alpha0_KI1.json)" in note
 

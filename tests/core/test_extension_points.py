@@ -333,7 +333,13 @@ def test_the_controller_example_rests_where_its_law_predicts(example):
     _check_env()
     _check_env(controller="lagged")
     _check_parallel_env(controller="lagged")
-    episode = _cell(controller="lagged")
+    from consensus_env.cell import Cell
+
+    cell = Cell("lagged", 10.0)  # a registered controller is a cell, named like the others (no KI: it has no PI servo)
+    assert cell.name == "lagged_alpha10" and Cell.from_name(cell.stem) == cell and cell.KI is None
+    with pytest.raises(ValueError, match="KI .* applies only"):
+        Cell("lagged", 10.0, 1.0)
+    episode = _cell(**cell.options())
     assert episode["status"] == "ok" and episode["return"] < 0
     # its state is the controller's: reset to 0, kept in snapshots, restored bit for bit
     sc = ce.paper_scenario(controller="lagged", plant="analytic", alpha=10.0)
