@@ -11,8 +11,10 @@ of its task.
 
 from __future__ import annotations
 
+import json
 import os
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
@@ -26,6 +28,7 @@ __all__ = [
     "default_workers",
     "import_ray",
     "run_tasks",
+    "run_cached",
     "check_output_dir",
     "prepare_output_dir",
     "check_output_file",
@@ -92,6 +95,85 @@ def run_tasks(
         _run_local(fn, tasks, on_done, default_workers(len(tasks)) if workers is None else min(workers, len(tasks)))
     else:
         _run_ray(fn, tasks, on_done, address)
+
+
+def _saved_task(task, data):
+    """The default cache layout's reading: the result, if the file was made from ``task``."""
+    return data["result"] if data.get("task") == task else None
+
+
+def _task_and_result(task, result):
+    return {"task": task, "result": result}
+
+
+def run_cached(
+    fn: Callable,
+    tasks: Mapping[str, object],
+    directory,
+    *,
+    pack: Callable = _task_and_result,
+    unpack: Callable = _saved_task,
+    send: Callable | None = None,
+    json_kwargs: Mapping | None = None,
+    on_done: Callable | None = None,
+    progress: bool = False,
+    desc: str = "tasks",
+    unit: str = "task",
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+) -> tuple[dict, list[str]]:
+    """Run ``fn`` over the ``tasks`` (name -> task) whose results are not cached in ``directory``,
+    one JSON file ``<name>.json`` per task; returns ``(results, computed)``: every task's result
+    by name, in the order of ``tasks``, and the names computed now, in the order they finished.
+
+    A task is reused when its file reads as JSON and ``unpack(task, data)`` returns a result
+    (not None: the file was made from this very task); otherwise ``fn(send(name, task))`` runs
+    (``send`` default: the task itself; it may add what the worker needs but the file must not
+    hold) on :func:`run_tasks`'s ``backend``, and as each result arrives, in this process, the
+    file ``pack(task, result)`` is written atomically (``json.dumps(..., **json_kwargs)`` and a
+    newline), then ``on_done(name, result)`` is called.  The default layout is
+    ``{"task": task, "result": result}``, reused when the saved task equals the task.  An
+    interrupted run therefore resumes where it stopped.  ``progress``: a tqdm bar on stderr
+    (``desc``, ``unit``) counting the reused tasks as done."""
+    from .files import atomic_write_text
+
+    check_options(backend, workers, address)
+    out = Path(directory)
+    results: dict = {}
+    for name, task in tasks.items():
+        try:
+            result = unpack(task, json.loads((out / f"{name}.json").read_text(encoding="utf-8")))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            result = None
+        if result is not None:
+            results[name] = result
+    todo = [name for name in tasks if name not in results]
+    sent = [(name, tasks[name] if send is None else send(name, tasks[name])) for name in todo]
+    names: dict[int, list[str]] = {}
+    for name, task in sent:
+        names.setdefault(id(task), []).append(name)
+    computed: list[str] = []
+    out.mkdir(parents=True, exist_ok=True)
+    from tqdm.auto import tqdm
+
+    with tqdm(
+        total=len(tasks), initial=len(results), desc=desc, unit=unit, disable=not progress, file=sys.stderr
+    ) as bar:
+
+        def arrived(task, result) -> None:
+            name = names[id(task)].pop(0)
+            text = json.dumps(pack(tasks[name], result), **(json_kwargs or {}))
+            atomic_write_text(out / f"{name}.json", text + "\n")
+            results[name] = result
+            computed.append(name)
+            if on_done is not None:
+                on_done(name, result)
+            bar.set_postfix_str(name)
+            bar.update()
+
+        run_tasks(fn, [task for _, task in sent], arrived, backend=backend, workers=workers, address=address)
+    return {name: results[name] for name in tasks}, computed
 
 
 def _run_local(fn, tasks, on_done, workers: int) -> None:

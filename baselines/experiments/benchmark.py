@@ -123,8 +123,9 @@ from .cells import (
     check_joint_pd_KDs,
     check_operators,
     grid,
-    load_cell,
+    load_cell,  # noqa: F401 - re-exported
     run_cell,
+    stored_cell,
     trained_alphas,
     trained_cells,
 )
@@ -224,8 +225,6 @@ def benchmark(
     them) raise ValueError naming the parameter before anything runs or is written; the
     temporaries a killed sweep left in ``out_dir`` are removed.
     """
-    from tqdm.auto import tqdm
-
     start = time.perf_counter()
     q = QUICK if quick else {}
     cells, notes = grid(
@@ -252,27 +251,21 @@ def benchmark(
     names = [cell_name(s) for s in cells]
     if len(set(names)) != len(names):  # cannot happen with validated grids; guard the file layout
         raise ValueError(f"cell names collide: {names}")
-    stored: dict[str, dict] = {}
-    for name, s in zip(names, cells):
-        data = load_cell(cell_dir / f"{name}.json", s)
-        if data is not None:
-            stored[name] = data
-    todo = [s for name, s in zip(names, cells) if name not in stored]
-    computed: list[str] = []
-
-    with tqdm(
-        total=len(cells), initial=len(stored), desc="benchmark", unit="cell", disable=not progress, file=sys.stderr
-    ) as bar:
-
-        def on_done(settings: dict, data: dict) -> None:
-            name = cell_name(settings)
-            _atomic_write_text(cell_dir / f"{name}.json", json.dumps(data, allow_nan=False) + "\n")
-            stored[name] = data
-            computed.append(name)
-            bar.set_postfix_str(name)
-            bar.update()
-
-        backends.run_tasks(run_cell, todo, on_done, backend=backend, workers=workers, address=address)
+    # cells/<name>.json holds the cell itself (its settings inside), reused when they are these
+    stored, computed = backends.run_cached(
+        run_cell,
+        dict(zip(names, cells)),
+        cell_dir,
+        pack=lambda settings, data: data,
+        unpack=stored_cell,
+        json_kwargs={"allow_nan": False},
+        progress=progress,
+        desc="benchmark",
+        unit="cell",
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     sweep_time = time.perf_counter() - start
 
     ordered = [stored[name] for name in names]

@@ -35,6 +35,7 @@ __all__ = [
     "grid",
     "run_cell",
     "load_cell",
+    "stored_cell",
     "cell_name",
     "trained_cells",
     "trained_alphas",
@@ -410,6 +411,11 @@ def load_cell(path: Path, settings: dict) -> dict | None:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
+    return stored_cell(settings, data)
+
+
+def stored_cell(settings: dict, data) -> dict | None:
+    """``data`` (a cell file's JSON) if it is a cell of this :data:`FORMAT` made with ``settings``, else None."""
     if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("settings") != settings:
         return None
     return data

@@ -203,8 +203,6 @@ def failures(
     progress: bool = True,
 ) -> dict:
     """Run the sweep (see the module docstring) into ``out_dir``; return the payload."""
-    from tqdm.auto import tqdm
-
     from .benchmark import ALPHAS, KIS
 
     bad = [c for c in configs if c not in CONFIGS]
@@ -218,32 +216,22 @@ def failures(
         configs, episodes, seed, plant, duration, ALPHAS if alphas is None else alphas, KIS if KIs is None else KIs
     )
     out = Path(out_dir)
-    task_dir = out / "tasks"
     if out.exists() and not out.is_dir():
         raise ValueError(f"out_dir {out} exists and is not a directory")
-    task_dir.mkdir(parents=True, exist_ok=True)
-    done: dict = {}
-    for s in tasks:
-        p = task_dir / f"{_name(s)}.json"
-        try:
-            data = json.loads(p.read_text())
-            if data["settings"] == s:
-                done[_name(s)] = data
-        except (OSError, ValueError, KeyError):
-            pass
-    todo = [s for s in tasks if _name(s) not in done]
     start = time.perf_counter()
-    with tqdm(
-        total=len(tasks), initial=len(done), desc="failures", unit="task", disable=not progress, file=sys.stderr
-    ) as bar:
-
-        def on_done(s, data):
-            atomic_write_text(task_dir / f"{_name(s)}.json", json.dumps(data) + "\n")
-            done[_name(s)] = data
-            bar.update()
-
-        backends.run_tasks(run_task, todo, on_done, backend=backend, workers=workers)
-    results = [done[_name(s)] for s in tasks]
+    # tasks/<name>.json holds the task's result (its settings inside), reused when they are these
+    done, _ = backends.run_cached(
+        run_task,
+        {_name(s): s for s in tasks},
+        out / "tasks",
+        pack=lambda s, data: data,
+        unpack=lambda s, data: data if data["settings"] == s else None,
+        progress=progress,
+        desc="failures",
+        backend=backend,
+        workers=workers,
+    )
+    results = list(done.values())
     rows = _summary(results)
     payload = {
         "settings": {

@@ -387,37 +387,19 @@ def frontier(
             task["operator"] = _model_record(task["operator"])
         else:
             task["model_sha256"] = None
-    results: dict[str, dict] = {}
-    pending = []
-    for name, task in evals.items():
-        f = out / "evals" / f"{name}.json"
-        if f.is_file():
-            try:
-                saved = json.loads(f.read_text())
-                if saved.get("task") == task:
-                    results[name] = saved["result"]
-                    continue
-            except ValueError:
-                pass
-        pending.append(name)
-    bar = _bar(progress, len(pending), "evaluate")
-    sent = {n: {**evals[n], "model_zip": blobs[n]} if n in blobs else evals[n] for n in pending}
-    by_id = {id(sent[n]): n for n in pending}
-
-    def on_evaluated(task, result):
-        name = by_id[id(task)]
-        results[name] = result
-        saved = json.dumps({"task": evals[name], "result": result})
-        atomic_write_text(out / "evals" / f"{name}.json", saved + "\n")
-        if bar is not None:
-            bar.update(1)
-
-    (out / "evals").mkdir(exist_ok=True)
-    backends.run_tasks(
-        _evaluate_task, [sent[n] for n in pending], on_evaluated, backend=backend, workers=workers, address=address
+    # evals/<name>.json holds {"task": ..., "result": ...}; reused when the saved task is this one
+    results, computed = backends.run_cached(
+        _evaluate_task,
+        evals,
+        out / "evals",
+        send=lambda name, task: {**task, "model_zip": blobs[name]} if name in blobs else task,
+        progress=progress,
+        desc="evaluate",
+        backend=backend,
+        workers=workers,
+        address=address,
     )
-    if bar is not None:
-        bar.close()
+    pending = [name for name in evals if name in set(computed)]
 
     acceptance = []
     for cell in cells(alphas, KIs):
