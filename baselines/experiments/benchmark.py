@@ -30,8 +30,12 @@ A trained cell's settings name its model file and SHA-256.  Each (setting, opera
 (default: the paper's target x_h = (2.6, 0.9), the pymunk plant and 30 s episodes after the env's
 10 s warm-up).  A cell is a pure function of its settings, so
 results do not depend on the backend, the number of workers or the order in which cells finish.
-Without measurement noise and with a fixed target every seed gives the same episode (the
-standard deviations are then 0); ``target="random"`` draws one target per seed.
+A *deterministic* cell (:func:`~baselines.experiments.cells.deterministic_cell`: no measurement
+noise, a fixed target, a network whose links draw nothing, an operator that draws nothing, as
+the default sweep's scripted and trained cells on the paper's target) gives the same episode for
+every seed, so it runs one episode, the first seed, and its result says so (``deterministic``
+True, ``episodes`` 1, ``seeds_represented`` every seed); ``target="random"``, a noisy scenario,
+the ``jitter`` and ``lossy`` networks and the noisy human models run every seed.
 
 ``--joint-pd KD,...`` adds Remark 5's PD teleoperator (``controller="joint_pd"``,
 :func:`~consensus_env.scenarios.teleoperator_scenario` with each damping K_D; the paper
@@ -62,11 +66,14 @@ Output in ``OUT`` (every file written atomically: a temporary file beside it, th
     one row per cell of the grid (see :data:`ROW_COLUMNS`), assembled from the cell files: every
     mean ``mean_<metric>`` (and ``gain``) with its 95 % Student-t confidence interval
     ``ci95_<metric>`` (``ci95_gain``) of the evaluation (None, an empty CSV field, with one
-    episode; ``[m, m]`` when every seed gave the same episode).  The JSON adds the settings,
+    episode, a deterministic cell's included; ``deterministic`` and ``seeds_represented`` say
+    which seeds its one episode stands for).  The JSON adds the settings,
     units, the summary (with ``paired``: each trained cell's paired difference against PD on the
     same seeds, :func:`paired_with_pd`) and wall times; the Markdown the table (``mean [low,
     high]`` in every cell, ``[n/a]`` with one episode), the paired trained - PD table and the
-    summary, whose means carry their intervals too.
+    summary, whose means carry their intervals too (a deterministic cell's value stands alone,
+    the footnote saying once that one episode stands for every seed; a deterministic trained - PD
+    pair is the one exact difference of its two episodes, without an interval).
 ``OUT/figures/*.png``
     effort, shift and gain against alpha (log axis; alpha = 0 drawn at a marked position left of
     the axis break), the kinematic KI sweep (error bars: the 95 % confidence intervals), and the
@@ -122,6 +129,7 @@ from .cells import (
     check_duration,
     check_joint_pd_KDs,
     check_operators,
+    deterministic_cell,
     grid,
     load_cell,  # noqa: F401 - re-exported
     run_cell,
@@ -146,6 +154,7 @@ __all__ = [
     "benchmark",
     "grid",
     "run_cell",
+    "deterministic_cell",
     "cell_name",
     "trained_cells",
     "trained_alphas",

@@ -29,11 +29,13 @@ from consensus_env.scenarios import CONFIGURATIONS, TELEOPERATOR, paper_scenario
 
 from ..arguments import check_env_option, check_scenario_field, check_target
 from ..policies import registry
-from .evaluate import check_episodes, check_seed, evaluate
+from .evaluate import check_episodes, check_seed, deterministic_evaluation, evaluate
 
 __all__ = [
     "grid",
     "run_cell",
+    "deterministic_cell",
+    "evaluation_kwargs",
     "load_cell",
     "stored_cell",
     "cell_name",
@@ -63,8 +65,9 @@ DEFAULT_OPERATORS = SCRIPTED_OPERATORS + ("trained",)
 #: Episodes (seeds) per cell of the default sweep.
 DEFAULT_EPISODES = 4
 #: Version of the cell-file layout; cells of another version are recomputed (4: the settings
-#: say whether the certificates ran, and ``joint_pd`` cells exist).
-FORMAT = 4
+#: say whether the certificates ran, and ``joint_pd`` cells exist; 5: a deterministic cell runs
+#: one episode, its result saying ``deterministic`` and ``seeds_represented``).
+FORMAT = 5
 #: The configurations the benchmark reports (``consensus_env.scenarios.CONFIGURATIONS``): the
 #: paper's for every operator, the robust one for the operators of :data:`ROBUST_OPERATORS`.
 CONFIGS = ("paper", "robust")
@@ -358,9 +361,10 @@ def cell_name(s: dict) -> str:
 
 
 # --- one cell (executed by a worker) ----------------------------------------------------------------
-def run_cell(settings: dict) -> dict:
-    """Evaluate one cell; a pure function of ``settings`` (as made by :func:`grid`)."""
-    start = time.perf_counter()
+def evaluation_kwargs(settings: dict) -> dict:
+    """The :func:`~baselines.experiments.evaluate.evaluate` keywords of a cell (operator, model,
+    target, controller and env keywords; not its seeds): ``evaluate(seeds=..., **evaluation_kwargs(s))``
+    runs any of its seeds."""
     env_kwargs = {} if settings["duration"] is None else {"duration": settings["duration"]}
     if settings.get("plant") is not None:
         env_kwargs["plant"] = settings["plant"]
@@ -382,16 +386,29 @@ def run_cell(settings: dict) -> dict:
         controls = dict(alpha=None, controller=None, KI=None)
     else:
         controls = dict(alpha=settings["alpha"], controller=settings["controller"], KI=settings["KI"])
+    return dict(operator=settings["operator"], model=model, target=settings["target"], **controls, **env_kwargs)
+
+
+def deterministic_cell(settings: dict) -> bool:
+    """Whether the cell of ``settings`` is deterministic, every seed giving the same episode
+    (:func:`baselines.experiments.evaluate.deterministic_episodes` on the env and operator the
+    cell runs: no measurement noise, a fixed target, a network whose links draw nothing and an
+    operator that declares itself deterministic); :func:`run_cell` then runs one episode."""
+    return deterministic_evaluation(**evaluation_kwargs(settings))
+
+
+def run_cell(settings: dict) -> dict:
+    """Evaluate one cell; a pure function of ``settings`` (as made by :func:`grid`).  A
+    deterministic cell (:func:`deterministic_cell`) runs its first seed only: its result has
+    ``deterministic`` True, ``episodes`` 1 and ``seeds_represented`` every seed of the settings."""
+    start = time.perf_counter()
     result = evaluate(
-        settings["operator"],
-        model=model,
         episodes=settings["episodes"],
         seed=settings["seed"],
-        target=settings["target"],
         trajectories=True,
         certificates=bool(settings.get("certificates", False)),
-        **controls,
-        **env_kwargs,
+        once_if_deterministic=True,
+        **evaluation_kwargs(settings),
     )
     trajectory = result["per_episode"][0]["trajectory"]
     for ep in result["per_episode"]:

@@ -27,9 +27,13 @@ on how many run together.  Several operators (``operators`` a mapping agent -> a
 episode in ``consensus_env.parallel_env(operators=...)``, every agent acting through the same
 policy; an episode's return, efforts and final distance are then means over its agents.  An
 episode ends when it is terminated (the closed loop failed) or truncated (the time limit).
-Without measurement noise and with a fixed target the episodes are deterministic: every seed
-gives the same numbers (the standard deviations are 0); ``target="random"`` (or a noisy
-scenario) makes the seeds matter.
+Without measurement noise, with a fixed target, a network whose links draw nothing (no jitter,
+loss or random switching) and an operator that draws nothing, the episodes are deterministic:
+every seed gives the same numbers (the standard deviations are 0).  :func:`deterministic_episodes`
+is that rule (the result's ``deterministic``); ``once_if_deterministic=True`` then runs the first
+seed only, the result's ``seeds_represented`` naming every seed it stands for (the benchmark's
+cells do).  ``target="random"``, a noisy scenario or network, or a noisy human model makes the
+seeds matter.
 
 Metrics, per episode, read from the env's ``info`` at the episode's last step:
 
@@ -58,7 +62,8 @@ per-episode gains, None if there is none), ``std_gain``, ``ci95_gain`` and ``gai
 It also has the settings (``operator``, ``label`` (the name it is shown and paired under: the
 model file's stem for a trained operator with ``model``, ``"trained (<shipped file's stem>)"``
 for ``"trained"``, else the operator's name; :func:`operator_label`), ``algo``, ``alpha``, ``controller``, ``KI``, ``plant``,
-``episodes``, ``seed`` (the first), ``seeds``, ``target``, ``operators`` and the env's effective
+``episodes`` (run), ``seed`` (the first), ``seeds`` (run), ``deterministic``, ``seeds_represented``
+(the seeds the episodes stand for: ``seeds`` unless a deterministic evaluation ran once), ``target``, ``operators`` and the env's effective
 ``duration`` etc.), ``returns`` (one per episode), ``failures`` (how many episodes failed),
 ``statuses`` (one per episode, "ok", "diverged", "singular" or "saturated"), ``all_ok``, ``units`` and
 ``per_episode``.
@@ -139,7 +144,7 @@ from .operator_choice import (
     operator_label,
     operator_name,
 )
-from .rollouts import certificate_ratios, run_episodes, run_parallel_episodes
+from .rollouts import certificate_ratios, deterministic_episodes, run_episodes, run_parallel_episodes
 from .statistics import (
     BETTER,
     CONFIDENCE,  # noqa: F401 - re-exported
@@ -160,6 +165,8 @@ __all__ = [
     "run_episodes",
     "certificate_ratios",
     "run_parallel_episodes",
+    "deterministic_episodes",
+    "deterministic_evaluation",
     "make_operator",
     "check_operator_options",
     "operator_cell",
@@ -261,6 +268,7 @@ def evaluate(
     record=None,
     video=None,
     certificates: bool = False,
+    once_if_deterministic: bool = False,
     **env_kwargs,
 ) -> dict:
     """Run ``operator`` for one episode per seed; return the metrics (see the module doc).
@@ -290,7 +298,10 @@ def evaluate(
     one MP4 per episode (:func:`consensus_env.recording.record_video`, the ``rgb_array`` frames);
     one operator only, each re-running the deterministic episodes in a single env.
     ``certificates=True`` adds each episode's ``certificate_ratio`` (:func:`certificate_ratios`,
-    one operator only, re-running the episodes too).
+    one operator only, re-running the episodes too).  ``once_if_deterministic=True`` runs only
+    the first seed when :func:`deterministic_episodes` proves every seed gives the same episode
+    (the result then has ``episodes`` 1, ``seeds`` the first seed and ``seeds_represented`` all
+    of them).
 
     Returns a JSON-serialisable dict (no NaN: undefined values are None); see the module doc.
     """
@@ -309,6 +320,8 @@ def evaluate(
         raise ValueError("record, video and certificates apply only to one operator (operators=None)")
     if not isinstance(certificates, bool):
         raise ValueError(f"certificates must be True or False, got {certificates!r}")
+    if not isinstance(once_if_deterministic, bool):
+        raise ValueError(f"once_if_deterministic must be True or False, got {once_if_deterministic!r}")
     if recorded and operators is not None:
         raise ValueError("a recorded operator replays a single-operator recording: operators must be None")
     if recorded and (record is not None or video is not None or certificates):
@@ -336,6 +349,8 @@ def evaluate(
     per_episode: list[dict] = []
     cfg = None
     bar = None
+    represented = list(seed_list)  # the seeds the episodes run stand for
+    deterministic = False
 
     def start_bar(total_steps):
         if progress:
@@ -350,6 +365,9 @@ def evaluate(
             try:
                 cfg = env.config
                 policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
+                deterministic = deterministic_episodes(cfg, policy)
+                if deterministic and once_if_deterministic:
+                    seed_list, n = seed_list[:1], 1
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -365,6 +383,12 @@ def evaluate(
                     if policy is None:
                         cfg = env.config
                         policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
+                        deterministic = deterministic_episodes(cfg, policy)
+                        if deterministic and once_if_deterministic and n > 1:
+                            seed_list, n = seed_list[:1], 1
+                            if size > 1:
+                                continue  # this env closes; the next one has the one world
+                    if bar is None:
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
                     if recorded:  # the recorded operator acts only on its own settings and seeds
@@ -395,6 +419,8 @@ def evaluate(
         "episodes": n,
         "seed": seed_list[0],
         "seeds": seed_list,
+        "deterministic": deterministic,
+        "seeds_represented": represented,
         "target": tgt if isinstance(tgt, str) else jsonable(tgt),
         "operators": operators,
         "duration": cfg.duration,
@@ -415,6 +441,34 @@ def evaluate(
         "all_ok": all(s == "ok" for s in statuses),
         "per_episode": per_episode,
     }
+
+
+def deterministic_evaluation(
+    operator,
+    *,
+    alpha: float | None = None,
+    controller: str | None = None,
+    KI: float | None = None,
+    target=PAPER_TARGET,
+    model: str | None = None,
+    algo: str | None = None,
+    **env_kwargs,
+) -> bool:
+    """Whether :func:`evaluate` with these settings (one operator) finds its episodes deterministic:
+    :func:`deterministic_episodes` on the env config and the operator it builds, without running
+    an episode (what ``once_if_deterministic=True`` would run once)."""
+    import gymnasium
+
+    import consensus_env  # noqa: F401 - registers the env
+
+    scen = _scenario_kwargs(alpha, controller, KI, env_kwargs.get("scenario"))
+    env = gymnasium.make(GYM_ID, target=check_target(target), **scen, **env_kwargs)
+    try:
+        cfg = env.unwrapped.config
+        policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
+        return deterministic_episodes(cfg, policy)
+    finally:
+        env.close()
 
 
 def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> None:

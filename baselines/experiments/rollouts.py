@@ -18,10 +18,32 @@ from consensus_env.envs import GYM_ID
 from ..policies import registry
 from .statistics import episode_gain
 
-__all__ = ["run_episodes", "run_parallel_episodes", "certificate_ratios"]
+__all__ = ["run_episodes", "run_parallel_episodes", "certificate_ratios", "deterministic_episodes"]
 
 #: info keys read at an episode's last step (``failed`` and ``failure_price`` where the env has them).
 _FINAL_KEYS = ("effort_l2", "effort_l1", "distance", "shift_norm", "status", "clipped", "time", "max_gap", "target")
+
+
+def deterministic_episodes(config, policy) -> bool:
+    """Whether every seed provably gives the same episode in an env of the operator-task config
+    ``config`` with ``policy``: the one rule of what a seed can change.  A reset's seed reaches an
+    episode through the measurement noise (``scenario.noise`` with a sigma above 0), a random
+    target (``target="random"``, or an agent's), a network whose link process draws (jitter,
+    packet loss, random switching: ``scenario.network.is_random``) and the operator's own draws
+    (:func:`baselines.policies.registry.deterministic_operator`: a policy that declares
+    ``deterministic``; a human model only with its noise off).  Without all four the plant, the
+    controller and the warm-up are deterministic functions of the scenario, so the episode is the
+    same bit for bit whatever the seed; with any of them (or an operator that does not declare
+    itself deterministic) this is False and every seed must run."""
+    sc = config.scenario
+    if sc.noise is not None and any(float(s) > 0.0 for s in sc.noise):
+        return False
+    target = config.target
+    if target == "random" or (isinstance(target, Mapping) and "random" in target.values()):
+        return False
+    if sc.network.is_random:
+        return False
+    return registry.deterministic_operator(policy)
 
 
 def _ended_info(info: dict, b: int) -> dict:

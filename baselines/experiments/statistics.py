@@ -173,9 +173,14 @@ def paired_difference(result: dict, reference: dict, metrics=PAIRED_METRICS) -> 
     targets (with ``target="random"`` a seed draws its own); otherwise ValueError naming the
     mismatch.  Other settings may differ (two operators, or two alphas on common random
     numbers); the caller decides what the comparison means.  ``metrics``: names from
-    :data:`BETTER` (default :data:`PAIRED_METRICS`).
+    :data:`BETTER` (default :data:`PAIRED_METRICS`).  A deterministic result that ran one episode
+    for its seeds (``evaluate(..., once_if_deterministic=True)``) counts as that episode on each
+    of its ``seeds_represented``; when both did, the comparison is the one difference of their two
+    episodes (``n`` 1, no interval), exact for every seed.
 
-    Returns ``{"operator", "reference", "seeds", "n", "level", "metrics": {metric: {...}}}`` with,
+    Returns ``{"operator", "reference", "seeds", "n", "deterministic", "seeds_represented", "level",
+    "metrics": {metric: {...}}}`` (``deterministic``: both ran once, ``n`` 1; ``seeds_represented``:
+    the seeds the comparison stands for) with,
     per metric, ``differences`` (one per seed), ``mean``, ``std`` (population, ddof 0, as
     ``std_<metric>`` of :func:`~baselines.experiments.evaluate.evaluate`), ``ci95`` (the Student-t interval of the mean
     difference, :func:`confidence_interval`: ``[low, high]``, None with one seed; ``[d, d]`` when
@@ -191,7 +196,16 @@ def paired_difference(result: dict, reference: dict, metrics=PAIRED_METRICS) -> 
     bad = [m for m in metrics if m not in BETTER]
     if bad or not metrics or len(set(metrics)) != len(metrics):
         raise ValueError(f"metrics must name metrics from {list(BETTER)}, each once, got {list(metrics)!r}")
-    a, b = result["per_episode"], reference["per_episode"]
+    once_a, once_b = _ran_once(result), _ran_once(reference)
+    deterministic = once_a and once_b
+    if deterministic and result["seeds_represented"] != reference["seeds_represented"]:
+        raise ValueError(
+            "paired_difference needs the same seeds: result stands for seeds "
+            f"{result['seeds_represented']}, reference for {reference['seeds_represented']}"
+        )
+    # one side ran once for seeds the other ran one by one: its episode is every seed's
+    a = _every_seed(result) if once_a and not once_b else result["per_episode"]
+    b = _every_seed(reference) if once_b and not once_a else reference["per_episode"]
     sa, sb = [e["seed"] for e in a], [e["seed"] for e in b]
     if sa != sb:
         raise ValueError(
@@ -211,6 +225,8 @@ def paired_difference(result: dict, reference: dict, metrics=PAIRED_METRICS) -> 
         "reference_label": reference.get("label", reference.get("operator")),
         "seeds": sa,
         "n": len(sa),
+        "deterministic": deterministic,
+        "seeds_represented": result["seeds_represented"] if deterministic else sa,
         "level": CONFIDENCE,
         "metrics": {},
     }
@@ -239,9 +255,23 @@ def paired_difference(result: dict, reference: dict, metrics=PAIRED_METRICS) -> 
     return out
 
 
+def _ran_once(result: Mapping) -> bool:
+    """Whether ``result`` is a deterministic evaluation that ran one episode for several seeds
+    (``evaluate(..., once_if_deterministic=True)``: ``seeds_represented`` beyond its one episode)."""
+    return bool(result.get("deterministic")) and len(result.get("seeds_represented", ())) > len(result["per_episode"])
+
+
+def _every_seed(result: Mapping) -> list[dict]:
+    """The one episode of a deterministic result, once per seed it stands for."""
+    (episode,) = result["per_episode"]
+    return [{**episode, "seed": int(s)} for s in result["seeds_represented"]]
+
+
 def format_paired(paired: dict, fmt: str = ".4g") -> str:
     """The lines of a :func:`paired_difference`, e.g. ``trained - pd: return +0.412 [0.35, 0.47]
-    (t 95 %, 100 paired seeds), better on 97/100``; ``[n/a]`` with one seed."""
+    (t 95 %, 100 paired seeds), better on 97/100``; ``[n/a]`` with one seed; a deterministic
+    comparison its one difference, ``... return +0.412 (deterministic: one episode each stands for
+    4 seeds), better``."""
     n = paired["n"]
     head = f"{paired.get('operator_label', paired['operator'])} - {paired.get('reference_label', paired['reference'])}:"
     lines = []
@@ -250,6 +280,15 @@ def format_paired(paired: dict, fmt: str = ".4g") -> str:
         ci = d["ci95"]
         ci_text = "[n/a]" if ci is None else f"[{format(ci[0], fmt)}, {format(ci[1], fmt)}]"
         mean = "n/a" if d["mean"] is None else format(d["mean"], "+" + fmt)
+        if paired.get("deterministic"):  # one exact difference, no interval
+            k = len(paired["seeds_represented"])
+            text = (
+                f"{head} {m} {mean}{' ' + unit if unit else ''} (deterministic: one episode each stands for {k} seeds)"
+            )
+            if d["better"] is not None:
+                text += ", " + ("better" if d["better"] else "worse" if d["worse"] else "equal")
+            lines.append(text)
+            continue
         seeds = f"{n} paired seed{'s' if n != 1 else ''}"
         text = f"{head} {m} {mean}{' ' + unit if unit else ''} {ci_text} (t {round(100 * CONFIDENCE)} %, {seeds})"
         if d["better"] is not None:

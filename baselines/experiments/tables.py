@@ -27,6 +27,9 @@ __all__ = [
 ]
 
 #: Row fields, in CSV order, with units (None: no unit).
+#: ``episodes``: the episodes the cell ran; ``deterministic``: every seed gives the same episode
+#: (:func:`baselines.experiments.cells.deterministic_cell`), so the cell ran one for all of
+#: ``seeds_represented`` (the seeds the row stands for).
 #: ``ci95_*`` is the 95 % t confidence interval of the mean ([low, high]; None with one episode).
 #: ``KD``: the damping of a ``joint_pd`` cell (None elsewhere, where ``alpha`` is None instead for
 #: ``joint_pd``).  ``certificate_ratio``: the worst gain-certificate ratio measured / bound over
@@ -44,6 +47,8 @@ ROW_COLUMNS: dict[str, str | None] = {
     "model": None,
     "episodes": None,
     "seed": None,
+    "deterministic": None,
+    "seeds_represented": None,
     "duration": "s",
     "engage_time": "s",
     "target": "m",
@@ -99,8 +104,10 @@ def cell_row(cell: dict) -> dict:
         "plant": r["plant"],
         "operator": s["operator"],
         "model": (s.get("model") or {}).get("file"),
-        "episodes": s["episodes"],
+        "episodes": r["episodes"],
         "seed": s["seed"],
+        "deterministic": bool(r.get("deterministic", False)),
+        "seeds_represented": list(r.get("seeds_represented", r["seeds"])),
         "duration": r["duration"],
         "engage_time": r["engage_time"],
         "target": s["target"],
@@ -181,19 +188,23 @@ def ci_key(mean_key: str) -> str:
 
 def _mci(row: dict, mean_key: str, spec: str, unit: str = "") -> str:
     """A mean with its 95 % confidence interval beside it: ``0.529 m [0.527, 0.531]``, ``[n/a]``
-    with one episode, the degenerate ``[m, m]`` when every episode gave the same value."""
+    with one episode; a deterministic row's value alone, ``0.529 m`` (its one episode is every
+    seed's)."""
     m = row[mean_key]
     if m is None:
         return "-"
-    return f"{format(m, spec)}{' ' + unit if unit else ''} {_ci_text(row.get(ci_key(mean_key)), spec)}"
+    text = f"{format(m, spec)}{' ' + unit if unit else ''}"
+    return text if row.get("deterministic") else f"{text} {_ci_text(row.get(ci_key(mean_key)), spec)}"
 
 
 def _pm(row: dict, mean_key: str, std_key: str, spec: str, show_std: bool) -> str:
     """A table cell: mean [95 % CI] (``[n/a]`` with one episode), with ``± std`` when the table's
-    episodes differ."""
+    episodes differ; a deterministic row's value alone."""
     m, s = row[mean_key], row[std_key]
     if m is None:
         return "-"
+    if row.get("deterministic"):
+        return format(m, spec)
     ci = _ci_text(row.get(ci_key(mean_key)), spec)
     if show_std and s is not None:
         return f"{format(m, spec)} ± {format(s, spec)} {ci}"
@@ -207,9 +218,10 @@ def format_markdown(rows: list[dict], summary: dict | None = None) -> str:
     """The paper configuration's rows as a Markdown table, then (if ``summary`` has any) the
     paired trained - PD differences, the summary sentences, and (if the sweep ran it) the robust
     configuration's table.  Every cell shows its mean with the 95 % Student-t confidence interval
-    of the mean over the episodes beside it, ``mean [low, high]``: ``[n/a]`` with one episode per
-    cell, the degenerate ``[mean, mean]`` when every seed gave the same episode; ``± std`` (ddof 0)
-    too when some standard deviation of the table is not 0."""
+    of the mean over the episodes beside it, ``mean [low, high]`` (``[n/a]`` with one episode per
+    cell; ``± std`` (ddof 0) too when some standard deviation of the table is not 0), but for a
+    deterministic row (one episode stands for every seed), which shows its value alone; the
+    footnote says so once."""
     paper = [r for r in rows if r.get("config", "paper") == "paper"]
     others = [r for r in rows if r.get("config", "paper") != "paper"]
     text = _table(paper, summary)
@@ -233,9 +245,9 @@ def _certificate_cell(r: dict) -> str:
 
 def _table(rows: list[dict], summary: dict | None) -> str:
     certs = any(r.get("certificate_episodes") is not None for r in rows)
-    multi = any(r["episodes"] > 1 for r in rows)
-    identical = multi and all(r[k] in (0.0, None) for r in rows for k in _STD_KEYS)
-    show_std = multi and not identical
+    drawn = [r for r in rows if not r.get("deterministic")]  # the rows whose seeds differ
+    multi = any(r["episodes"] > 1 for r in drawn)
+    show_std = multi and not all(r[k] in (0.0, None) for r in drawn for k in _STD_KEYS)
     head = [
         "controller",
         "alpha",
@@ -271,19 +283,30 @@ def _table(rows: list[dict], summary: dict | None) -> str:
     if rows:
         r0 = rows[0]
         tgt = r0["target"] if isinstance(r0["target"], str) else f"({r0['target'][0]:g}, {r0['target'][1]:g}) m"
-        stat = (
-            "Mean ± std (ddof 0) [95% t confidence interval of the mean]"
-            if show_std
-            else "Mean [95% t confidence interval of the mean; degenerate, [mean, mean]: every seed gave the same "
-            "episode, as without measurement noise and with a fixed target the episodes are deterministic and all "
-            "standard deviations are 0]"
-            if identical
-            else "Mean [95% t confidence interval of the mean: n/a with one episode per cell]"
-        )
+        stats = []
+        if drawn:
+            d0 = drawn[0]
+            stats.append(
+                (
+                    "Mean ± std (ddof 0) [95% t confidence interval of the mean]"
+                    if show_std
+                    else "Mean [95% t confidence interval of the mean]"
+                    if multi
+                    else "Mean [95% t confidence interval of the mean: n/a with one episode per cell]"
+                )
+                + f" over {d0['episodes']} episode(s) per cell"
+            )
+        if len(drawn) < len(rows):
+            stats.append(
+                ("Deterministic" if not drawn else "the rows without an interval are deterministic")
+                + ": one episode stands for every seed (no measurement noise, a fixed target, a network whose "
+                "links draw nothing, an operator that draws nothing), so the value has no interval"
+            )
+        seeds = r0.get("seeds_represented") or list(range(r0["seed"], r0["seed"] + r0["episodes"]))
+        span = _span(seeds)
         lines += [
             "",
-            f"{stat} over {r0['episodes']} episode(s) per cell, seeds {r0['seed']}.."
-            f"{r0['seed'] + r0['episodes'] - 1}, target {tgt}, {r0['duration']:g} s episodes after the env's "
+            f"{'; '.join(stats)}; seeds {span}, target {tgt}, {r0['duration']:g} s episodes after the env's "
             f"{r0['engage_time']:g} s warm-up. Shift: consensus moved since the operator engaged; gain = shift / "
             "sqrt(effort ∫‖F‖² dt) per episode (undefined without effort). The graph (Fig. 1) and q0 are "
             "a documented reconstruction, not in the paper's text."
@@ -336,9 +359,18 @@ def _paired_table(paired: list[dict]) -> str:
         + ["better on" if named else "trained better on"]
     )
     title = "Trained operators - PD" if named else "Trained - PD"
+    once = [bool(p.get("deterministic")) for p in paired]
+    what = []
+    if not all(once):
+        what.append("per-seed differences: mean [95% t confidence interval of the mean difference; n/a with one seed]")
+    if any(once):
+        what.append(
+            ("deterministic" if all(once) else "the rows without an interval are deterministic")
+            + ": the one difference of the two episodes, each standing for every seed"
+        )
     lines = [
-        f"**{title}, paired over the same seeds** (per-seed differences: mean [95% t confidence interval of "
-        "the mean difference; n/a with one seed]; better: higher return, lower effort, lower distance):",
+        f"**{title}, paired over the same seeds** ({'; '.join(what)}; better: higher return, lower effort, "
+        "lower distance):",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "|".join("---" for _ in head) + "|",
@@ -352,10 +384,18 @@ def _paired_table(paired: list[dict]) -> str:
             *([p.get("operator", "trained")] if named else []),
             p.get("model") or "-",
         ]
+        det = p.get("deterministic", False)
         for m, _, spec in _PAIRED_COLUMNS:
             d = ms[m]
-            cells.append("-" if d["mean"] is None else f"{format(d['mean'], '+' + spec)} {_ci_text(d['ci95'], spec)}")
-        cells.append(", ".join(f"{_PAIRED_SHORT[m]} {ms[m]['better']}/{p['n']}" for m, _, _ in _PAIRED_COLUMNS))
+            ci = "" if det else " " + _ci_text(d["ci95"], spec)
+            cells.append("-" if d["mean"] is None else f"{format(d['mean'], '+' + spec)}{ci}")
+        cells.append(
+            ", ".join(
+                f"{_PAIRED_SHORT[m]} "
+                + (("yes" if ms[m]["better"] else "no") if det else f"{ms[m]['better']}/{p['n']}")
+                for m, _, _ in _PAIRED_COLUMNS
+            )
+        )
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -395,6 +435,14 @@ def paired_with_pd(cells: list[dict]) -> list[dict]:
             }
         )
     return out
+
+
+def _span(seeds) -> str:
+    """Seeds as ``0..3`` (consecutive) or their list."""
+    seeds = list(seeds)
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]}"
+    return ", ".join(str(s) for s in seeds)
 
 
 def _find(rows, operator, controller, *, alpha=None, KI=None):
@@ -511,7 +559,16 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
             else f"{op}_beats_pd_at_kinematic_KI_{t['KI']:g}"
         )
         p = by_cell.get((op, t["controller"], t["alpha"], t["KI"]))
-        if p is not None:
+        if p is not None and p.get("deterministic"):  # one exact difference, every seed's
+            ms = p["metrics"]
+            better = ms["return"]["mean"] > 0
+            parts.append(
+                f"At {where} {who} earns a {'higher' if better else 'lower'} return than PD on every seed "
+                f"(deterministic: one episode each stands for seeds {_span(p['seeds_represented'])}): difference "
+                f"{ms['return']['mean']:+.3f}; effort ∫‖F‖² dt {ms['effort_l2']['mean']:+.4g} N² s, final distance "
+                f"{ms['final_distance']['mean']:+.3f} m."
+            )
+        elif p is not None:
             ms = p["metrics"]
             better = ms["return"]["mean"] > 0
             ci = ms["return"]["ci95"]
@@ -555,5 +612,12 @@ def summarise(rows: list[dict], paired: list[dict] | None = None) -> dict:
         parts.append(text)
     if not parts:
         parts.append("The grid has too few PD cells to check the paper's statements.")
-    parts.append("Brackets: the 95% t confidence interval of the mean over the seeds (n/a with one episode).")
+    if any(not r.get("deterministic") for r in rows):
+        parts.append("Brackets: the 95% t confidence interval of the mean over the seeds (n/a with one episode).")
+    if any(r.get("deterministic") for r in rows):
+        parts.append(
+            "Values without brackets are deterministic cells' (one episode for all their seeds)."
+            if any(not r.get("deterministic") for r in rows)
+            else "No brackets: every cell is deterministic (one episode for all its seeds)."
+        )
     return {"checks": checks, "text": " ".join(parts), "paired": list(by_cell.values())}

@@ -108,6 +108,8 @@ class _HumanModel:
 
     #: parameter name -> (default, must be > 0)
     PARAMETERS: dict = {}
+    #: The parameters that scale the model's draws: with all of them 0 it draws nothing.
+    NOISE: tuple = ()
 
     def __init__(self, *, reach: float, max_force: float, dt: float, **params):
         unknown = sorted(set(params) - set(self.PARAMETERS))
@@ -129,6 +131,12 @@ class _HumanModel:
         """The model for ``env``'s settings (reach, max_force, action_period, episode steps)."""
         cfg = config_of(env)
         return cls(reach=cfg.reach, max_force=cfg.max_force, dt=cfg.action_period, **params)
+
+    @property
+    def deterministic(self) -> bool:
+        """Whether the model draws nothing (every :data:`NOISE` parameter 0): its episodes are then
+        the same whatever the seeds of :meth:`reset` (``baselines.policies.registry.deterministic_operator``)."""
+        return all(getattr(self, name) == 0.0 for name in self.NOISE)
 
     def params(self) -> dict:
         """The model's parameters (name -> value)."""
@@ -249,6 +257,7 @@ class DelayedPD(_HumanModel):
         "lag": (0.1, False),
         "noise": (0.0, False),
     }
+    NOISE = ("noise",)
 
     def _new_state(self, B: int) -> None:
         self._pd = PDPolicy(reach=self.reach, max_force=self.max_force, kd=self.kd, kp=self.kp)
@@ -270,6 +279,7 @@ class CrossoverOperator(_HumanModel):
         "tau_e": (0.3, False),
         "rho": (0.01, False),
     }
+    NOISE = ("rho",)
 
     def _new_state(self, B: int) -> None:
         self._ms = np.zeros((B, 2, 2))  # running sums of e^2 and x'^2, per axis
@@ -302,6 +312,7 @@ class ImpedanceOperator(_HumanModel):
         "c": (0.05, False),
         "kappa": (0.0, False),
     }
+    NOISE = ("c",)
 
     def _new_state(self, B: int) -> None:
         self._e0 = np.full((B, 2), np.nan)

@@ -105,6 +105,9 @@ class LinearOperator:
     metadata: dict = field(default_factory=dict)
     path: Path | None = None
 
+    #: A linear law of the observation: no draws (``baselines.policies.registry.deterministic_operator``).
+    deterministic = True
+
     def __post_init__(self):
         w = np.array(self.weights, dtype=np.float64)
         b = np.array(self.bias, dtype=np.float64)

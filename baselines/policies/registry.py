@@ -13,6 +13,10 @@ policy maps observations ``(D,)`` or ``(B, D)`` to normalised actions ``(..., 2)
 policy (delays, filters, noise) also has ``reset(seeds)``: ``seeds`` an int (world ``i`` of the
 next batch is seeded from ``(seed, i)``) or one seed per world; the evaluation calls it before
 each batch of episodes, so a seeded run is reproducible however the episodes are batched.
+A policy whose actions depend only on what its episode has shown (no draws, no seed: the
+scripted laws, the trained models, a human model with its noise off) declares a true
+attribute ``deterministic`` (:func:`deterministic_operator`); every other policy is taken to
+draw from its seeds.
 
 ``kind`` groups the names: ``"scripted"`` (memoryless laws), ``"trained"`` (a shipped model:
 ``trained``, the first shipped of CMA-ES, PPO and SAC for the cell, or ``algo``'s; ``cmaes``,
@@ -43,6 +47,7 @@ __all__ = [
     "operator_entry",
     "make_operator",
     "reset_operator",
+    "deterministic_operator",
     "episode_policy",
     "KINDS",
     "TRAINED_ALGOS",
@@ -145,6 +150,13 @@ def reset_operator(policy, seeds) -> None:
     reset = getattr(policy, "reset", None)
     if callable(reset):
         reset(seeds)
+
+
+def deterministic_operator(policy) -> bool:
+    """Whether ``policy`` declares that it draws nothing (a true ``deterministic`` attribute: its
+    actions are a function of its episode's observations, whatever the seeds of ``reset``).  A
+    policy that does not declare it (a callable, a recording, a hostile random policy) is not."""
+    return getattr(policy, "deterministic", False) is True
 
 
 def episode_policy(policy, seeds):

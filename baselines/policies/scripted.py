@@ -46,6 +46,9 @@ class _Scaled:
     reach: float  # m per unit of position observation
     max_force: float  # N per unit of action
 
+    #: A memoryless law of the observation: no draws (``baselines.policies.registry.deterministic_operator``).
+    deterministic = True
+
     @classmethod
     def for_env(cls, env, **kwargs):
         cfg = config_of(env)

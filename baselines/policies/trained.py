@@ -214,6 +214,9 @@ class TrainedPolicy:
     residual model (trained with ``base="pd"``) acts as the base operator plus its own action
     (:func:`operator_actions`); the base is rebuilt from the model's metadata."""
 
+    #: The model's deterministic actions: no draws (``baselines.policies.registry.deterministic_operator``).
+    deterministic = True
+
     def __init__(self, model, path: Path, metadata: dict):
         self.model, self.path, self.metadata = model, path, metadata
         self.base = base_policy(metadata.get("base"))

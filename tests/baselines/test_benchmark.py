@@ -53,10 +53,13 @@ def test_quick_cli_writes_table_results_and_figures(tmp_path, capsys):
     assert checks["shift_grows_as_alpha_falls"] is True and checks["KI_lowers_shift"] is True
     assert "grows as alpha falls" in payload["summary"]["text"]
     assert (out / "results.md").read_text().startswith("| controller |")
-    # one episode per cell: every interval is undefined, and says so beside its mean
+    # one episode per cell, and the cells are deterministic (fixed target, no noise, scripted
+    # operators): every interval is undefined, the values stand alone, the footnote says why once
     assert all(r[f"ci95_{m}"] is None for r in payload["rows"] for m in bm.METRICS)
+    assert all(r["deterministic"] and r["episodes"] == 1 and r["seeds_represented"] == [0] for r in payload["rows"])
     line = next(ln for ln in printed.splitlines() if ln.startswith("| dynamic | 10 | - | 0.1 | pd |"))
-    assert line.count("[n/a]") == len(bm.METRICS) + 1
+    assert "[" not in line and f"| {payload['rows'][1]['mean_return']:.3f} |" in line
+    assert printed.count("Deterministic: one episode stands for every seed") == 1
 
 
 def test_resume_recomputes_only_missing_or_stale_cells(tmp_path, monkeypatch):
@@ -94,10 +97,19 @@ def test_resume_recomputes_only_missing_or_stale_cells(tmp_path, monkeypatch):
     bm.benchmark(out, workers=1, progress=False, figures=False, **TINY)
     assert calls == []
 
+    # a cell file of the previous layout (every seed run, no seeds_represented) is recomputed, not misread
+    old = json.loads((out / "cells" / f"{names[0]}.json").read_text())
+    old["format"] = bm.FORMAT - 1
+    (out / "cells" / f"{names[0]}.json").write_text(json.dumps(old))
+    bm.benchmark(out, workers=1, progress=False, figures=False, **TINY)
+    assert calls == [names[0]] and _rows(out) == rows1
+    calls.clear()
+
     # other settings (more episodes) make every cell stale
+    assert all(r["seeds_represented"] == [0, 1] for r in rows1)
     bm.benchmark(out, workers=1, progress=False, figures=False, **{**TINY, "episodes": 1})
     assert sorted(calls) == sorted(names)
-    assert all(r["episodes"] == 1 for r in _rows(out))
+    assert all(r["episodes"] == 1 and r["seeds_represented"] == [0] for r in _rows(out))
 
 
 def test_local_and_ray_backends_give_identical_numbers(tmp_path):
@@ -382,8 +394,9 @@ def test_cli_address_without_ray_backend_is_a_usage_error(capsys, tmp_path):
 # --- confidence intervals, plant, output directory ------------------------------------------------
 def test_every_mean_has_its_confidence_interval_beside_it(tmp_path):
     """Every mean of the rows (JSON, CSV, Markdown) has its 95 % interval, the evaluation's own:
-    random targets give mean ± std [low, high]; a fixed target (every std 0) the degenerate
-    [m, m]; one episode [n/a] (None in the JSON, an empty CSV field)."""
+    random targets give mean ± std [low, high]; one episode [n/a] (None in the JSON, an empty CSV
+    field); a deterministic cell (fixed target, no noise) runs one episode for its seeds and shows
+    its value alone, the footnote saying so once."""
     from baselines.experiments.evaluate import evaluate
 
     tiny = dict(
@@ -421,14 +434,16 @@ def test_every_mean_has_its_confidence_interval_beside_it(tmp_path):
 
     fixed = bm.benchmark(tmp_path / "fixed", **tiny)
     (frow,) = fixed["rows"]
-    assert frow["std_return"] == 0.0 and frow["ci95_return"] == [frow["mean_return"]] * 2
-    line = next(ln for ln in (tmp_path / "fixed" / "results.md").read_text().splitlines() if ln.startswith("| dynamic"))
-    m = frow["mean_return"]
-    assert "±" not in line and f"| {m:.3f} [{m:.3f}, {m:.3f}] |" in line
-    g = frow["gain"]
-    assert f"| {g:.3g} [{g:.3g}, {g:.3g}] |" in line
+    assert frow["deterministic"] and frow["episodes"] == 1 and frow["seeds_represented"] == [0, 1, 2]
+    assert all(frow[ci] is None for ci in cis)
+    fixed_md = (tmp_path / "fixed" / "results.md").read_text()
+    line = next(ln for ln in fixed_md.splitlines() if ln.startswith("| dynamic"))
+    m, g = frow["mean_return"], frow["gain"]
+    assert "±" not in line and "[" not in line and f"| {m:.3f} |" in line and f"| {g:.3g} |" in line
+    assert fixed_md.count("Deterministic: one episode stands for every seed") == 1 and "degenerate" not in fixed_md
+    assert "seeds 0..2" in fixed_md
 
-    one = bm.benchmark(tmp_path / "one", **{**tiny, "episodes": 1})
+    one = bm.benchmark(tmp_path / "one", **{**tiny, "episodes": 1, "target": "random"})
     (orow,) = one["rows"]
     assert all(orow[ci] is None for ci in cis)
     with open(tmp_path / "one" / "results.csv", newline="") as f:

@@ -33,9 +33,11 @@ def test_every_certificate_of_a_run_that_meets_the_assumptions_holds(tmp_path):
         name = "joint_pd_KD-40_pd" if controller == "joint_pd" else "dynamic_alpha-1_pd"
         cell = json.loads((out / "cells" / f"{name}.json").read_text())
         ratios = [e["certificate_ratio"] for e in cell["result"]["per_episode"]]
-        assert len(ratios) == 2 and all(v is not None for v in ratios), (controller, ratios)
+        # a fixed target without noise: deterministic, one episode (with its certificates) for both seeds
+        assert cell["result"]["deterministic"] and cell["result"]["seeds_represented"] == [0, 1]
+        assert len(ratios) == 1 and all(v is not None for v in ratios), (controller, ratios)
         assert all(0.0 < v <= 1.0 for v in ratios), (controller, ratios)
-        assert r["certificate_ratio"] == max(ratios) and r["certificate_episodes"] == 2
+        assert r["certificate_ratio"] == max(ratios) and r["certificate_episodes"] == 1
     assert payload["summary"]["checks"]["certificates_hold"] is True
     table = (out / "results.md").read_text()
     assert "certificate measured/bound" in table and "joint_pd K_D = 40" in table
