@@ -130,6 +130,7 @@ from .cells import (
     check_joint_pd_KDs,
     check_operators,
     deterministic_cell,
+    evaluation_kwargs,  # noqa: F401 - re-exported
     grid,
     load_cell,  # noqa: F401 - re-exported
     run_cell,

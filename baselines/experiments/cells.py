@@ -29,7 +29,14 @@ from consensus_env.scenarios import CONFIGURATIONS, TELEOPERATOR, paper_scenario
 
 from ..arguments import check_env_option, check_scenario_field, check_target
 from ..policies import registry
-from .evaluate import check_episodes, check_seed, deterministic_evaluation, evaluate
+from .evaluate import (
+    check_episodes,
+    check_seed,
+    deterministic_episodes,
+    evaluate,
+    make_operator,
+    operator_cell,
+)
 
 __all__ = [
     "grid",
@@ -394,7 +401,18 @@ def deterministic_cell(settings: dict) -> bool:
     (:func:`baselines.experiments.evaluate.deterministic_episodes` on the env and operator the
     cell runs: no measurement noise, a fixed target, a network whose links draw nothing and an
     operator that declares itself deterministic); :func:`run_cell` then runs one episode."""
-    return deterministic_evaluation(**evaluation_kwargs(settings))
+    import gymnasium
+
+    from consensus_env.envs import GYM_ID
+
+    kw = evaluation_kwargs(settings)
+    operator, model = kw.pop("operator"), kw.pop("model")
+    env = gymnasium.make(GYM_ID, **{k: v for k, v in kw.items() if v is not None})  # the cell's env
+    try:
+        cfg = env.unwrapped.config
+        return deterministic_episodes(cfg, make_operator(operator, env, model=model, **operator_cell(cfg)))
+    finally:
+        env.close()
 
 
 def run_cell(settings: dict) -> dict:

@@ -166,7 +166,6 @@ __all__ = [
     "certificate_ratios",
     "run_parallel_episodes",
     "deterministic_episodes",
-    "deterministic_evaluation",
     "make_operator",
     "check_operator_options",
     "operator_cell",
@@ -441,34 +440,6 @@ def evaluate(
         "all_ok": all(s == "ok" for s in statuses),
         "per_episode": per_episode,
     }
-
-
-def deterministic_evaluation(
-    operator,
-    *,
-    alpha: float | None = None,
-    controller: str | None = None,
-    KI: float | None = None,
-    target=PAPER_TARGET,
-    model: str | None = None,
-    algo: str | None = None,
-    **env_kwargs,
-) -> bool:
-    """Whether :func:`evaluate` with these settings (one operator) finds its episodes deterministic:
-    :func:`deterministic_episodes` on the env config and the operator it builds, without running
-    an episode (what ``once_if_deterministic=True`` would run once)."""
-    import gymnasium
-
-    import consensus_env  # noqa: F401 - registers the env
-
-    scen = _scenario_kwargs(alpha, controller, KI, env_kwargs.get("scenario"))
-    env = gymnasium.make(GYM_ID, target=check_target(target), **scen, **env_kwargs)
-    try:
-        cfg = env.unwrapped.config
-        policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
-        return deterministic_episodes(cfg, policy)
-    finally:
-        env.close()
 
 
 def _record_and_film(operator, policy, seeds, record, video, **env_kwargs) -> None:

@@ -7,7 +7,7 @@ import pytest
 
 from baselines.experiments import benchmark as bm
 from baselines.experiments.cells import evaluation_kwargs
-from baselines.experiments.evaluate import deterministic_evaluation, evaluate, paired_difference
+from baselines.experiments.evaluate import evaluate, paired_difference
 from baselines.policies import registry
 from baselines.policies.human import MODELS as HUMAN_MODELS
 from consensus_env.network import Network
@@ -76,7 +76,6 @@ def test_a_cell_the_rule_calls_random_runs_every_seed_and_the_seeds_differ(what,
         net = SwitchingNetwork([(W, 0.5) for W in paper_split()], 0.05, order="random", max_dwell=0.5)
         evaluate_kw = dict(network=net)
     kw = dict(alpha=0.05, duration=0.5, **evaluate_kw)
-    assert deterministic_evaluation(operator, **kw) is False, what
     r = evaluate(operator, seeds=SEEDS, once_if_deterministic=True, **kw)
     assert r["deterministic"] is False and r["episodes"] == len(SEEDS) and r["seeds_represented"] == SEEDS
     returns = [e["return"] for e in r["per_episode"]]
@@ -87,9 +86,8 @@ def test_zero_noise_is_no_noise():
     """Noise sigmas of 0 (a scenario with noise=(0, 0, 0)) and a human model's noise parameter at
     0 draw nothing that reaches the episode: deterministic, and every seed indeed the same."""
     kw = dict(alpha=0.05, duration=0.5, noise=(0.0, 0.0, 0.0))
-    assert deterministic_evaluation("pd", **kw) is True
-    returns = evaluate("pd", seeds=SEEDS, **kw)["returns"]
-    assert returns == [returns[0]] * len(SEEDS)
+    r = evaluate("pd", seeds=SEEDS, **kw)
+    assert r["deterministic"] is True and r["returns"] == [r["returns"][0]] * len(SEEDS)
 
 
 def test_a_human_model_is_deterministic_exactly_when_its_noise_is_off():
