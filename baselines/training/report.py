@@ -198,6 +198,7 @@ def _report(m: dict, reps: int, seed: int) -> dict:
         "score": "final mean return minus PD's on the run's held-out seeds (0 = PD)",
         "tasks": m["tasks"],
         "runs_per_task": m["runs"],
+        "note": SINGLE_RUN_NOTE if m["runs"] == 1 else None,
         "kept_seeds": m["kept"],
         "reps": reps,
         "seed": seed,
@@ -214,6 +215,13 @@ def _report(m: dict, reps: int, seed: int) -> dict:
     }
 
 
+#: Said (in the JSON and the markdown) when every cell has one run per algorithm.
+SINGLE_RUN_NOTE = (
+    "one run per cell: the stratified bootstrap resamples runs within each cell, so every interval is "
+    "a single point and says nothing of the spread over training seeds; train more seeds per cell"
+)
+
+
 def _ci(d: dict) -> str:
     return f"{d['value']:+.3f} [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]"
 
@@ -223,6 +231,7 @@ def format_markdown(rep: dict) -> str:
     lines = [
         f"Scores: {rep['score']}; {rep['runs_per_task']} run(s) per cell on {len(rep['tasks'])} cell(s) "
         f"({', '.join(rep['tasks'])}); 95 % stratified-bootstrap intervals ({rep['reps']} replications, seed {rep['seed']}).",
+        *([] if not rep.get("note") else ["", f"**Note:** {rep['note']}."]),
         "",
         "| algorithm | IQM | mean | median |",
         "|---|---|---|---|",

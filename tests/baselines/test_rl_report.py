@@ -87,6 +87,24 @@ def test_point_estimates_are_their_closed_forms_and_intervals_are_seeded(runs):
     assert "P(ppo > pd)" in rep.format_markdown(r)
 
 
+def test_one_run_per_cell_says_its_intervals_are_points(tmp_path):
+    """With one run per cell the stratified bootstrap has nothing to resample: the intervals are
+    the point estimates, and the report says so (a run per cell more and it does not)."""
+    for algo, final in (("ppo", -2.5), ("sac", -2.9)):
+        for alpha in (0.05, 1.0):
+            _write_run(tmp_path / f"{algo}_{alpha}", algo, alpha, 1, final + alpha, -3.0 + alpha)
+    r = rep.report(rep.load_runs([tmp_path]), reps=200, seed=0)
+    assert r["runs_per_task"] == 1 and r["note"] == rep.SINGLE_RUN_NOTE
+    for agg in r["aggregates"].values():
+        assert agg["mean"]["ci95"] == pytest.approx([agg["mean"]["value"]] * 2, abs=1e-12)
+    assert rep.SINGLE_RUN_NOTE in rep.format_markdown(r)
+    for algo, final in (("ppo", -2.4), ("sac", -2.8)):
+        for alpha in (0.05, 1.0):
+            _write_run(tmp_path / f"{algo}_{alpha}_2", algo, alpha, 2, final + alpha, -3.0 + alpha)
+    two = rep.report(rep.load_runs([tmp_path]), reps=200, seed=0)
+    assert two["runs_per_task"] == 2 and two["note"] is None and rep.SINGLE_RUN_NOTE not in rep.format_markdown(two)
+
+
 def test_bad_inputs_name_what_is_wrong(runs, tmp_path_factory):
     root, _ = runs
     lonely = tmp_path_factory.mktemp("lonely")
