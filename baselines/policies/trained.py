@@ -51,6 +51,7 @@ __all__ = [
     "shipped_name",
     "read_model_zip",
     "read_metadata",
+    "with_metadata",
     "load_model",
 ]
 
@@ -112,6 +113,20 @@ def read_model_zip(source, label: str | None = None) -> dict:
     # our metadata names the algorithm; without it, SB3's record of the policy class does
     algo = meta.get("config", {}).get("algo") or ("sac" if ".sac." in module else "ppo" if module else None)
     return {"metadata": meta, "data": data, "algo": algo}
+
+
+def with_metadata(data: bytes, extra: dict) -> bytes:
+    """The SB3 model zip ``data`` with ``extra`` merged into its ``consensus_env.json`` member
+    (:data:`METADATA_MEMBER`; every other member copied byte for byte).  ValueError if ``data``
+    is not an SB3 model zip."""
+    meta = {**read_model_zip(data)["metadata"], **extra}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if info.filename != METADATA_MEMBER:
+                dst.writestr(info, src.read(info.filename))
+        dst.writestr(METADATA_MEMBER, json.dumps(meta, indent=2, sort_keys=True))
+    return buf.getvalue()
 
 
 def read_metadata(path) -> dict:

@@ -85,9 +85,7 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import time
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -96,7 +94,7 @@ import numpy as np
 from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
 
-from ..policies.trained import METADATA_MEMBER, load_model, read_model_zip
+from ..policies.trained import load_model, read_model_zip, with_metadata
 from .config import EVAL_SEED, TrainConfig, evaluate_policy, split_kwargs
 from .records import (
     base_operator,
@@ -161,9 +159,7 @@ def _save_model(model, path: Path, metadata: dict) -> None:
     """``model.save`` into memory, add the metadata member, write the zip atomically."""
     buf = io.BytesIO()
     model.save(buf)
-    with zipfile.ZipFile(buf, "a") as zf:
-        zf.writestr(METADATA_MEMBER, json.dumps(metadata, indent=2, sort_keys=True))
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, with_metadata(buf.getvalue(), metadata))
 
 
 # --- training -------------------------------------------------------------------------------------
