@@ -171,10 +171,14 @@ def test_a_split_module_re_exports_its_parts(module, parts):
         assert not [n for n in defined if callable(getattr(new, n))], f"{part} re-exports {defined} from elsewhere"
 
 
-def test_no_experiment_module_is_over_700_lines():
+def test_no_module_is_over_700_lines():
+    """Every Python file of the repository (library, baselines, examples, tests): a module with
+    one job is easier to change; split by job."""
+    files = [p for d in ("consensus_env", "baselines", "examples", "tests") for p in sorted((REPO / d).rglob("*.py"))]
+    assert len(files) > 100
     long = {
-        p.name: n
-        for p in sorted((REPO / "baselines" / "experiments").glob("*.py"))
-        if (n := len(p.read_text(encoding="utf-8").splitlines())) > 700
+        str(p.relative_to(REPO)): n
+        for p in files
+        if "__pycache__" not in p.parts and (n := len(p.read_text(encoding="utf-8").splitlines())) > 700
     }
     assert not long, long
