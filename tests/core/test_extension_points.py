@@ -6,14 +6,12 @@ read."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pickle
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from extension_examples import restoring_registries
 
 import consensus_env as ce
 from consensus_env import codec, link_models
@@ -227,34 +225,10 @@ def test_every_settings_class_registers_its_codec_beside_it():
 
 
 # --- the worked examples of docs/extending.md ---------------------------------------------------------
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "extending"
-
-
 @pytest.fixture
 def example(monkeypatch):
     """Import an example file; what it registers is unregistered afterwards."""
-    from baselines.policies import registry as operators
-    from consensus_env.control import SERVOS
-    from consensus_env.rewards import REWARD_TERMS
-
-    monkeypatch.setattr(base, "_FACTORIES", dict(base._FACTORIES))
-    monkeypatch.setattr(PLANTS, "_registry", base._FACTORIES)
-    for names in (LOSS_MODELS, ce.network.DELAY_MODELS):
-        monkeypatch.setattr(names, "_registry", LINK_MODELS)
-    registries = (LINK_MODELS, SERVOS, REWARD_TERMS, operators._REGISTRY)
-    saved = [dict(r) for r in registries]
-    yield lambda name: _load(name)
-    for r, before in zip(registries, saved):
-        r.clear()
-        r.update(before)
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"extending_{name}", EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while building the class
-    spec.loader.exec_module(module)
-    return module
+    yield from restoring_registries(monkeypatch)
 
 
 def _check_env(**kwargs):
