@@ -191,6 +191,6 @@ NETWORK = option(
     "--network",
     choices=NETWORK_PRESETS,
     default="paper",
-    help="the network preset (consensus_env.network.PRESETS): paper (constant 0.5 s delays), jitter, lossy or "
-    "switching; one network per run",
+    help="the network preset (consensus_env.network.PRESETS: %(choices)s; paper: constant 0.5 s delays); one "
+    "network per run",
 )

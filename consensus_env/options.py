@@ -32,6 +32,8 @@ from .scenarios import CONTROLLERS, PLANTS
 
 __all__ = [
     "Option",
+    "Listed",
+    "listing",
     "OUT",
     "SEED",
     "PLANT",
@@ -66,13 +68,41 @@ _KEYWORDS = frozenset({"type", "action", "choices", "metavar", "help", "default"
 _FIELD_KEYWORDS = ("help", "choices", "metavar")
 
 
+class Listed:
+    """A live list in a help text: prints as the names ``source`` holds when the help is printed,
+    joined by ", " (``source`` an iterable of names, such as a registry or its
+    :class:`~consensus_env._registry.Names`, or a callable returning one).  A name registered
+    after the parser was built is in it."""
+
+    def __init__(self, source):
+        self._source = source
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._source() if callable(self._source) else self._source)
+
+    def __str__(self) -> str:
+        return ", ".join(self.names())
+
+
+def listing(action: argparse.Action, **lists) -> argparse.Action:
+    """``action`` with ``%(KEY)s`` in its help printing the live list ``lists[KEY]`` (a
+    :class:`Listed` source; argparse's own ``%(choices)s`` does this for the choices)."""
+    for key, source in lists.items():
+        if hasattr(action, key):
+            raise ValueError(f"lists: {key!r} is already an attribute of the {action.option_strings} action")
+        setattr(action, key, Listed(source))
+    return action
+
+
 @dataclass(frozen=True)
 class Option:
     """One command-line option: ``flag`` and the :meth:`argparse.ArgumentParser.add_argument`
-    keywords every command shares (``kwargs``)."""
+    keywords every command shares (``kwargs``); ``lists`` are the live lists its help names
+    (``%(KEY)s``, see :func:`listing`)."""
 
     flag: str
     kwargs: dict[str, Any] = field(default_factory=dict)
+    lists: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.flag.startswith("--"):
@@ -87,12 +117,12 @@ class Option:
         unknown = set(own) - _KEYWORDS
         if unknown:
             raise ValueError(f"unknown add_argument keywords {sorted(unknown)} for {self.flag}")
-        return parser.add_argument(self.flag, **{**self.kwargs, **own})
+        return listing(parser.add_argument(self.flag, **{**self.kwargs, **own}), **self.lists)
 
 
-def option(flag: str, **kwargs) -> Option:
-    """``Option(flag, kwargs)``."""
-    return Option(flag, kwargs)
+def option(flag: str, *, lists: dict | None = None, **kwargs) -> Option:
+    """``Option(flag, kwargs, lists)``."""
+    return Option(flag, kwargs, dict(lists or {}))
 
 
 # --- argparse types ---------------------------------------------------------------------------------
@@ -176,6 +206,13 @@ def _check_weights(weights: dict) -> dict:
     return weights
 
 
+def _reward_terms():
+    """The registered reward terms' names (:data:`consensus_env.rewards.REWARD_TERMS`), imported when used."""
+    from .rewards import REWARD_TERMS
+
+    return REWARD_TERMS
+
+
 def arg_float_pair(flag: str, check: Callable | None = None):
     """argparse type: ``X,Y`` (two numbers), then ``check(pair)`` if given."""
     return typed(flag, parse_pair, "X,Y (two numbers)", check)
@@ -253,8 +290,9 @@ WEIGHTS = option(
     type=typed("--weights", parse_weights, "TERM=WEIGHT,... (for example effort=4e-3,track=1)", _check_weights),
     default=None,
     metavar="TERM=W,...",
-    help="reward-term weights (consensus_env.rewards.REWARD_TERMS; a term not named keeps its default), "
-    "for example effort=4e-3",
+    help="reward-term weights (consensus_env.rewards.REWARD_TERMS: %(terms)s; a term not named keeps its "
+    "default), for example effort=4e-3",
+    lists={"terms": _reward_terms},
 )
 
 

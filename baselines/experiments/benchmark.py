@@ -370,6 +370,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         SEED,
         TARGET,
         WORKERS,
+        listing,
     )
 
     from ..arguments import DURATION, EPISODES, NETWORK
@@ -417,13 +418,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma-separated configurations from {list(CONFIGURATIONS)} (default: {','.join(CONFIGS)}; "
         "--quick: paper); the robust one runs the zero and PD operators",
     )
-    parser.add_argument(
+    operators = parser.add_argument(
         "--operators",
         type=_arg_operators,
         default=None,
-        help="comma-separated operators (default: zero,pd,proportional and trained where a "
+        help="comma-separated operators from %(operators)s (default: zero,pd,proportional and trained where a "
         "model ships; --quick: zero,pd); cmaes, ppo and sac run that algorithm's shipped models where they ship",
     )
+    listing(operators, operators=OPERATORS)
     parser.add_argument(
         "--joint-pd",
         dest="joint_pd",

@@ -37,6 +37,7 @@ from .evaluate import (
     make_operator,
     operator_cell,
 )
+from .operator_choice import OPERATORS as _OPERATORS
 
 __all__ = [
     "grid",
@@ -62,13 +63,16 @@ __all__ = [
     "check_joint_pd_KDs",
 ]
 
-#: The registered scripted operators (:mod:`baselines.policies.registry`).
-SCRIPTED_OPERATORS = registry.operator_names("scripted")
-#: The operators a sweep accepts: the registered scripted, trained and human ones.
-OPERATORS = registry.operator_names("scripted", "trained", "human")
-#: The operators of a sweep that names none: the scripted ones and ``trained`` where a model ships
-#: (``cmaes``, ``ppo`` and ``sac``, each algorithm's own shipped models, run when named).
-DEFAULT_OPERATORS = SCRIPTED_OPERATORS + ("trained",)
+#: The registered scripted operators (:mod:`baselines.policies.registry`; a live view: one
+#: registered later is in it).
+SCRIPTED_OPERATORS = registry.registered_operators("scripted")
+#: The operators a sweep accepts: the registered scripted, trained and human ones, as
+#: :func:`~baselines.experiments.evaluate.evaluate` takes them (a live view).
+OPERATORS = _OPERATORS
+#: The operators of a sweep that names none: the package's scripted ones and ``trained`` where a
+#: model ships (``cmaes``, ``ppo`` and ``sac``, each algorithm's own shipped models, run when
+#: named).  Fixed when the module is imported: an operator registered later runs when named.
+DEFAULT_OPERATORS = tuple(SCRIPTED_OPERATORS) + ("trained",)
 #: Episodes (seeds) per cell of the default sweep.
 DEFAULT_EPISODES = 4
 #: Version of the cell-file layout; cells of another version are recomputed (4: the settings
@@ -99,7 +103,7 @@ def _check_values(name: str, values, field: str) -> tuple[float, ...]:
 
 
 def check_operators(operators) -> tuple[str, ...]:
-    names = registry.operator_names("scripted", "trained", "human")  # read now: one registered later counts
+    names = tuple(OPERATORS)  # read now: one registered later counts
     if isinstance(operators, str) or not hasattr(operators, "__iter__"):
         raise ValueError(f"operators must be a sequence of operator names from {names}, got {operators!r}")
     ops = tuple(operators)

@@ -115,6 +115,7 @@ from consensus_env.options import (
     SEED,
     TARGET,
     WEIGHTS,
+    listing,
 )
 from consensus_env.scenarios import CONTROLLERS
 
@@ -536,14 +537,15 @@ def _check_duration(v):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env evaluate``."""
-    parser.add_argument(
+    operator = parser.add_argument(
         "--operator",
         required=True,
         type=_arg_operator,
         metavar="OPERATOR",
-        help=f"the operator policy: one of {', '.join(OPERATORS)}, {RECORDING_PREFIX}DIR "
+        help=f"the operator policy: one of %(operators)s, {RECORDING_PREFIX}DIR "
         f"(a recorded episode, on its own settings and seeds) or {HUMAN_PREFIX}FILE (a fitted human model)",
     )
+    listing(operator, operators=OPERATORS)
     ALPHA.add(
         parser,
         required=True,
@@ -577,11 +579,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=arg_float("--duration", _check_duration),
         help="episode length after the warm-up, s (default: the env's 30)",
     )
-    MODEL.add(
+    model = MODEL.add(
         parser,
-        help=f"model file for a trained --operator ({', '.join(registry.operator_names('trained'))}; default: the "
+        help="model file for a trained --operator (%(trained)s; default: the "
         "shipped one of the cell; SB3 files are pickles: load only files you trust)",
     )
+    listing(model, trained=registry.registered_operators("trained"))
     parser.add_argument(
         "--algo",
         choices=registry.TRAINED_ALGOS,
@@ -594,7 +597,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="OPERATOR",
         choices=OPERATORS,
         default=None,
-        help=f"also evaluate this operator ({', '.join(OPERATORS)}; the shipped model of the cell for a trained "
+        help="also evaluate this operator (%(choices)s; the shipped model of the cell for a trained "
         "one) on the same "
         "seeds and settings and report the paired difference operator - OPERATOR with its 95%% t confidence "
         "interval (the JSON gets keys 'against' and 'paired')",

@@ -27,8 +27,8 @@ __all__ = [
 
 #: Operator names understood by :func:`evaluate` (and ``--operator``): the registered scripted,
 #: trained and human operators (:mod:`baselines.policies.registry`); ``"recording:DIR"``
-#: replays a recorded episode (:data:`RECORDING_PREFIX`).
-OPERATORS = registry.operator_names("scripted", "trained", "human")
+#: replays a recorded episode (:data:`RECORDING_PREFIX`).  A live view: one registered later is in it.
+OPERATORS = registry.registered_operators("scripted", "trained", "human")
 #: ``operator="recording:DIR"`` replays the episodes recorded in DIR (``consensus-env play
 #: --record DIR``, ``evaluate --record DIR``) as an operator, refusing other settings or seeds.
 RECORDING_PREFIX = "recording:"

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from consensus_env._registry import Names
 from consensus_env.cell import Cell, scenario_KI
 from consensus_env.envs.core import OBS
 
@@ -44,6 +45,7 @@ __all__ = [
     "OperatorEntry",
     "register_operator",
     "operator_names",
+    "registered_operators",
     "operator_entry",
     "make_operator",
     "reset_operator",
@@ -117,6 +119,13 @@ def operator_names(*kinds: str) -> tuple[str, ...]:
     if bad:
         raise ValueError(f"kinds must be among {KINDS}, got {bad}")
     return tuple(n for n, e in _REGISTRY.items() if not kinds or e.kind in kinds)
+
+
+def registered_operators(*kinds: str) -> Names:
+    """The names of the given kinds (all kinds if none) as a live view: a name registered later is
+    in it (command-line choices and help read it when they parse or print)."""
+    operator_names(*kinds)  # checks the kinds
+    return Names(_REGISTRY, lambda e: not kinds or e.kind in kinds)
 
 
 def operator_entry(name: str) -> OperatorEntry:

@@ -65,9 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--noise",
-        choices=sorted(NOISE_PRESETS),
+        choices=NOISE_PRESETS,
         default=None,
-        help="measurement noise of the arms (paper: Sec. V-D's; default none)",
+        help="measurement noise of the arms: %(choices)s (paper: Sec. V-D's; default none)",
     )
     W_TRACK.add(parser)
     W_EFFORT.add(parser)

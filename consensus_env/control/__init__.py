@@ -16,12 +16,14 @@ from . import servos as _servos  # noqa: F401 - registers "dynamic" and "kinemat
 from . import joint_pd as _joint_pd  # noqa: F401 - registers "joint_pd"
 
 # isort: split
+from .._registry import Names
 from .controller import Controller
 from .laws import *  # noqa: F403 - the laws are the package's public surface
 from .laws import __all__ as _laws
 from .registry import SERVOS, Gain, Servo, State, gain_fields, register
 
-#: The controller names, in registration order (``Scenario.controller`` takes these).
-CONTROLLERS: tuple[str, ...] = tuple(SERVOS)
+#: The controller names, in registration order (``Scenario.controller`` takes these): a live view
+#: of :data:`SERVOS`, so a servo registered later is in it (and in ``--controller``'s choices).
+CONTROLLERS = Names(SERVOS)
 
 __all__ = ["Controller", "CONTROLLERS", "SERVOS", "Servo", "Gain", "State", "gain_fields", "register", *_laws]
