@@ -209,6 +209,7 @@ def benchmark(
     figures: bool = True,
     joint_pd_KDs=(),
     certificates: bool = False,
+    weights=None,
 ) -> dict:
     """Run the sweep into ``out_dir`` (resuming from its finished cells); return the results payload.
 
@@ -228,6 +229,9 @@ def benchmark(
     ``joint_pd_KDs``: dampings K_D of Remark 5's teleoperator cells (default none; each inside
     the preset's delay condition, :func:`~baselines.experiments.cells.check_joint_pd_KDs`);
     ``certificates``: measure every episode's gain certificates (a table column; see the module doc).
+    ``weights``: the reward terms' weights (a mapping term -> weight; None: the env's), which
+    move the returns (and the failure price) and nothing else; a finished cell of other weights
+    is recomputed.
 
     Returns the dict written to ``results.json``: ``rows`` (see :data:`ROW_COLUMNS`),
     ``summary``, ``settings``, ``units``, ``notes``, ``figures``, ``cells`` (computed/reused
@@ -250,6 +254,7 @@ def benchmark(
         network=network,
         joint_pd_KDs=joint_pd_KDs,
         certificates=certificates,
+        weights=weights,
     )
     backends.check_options(backend, workers, address)
     backends.check_output_dir(out_dir, "out_dir")
@@ -308,6 +313,7 @@ def benchmark(
             "target": s0["target"],
             "plant": ordered[0]["result"]["plant"],
             "network": network,
+            "weights": s0.get("weights"),
             "engage_time": ordered[0]["result"]["engage_time"],
             "backend": backend,
             "address": address,
@@ -369,6 +375,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         QUICK,
         SEED,
         TARGET,
+        WEIGHTS,
         WORKERS,
         listing,
     )
@@ -441,6 +448,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "table (re-runs every episode with every period recorded: about 3.3 times the cost; most bounds need "
         "--plant analytic); a ratio above 1 exits 1",
     )
+    WEIGHTS.add(
+        parser,
+        help="reward-term weights of every cell (consensus_env.rewards.REWARD_TERMS: %(terms)s; a term not named "
+        "keeps its default), for example effort=4e-3: they move the returns only; cells of other weights are "
+        "recomputed",
+    )
     WORKERS.add(parser)
     NO_FIGURES.add(parser)
     NO_PROGRESS.add(parser)
@@ -470,6 +483,7 @@ def run(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
             joint_pd_KDs=args.joint_pd,
             certificates=args.certificates,
+            weights=args.weights,
         )
     except (ImportError, ValueError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)

@@ -25,6 +25,7 @@ from pathlib import Path
 from consensus_env.cell import ALPHAS, DYNAMIC, KIS, Cell, sweep_cells
 from consensus_env.network import Network
 from consensus_env.recording import encode
+from consensus_env.rewards import check_weights
 from consensus_env.scenarios import CONFIGURATIONS, TELEOPERATOR, paper_scenario, teleoperator_scenario
 
 from ..arguments import check_env_option, check_scenario_field, check_target
@@ -154,6 +155,7 @@ def _settings(
     network: str = "paper",
     certificates: bool = False,
     KD: float | None = None,
+    weights: dict | None = None,
 ) -> dict:
     out = {
         "format": FORMAT,
@@ -177,6 +179,8 @@ def _settings(
         out["KD"] = float(KD)
         out["network_model"] = encode(teleoperator_scenario(KD=float(KD)).network)
         out["scenario_fields"] = {k: encode(v) for k, v in TELEOPERATOR.items() if k != "KD"}
+    if weights is not None:  # only when given: a cell of the default weights is the one it was
+        out["weights"] = dict(weights)
     return out
 
 
@@ -267,6 +271,7 @@ def grid(
     network: str = "paper",
     joint_pd_KDs=(),
     certificates: bool = False,
+    weights=None,
 ) -> tuple[list[dict], list[str]]:
     """The cells' settings, in table order (dynamic alphas, then kinematic KIs, then the
     ``joint_pd`` dampings ``joint_pd_KDs``; operators in the given order), and notes.
@@ -277,7 +282,9 @@ def grid(
     where that operator has a shipped model that loads (:func:`trained_cells`); one note per
     trained operator names the others.  A trained cell's settings name its model file and the
     file's SHA-256.  ``plant``:
-    None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`."""
+    None (the env's, pymunk) or one of :data:`consensus_env.scenarios.PLANTS`.  ``weights``: the
+    reward terms' weights (a mapping term -> weight, checked by
+    :func:`consensus_env.rewards.check_weights`; None: the env's), in every cell's settings."""
     alphas = _check_values("alphas", alphas, "alpha")
     KIs = _check_values("KIs", KIs, "KI")
     explicit = operators is not None
@@ -290,6 +297,9 @@ def grid(
         paper_scenario(plant=plant)  # the Scenario owns the plant names: it rejects others
     Network.preset(network)  # the network module owns the preset names: it rejects others
     KDs = check_joint_pd_KDs(joint_pd_KDs)
+    if weights is not None:
+        check_weights(weights)
+        weights = {k: float(v) for k, v in weights.items()}
     if not isinstance(certificates, bool):
         raise ValueError(f"certificates must be True or False, got {certificates!r}")
     if KDs and network != "paper":
@@ -325,7 +335,9 @@ def grid(
                     continue
                 if config != "paper" and op not in ROBUST_OPERATORS:
                     continue
-                cell = _settings(*setting, op, episodes, seed, duration, tgt, plant, config, network, certificates)
+                cell = _settings(
+                    *setting, op, episodes, seed, duration, tgt, plant, config, network, certificates, weights=weights
+                )
                 if op in with_model:  # the model file: a cell made with another one is recomputed
                     cell["model"] = with_model[op][setting]
                 cells.append(cell)
@@ -349,6 +361,7 @@ def grid(
                             network,
                             certificates,
                             KD,
+                            weights=weights,
                         )
                     )
     for op in trained_ops if KDs else ():
@@ -382,6 +395,8 @@ def evaluation_kwargs(settings: dict) -> dict:
     env_kwargs.update(CONFIGURATIONS[settings.get("config", "paper")])
     if settings.get("network", "paper") != "paper":
         env_kwargs["network"] = Network.preset(settings["network"])
+    if settings.get("weights") is not None:
+        env_kwargs["weights"] = settings["weights"]
     model = None
     if settings.get("model") is not None:  # the very file grid() found, checked against its hash
         import hashlib

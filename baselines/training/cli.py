@@ -16,7 +16,18 @@ from pathlib import Path
 
 from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
-from consensus_env.options import ALPHA, CONTROLLER, KI, NO_PROGRESS, OUT, PLANT, SEED, TARGET, add_fields
+from consensus_env.options import (
+    ALPHA,
+    CONTROLLER,
+    KI,
+    NO_PROGRESS,
+    OUT,
+    PLANT,
+    SEED,
+    TARGET,
+    WEIGHTS,
+    add_fields,
+)
 
 from ..arguments import EVAL_SEED, SHIP, SUBSTEPS, TIMESTEPS, W_EFFORT, W_TRACK, arg_target
 from ..policies.trained import MAX_MODEL_BYTES, MODELS_DIR, shipped_name
@@ -69,6 +80,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="measurement noise of the arms: %(choices)s (paper: Sec. V-D's; default none)",
     )
+    WEIGHTS.add(
+        parser,
+        help="reward-term weights during training (consensus_env.rewards.REWARD_TERMS: %(terms)s; a term not "
+        "named keeps the env's default), for example effort=4e-3; --w-track and --w-effort are aliases of "
+        "track and effort (giving a term both ways is an error)",
+    )
     W_TRACK.add(parser)
     W_EFFORT.add(parser)
     PLANT.add(
@@ -114,6 +131,7 @@ def config_from_args(args) -> TrainConfig:
         eval_seed=args.eval_seed,
         operators=args.operators,
         env_kwargs=env_kwargs,
+        weights=args.weights or {},
         **{k: getattr(args, k) for k in HYPERPARAMETERS},
     )
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from consensus_env.envs import GYM_ID
 from consensus_env.envs.registration import PZ_ID
+from consensus_env.rewards import aliases, check_weights
 from consensus_env.scenarios import PAPER_NOISE
 
 from ..policies.trained import ALGOS, BASES
@@ -126,7 +127,10 @@ class TrainConfig:
     entropy coefficient).  From this record: learning rate and schedule, gamma, batch_size,
     seed, gSDE, PPO's n_steps and gae_lambda (clip_range is SB3's 0.2), SAC's buffer_size and
     learning_starts, the env and reward normalisation (restarted).  The file's sha256 goes into
-    ``settings.json``."""
+    ``settings.json``.  ``weights`` are the reward terms' weights of the training env and its
+    evaluations (a mapping term -> weight over the env's defaults, checked by
+    :func:`consensus_env.rewards.check_weights`; ``w_track``/``w_effort`` in ``env_kwargs``
+    are their aliases, and a term given both ways is a ValueError naming both)."""
 
     algo: str = field(
         default="ppo",
@@ -169,6 +173,13 @@ class TrainConfig:
     )
     operators: Mapping | None = None
     env_kwargs: Mapping = field(default_factory=dict)
+    weights: Mapping = field(
+        default_factory=dict,
+        metadata={
+            "help": "the reward terms' weights during training and its evaluations (a term not named keeps "
+            "the env's default; w_track and w_effort in env_kwargs are aliases of track and effort)"
+        },
+    )
     init: str | None = field(
         default=None,
         metadata={
@@ -279,9 +290,13 @@ class TrainConfig:
             raise ValueError(
                 f"noise must be one of {list(NOISE_PRESETS)} or (sigma_q, sigma_dq, sigma_x), got {noise!r}"
             )
-        clash = sorted({"alpha", "controller", "KI", "operators", "robot"} & set(self.env_kwargs))
+        clash = sorted({"alpha", "controller", "KI", "operators", "robot", "weights"} & set(self.env_kwargs))
         if clash:
             raise ValueError(f"give {clash} as arguments of their own, not in env_kwargs")
+        # the reward registry's rule: known terms, valid weights, no weight given with its alias too
+        names = aliases()
+        check_weights(self.weights, **{k: v for k, v in self.env_kwargs.items() if k in names})
+        object.__setattr__(self, "weights", {k: float(v) for k, v in self.weights.items()})
 
     @property
     def n_agents(self) -> int:
@@ -315,6 +330,8 @@ class TrainConfig:
             env["substeps"] = TRAIN_SUBSTEPS[env["plant"]]
         if isinstance(env.get("noise"), str):
             env["noise"] = NOISE_PRESETS[env["noise"]]
+        if self.weights:
+            env["weights"] = dict(self.weights)
         return env
 
     @property
@@ -387,6 +404,8 @@ class TrainConfig:
             if name == "target":
                 value = value if isinstance(value, str) else ",".join(f"{float(v):g}" for v in value)
             parts.append(f"{CLI_ENV_OPTIONS[name]} {value}")
+        if self.weights:
+            parts.append("--weights " + ",".join(f"{k}={v:.12g}" for k, v in self.weights.items()))
         if self.init is not None:
             parts.append(f"--init {shlex.quote(self.init)}")
         parts.append(f"--out {shlex.quote(os.fspath(out))}")
@@ -396,6 +415,8 @@ class TrainConfig:
         d = asdict(self)
         d["net_arch"] = list(self.net_arch)
         d["env_kwargs"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.env_kwargs.items()}
+        if not self.weights:  # the record of a run at the env's weights reads as it did before the field
+            del d["weights"]
         return d
 
 
