@@ -13,7 +13,14 @@ The options of the library's applications live here; the baselines' commands add
 
 A command whose options are the fields of a config dataclass builds them with
 :func:`add_fields`: the flag, type and default come from the field, the help (and choices,
-metavar) from its ``metadata``, so that a field is declared once, with its documentation.
+metavar, an argparse type or action) from its ``metadata``, so that a field is declared once,
+with its documentation; a field may also be one of the shared options (``metadata["option"]``).
+
+A help that names a registry's names reads them when it is printed: argparse's
+``%(choices)s``, or ``%(KEY)s`` for a live list attached with :func:`listing` (an
+:class:`Option`'s ``lists``, a field's ``metadata["lists"]``).  Choices given as a registry's
+live view (:class:`consensus_env._registry.Names`, or the registry's dict) accept a name
+registered after the parser was built.
 """
 
 from __future__ import annotations
@@ -65,7 +72,7 @@ __all__ = [
 #: The argparse keywords an Option may fix (``dest`` follows from the flag).
 _KEYWORDS = frozenset({"type", "action", "choices", "metavar", "help", "default", "required"})
 #: The keywords :func:`add_fields` reads from a field's ``metadata``.
-_FIELD_KEYWORDS = ("help", "choices", "metavar")
+_FIELD_KEYWORDS = ("help", "choices", "metavar", "type", "action")
 
 
 class Listed:
@@ -316,21 +323,36 @@ def _field_type(flag: str, hint) -> dict[str, Any]:
     raise TypeError(f"no command-line type for {flag} of type {hint!r}")
 
 
-def add_fields(parser, cls, names: Iterable[str]) -> None:
-    """Add one option per field of the dataclass ``cls`` in ``names``: ``--name-with-dashes``,
-    read as the field's type (:func:`_field_type`), defaulting to the field's default, with the
-    field's ``metadata`` keywords ``help``, ``choices`` and ``metavar`` (other metadata is not
-    argparse's and is left alone).  An unknown name is a ValueError naming it."""
-    names = tuple(names)
+def add_fields(parser, cls, names: Iterable[str] | None = None) -> None:
+    """Add one option per field of the dataclass ``cls`` in ``names`` (default: every field, in
+    field order): ``--name-with-dashes``, defaulting to the field's default (a field without one
+    is a required option), with the field's ``metadata`` keywords ``help``, ``choices``,
+    ``metavar``, ``type`` and ``action``.  Its value is read as the field's type
+    (:func:`_field_type`) unless ``metadata`` gives a ``type`` or an ``action``.  A field whose
+    ``metadata["option"]`` is a shared :class:`Option` is that option (``Option.add``, the
+    field's keywords over the option's); ``metadata["lists"]`` are the live lists its help names
+    (:func:`listing`).  Other metadata is not argparse's and is left alone.  An unknown name, a
+    field with a default factory, or an option whose flag is not the field's, is a ValueError
+    naming it."""
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    names = tuple(fields) if names is None else tuple(names)
     hints = typing.get_type_hints(cls)
     unknown = [n for n in names if n not in fields]
     if unknown:
         raise ValueError(f"names: {unknown} are not fields of {cls.__name__}")
     for name in names:
         f = fields[name]
-        if f.default is dataclasses.MISSING:
+        if f.default_factory is not dataclasses.MISSING:
             raise ValueError(f"names: field {name!r} of {cls.__name__} has no plain default")
         flag = "--" + name.replace("_", "-")
         own = {k: v for k, v in f.metadata.items() if k in _FIELD_KEYWORDS}
-        parser.add_argument(flag, **_field_type(flag, hints[name]), default=f.default, **own)
+        own.update({"required": True} if f.default is dataclasses.MISSING else {"default": f.default})
+        shared = f.metadata.get("option")
+        if shared is not None:
+            if not isinstance(shared, Option) or shared.flag != flag:
+                raise ValueError(f"field {name!r} of {cls.__name__}: option must be the Option {flag}, got {shared!r}")
+            action = shared.add(parser, **own)
+        else:
+            read = {} if "type" in own or "action" in own else _field_type(flag, hints[name])
+            action = parser.add_argument(flag, **read, **own)
+        listing(action, **f.metadata.get("lists", {}))

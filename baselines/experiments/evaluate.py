@@ -102,39 +102,18 @@ from consensus_env import STATUSES, backends  # noqa: F401 - STATUSES: re-export
 from consensus_env.cell import DYNAMIC, KINEMATIC, scenario_KI, takes_KI
 from consensus_env.envs import GYM_ID
 from consensus_env.files import atomic_write_text
-from consensus_env.options import (
-    ALPHA,
-    CERTIFICATES,
-    CONTROLLER,
-    JSON,
-    KI,
-    NO_PROGRESS,
-    OUT,
-    PLANT,
-    RECORD,
-    SEED,
-    TARGET,
-    WEIGHTS,
-    listing,
-)
+from consensus_env.options import add_fields
 from consensus_env.scenarios import CONTROLLERS
 
 from ..arguments import (
-    DURATION,
-    EPISODES,
-    MODEL,
     PAPER_TARGET,
-    arg_float,
-    arg_int,
-    arg_target,
-    check_env_option,
     check_int,
     check_number,  # noqa: F401 - re-exported
-    check_scenario_field,
     check_target,
     jsonable,
 )
 from ..policies import registry
+from .evaluate_config import EvaluateConfig, check_episodes, check_seed, config_from_args
 from .operator_choice import (
     HUMAN_PREFIX,
     OPERATORS,
@@ -181,6 +160,8 @@ __all__ = [
     "paired_difference",
     "format_paired",
     "compact",
+    "EvaluateConfig",
+    "config_from_args",
     "check_episodes",
     "check_seed",
     "format_summary",
@@ -216,16 +197,6 @@ def _scenario_kwargs(alpha, controller, KI, scenario=None) -> dict:
             )
         kwargs["KI"] = KI
     return kwargs
-
-
-def check_episodes(episodes) -> int:
-    """The number of episodes: an integer >= 1."""
-    return check_int("episodes", episodes, 1)
-
-
-def check_seed(seed) -> int:
-    """A seed: an integer >= 0."""
-    return check_int("seed", seed, 0)
 
 
 def _check_seeds(episodes, seed, seeds) -> list[int]:
@@ -522,137 +493,43 @@ def format_summary(result: dict) -> str:
 
 
 # --- command line -------------------------------------------------------------------------------------
-def _check_alpha(v):
-    return check_scenario_field("alpha", v)
-
-
-def _check_KI(v):
-    check_scenario_field("KI", v)
-    return v
-
-
-def _check_duration(v):
-    return check_env_option("duration", v)
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``consensus-env evaluate``."""
-    operator = parser.add_argument(
-        "--operator",
-        required=True,
-        type=_arg_operator,
-        metavar="OPERATOR",
-        help=f"the operator policy: one of %(operators)s, {RECORDING_PREFIX}DIR "
-        f"(a recorded episode, on its own settings and seeds) or {HUMAN_PREFIX}FILE (a fitted human model)",
-    )
-    listing(operator, operators=OPERATORS)
-    ALPHA.add(
-        parser,
-        required=True,
-        type=arg_float("--alpha", _check_alpha),
-        help="integral gain of eq. (6); 1/alpha is the manipulability index",
-    )
-    CONTROLLER.add(parser)
-    KI.add(
-        parser, type=arg_float("--KI", _check_KI), help="PI servo integral gain (kinematic controller only; default 10)"
-    )
-    PLANT.add(parser)
-    EPISODES.add(
-        parser,
-        type=arg_int("--episodes", check_episodes),
-        default=None,
-        help="episodes (default 10; a recording: its own)",
-    )
-    SEED.add(
-        parser,
-        type=arg_int("--seed", check_seed),
-        default=None,
-        help="seed of the first episode; episode k uses seed + k (default 0; a recording: its own)",
-    )
-    TARGET.add(
-        parser,
-        type=arg_target("--target"),
-        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per episode) or X,Y in metres",
-    )
-    DURATION.add(
-        parser,
-        type=arg_float("--duration", _check_duration),
-        help="episode length after the warm-up, s (default: the env's 30)",
-    )
-    model = MODEL.add(
-        parser,
-        help="model file for a trained --operator (%(trained)s; default: the "
-        "shipped one of the cell; SB3 files are pickles: load only files you trust)",
-    )
-    listing(model, trained=registry.registered_operators("trained"))
-    parser.add_argument(
-        "--algo",
-        choices=registry.TRAINED_ALGOS,
-        default=None,
-        help="with --operator trained: load the shipped model of this algorithm (default: the first shipped of "
-        f"{', '.join(registry.TRAINED_ALGOS)}); the same as --operator ALGO",
-    )
-    parser.add_argument(
-        "--against",
-        metavar="OPERATOR",
-        choices=OPERATORS,
-        default=None,
-        help="also evaluate this operator (%(choices)s; the shipped model of the cell for a trained "
-        "one) on the same "
-        "seeds and settings and report the paired difference operator - OPERATOR with its 95%% t confidence "
-        "interval (the JSON gets keys 'against' and 'paired')",
-    )
-    OUT.add(parser, metavar="FILE.json", help="also write the JSON result to this file")
-    JSON.add(parser)
-    RECORD.add(
-        parser,
-        help="also record the episodes (a Minari dataset in DIR, replayable with consensus-env replay)",
-    )
-    parser.add_argument("--video", metavar="DIR", default=None, help="also write one MP4 per episode into DIR")
-    WEIGHTS.add(parser)
-    CERTIFICATES.add(parser)
-    NO_PROGRESS.add(parser)
-
-
-def _arg_operator(text: str) -> str:
-    if text in OPERATORS or any(text.startswith(p) and len(text) > len(p) for p in (RECORDING_PREFIX, HUMAN_PREFIX)):
-        return text
-    raise argparse.ArgumentTypeError(
-        f"operator must be one of {OPERATORS}, {RECORDING_PREFIX}DIR or {HUMAN_PREFIX}FILE, got {text!r}"
-    )
+    """Options of ``consensus-env evaluate``: the fields of :class:`EvaluateConfig`."""
+    add_fields(parser, EvaluateConfig)
 
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate; print the JSON object (``--json``) or a summary.  Exit 1 if an episode did not
     end "ok", 2 on a usage problem (one line on stderr)."""
     prog = "consensus-env evaluate"
-    env_kwargs = {} if args.duration is None else {"duration": args.duration}
-    if args.plant is not None:
-        env_kwargs["plant"] = args.plant
-    if args.weights is not None:
-        env_kwargs["weights"] = args.weights
+    cfg = config_from_args(args)
+    env_kwargs = {} if cfg.duration is None else {"duration": cfg.duration}
+    if cfg.plant is not None:
+        env_kwargs["plant"] = cfg.plant
+    if cfg.weights is not None:
+        env_kwargs["weights"] = cfg.weights
     try:
-        out = None if args.out is None else backends.check_output_file(args.out, "--out")
-        seeding = dict(episodes=10 if args.episodes is None else args.episodes, seed=args.seed or 0)
-        if args.operator.startswith(RECORDING_PREFIX) and args.episodes is None and args.seed is None:
+        out = None if cfg.out is None else backends.check_output_file(cfg.out, "--out")
+        seeding = dict(episodes=10 if cfg.episodes is None else cfg.episodes, seed=cfg.seed or 0)
+        if cfg.operator.startswith(RECORDING_PREFIX) and cfg.episodes is None and cfg.seed is None:
             seeding = {}  # the recorded seeds
-        settings = dict(alpha=args.alpha, controller=args.controller, KI=args.KI, target=args.target, **env_kwargs)
-        check_operator_options(args.operator, args.model, args.algo)
+        settings = dict(alpha=cfg.alpha, controller=cfg.controller, KI=cfg.KI, target=cfg.target, **env_kwargs)
+        check_operator_options(cfg.operator, cfg.model, cfg.algo)
         result = evaluate(
-            args.operator,
-            model=args.model,
-            algo=args.algo,
-            progress=not args.no_progress,
-            record=args.record,
-            video=args.video,
-            certificates=args.certificates,
+            cfg.operator,
+            model=cfg.model,
+            algo=cfg.algo,
+            progress=not cfg.no_progress,
+            record=cfg.record,
+            video=cfg.video,
+            certificates=cfg.certificates,
             **seeding,
             **settings,
         )
         reference = paired = None
-        if args.against is not None:
+        if cfg.against is not None:
             # the same seeds (a recording's own included) and settings, the shipped model if trained
-            reference = evaluate(args.against, seeds=result["seeds"], progress=not args.no_progress, **settings)
+            reference = evaluate(cfg.against, seeds=result["seeds"], progress=not cfg.no_progress, **settings)
             paired = paired_difference(result, reference)
         output = result if paired is None else {**result, "against": reference, "paired": paired}
         if out is not None:
@@ -668,7 +545,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
-    if args.json:
+    if cfg.json:
         print(json.dumps(output, allow_nan=False))
     else:
         print(format_summary(result))

@@ -192,7 +192,7 @@ def test_several_human_operators_on_the_pettingzoo_env():
 
 def test_the_benchmark_and_the_cli_accept_the_models():
     assert benchmark._check_operators(("pd", "delayed_pd", "crossover", "impedance"))
-    from baselines.experiments.evaluate import _arg_operator
+    from baselines.experiments.evaluate_config import _arg_operator
 
     assert _arg_operator("impedance") == "impedance"
 

@@ -135,6 +135,77 @@ def test_bad_field_names_and_types_are_errors():
         options.add_fields(argparse.ArgumentParser(), Odd, ("points",))
 
 
+def test_a_field_without_default_is_required_and_a_field_may_be_a_shared_option(capsys):
+    @dataclasses.dataclass(frozen=True)
+    class Run:
+        name: str = dataclasses.field(metadata={"help": "one of %(names)s", "lists": {"names": ["a", "b"]}})
+        seed: int = dataclasses.field(default=7, metadata={"option": options.SEED})
+        quick: bool = dataclasses.field(default=False, metadata={"option": options.QUICK})
+
+    parser = argparse.ArgumentParser()
+    options.add_fields(parser, Run)
+    assert vars(parser.parse_args(["--name", "x"])) == {"name": "x", "seed": 7, "quick": False}
+    assert vars(parser.parse_args(["--name", "x", "--seed", "3", "--quick"])) == {"name": "x", "seed": 3, "quick": True}
+    text = " ".join(parser.format_help().split())
+    assert "one of a, b" in text and "seed of the first episode (default: 7)" in text  # the shared help
+    with pytest.raises(SystemExit):
+        parser.parse_args([])
+    assert "--name" in capsys.readouterr().err
+
+    @dataclasses.dataclass
+    class Wrong:
+        seeds: int = dataclasses.field(default=0, metadata={"option": options.SEED})
+
+    with pytest.raises(ValueError, match="--seeds"):
+        options.add_fields(argparse.ArgumentParser(), Wrong)
+
+
+def test_evaluate_options_are_the_evaluate_configs_fields():
+    """``consensus-env evaluate``'s options are :class:`EvaluateConfig`'s fields, in order: a typed
+    command parses to the record built in Python, and the defaults are the record's."""
+    from baselines.experiments.evaluate import EvaluateConfig, config_from_args
+    from consensus_env.cli import build_parser
+
+    def parse(*argv):
+        return config_from_args(build_parser().parse_args(["evaluate", *argv]))
+
+    assert parse("--operator", "pd", "--alpha", "0.05") == EvaluateConfig(operator="pd", alpha=0.05)
+    typed = parse(
+        *("--operator", "proportional", "--alpha", "0", "--controller", "kinematic", "--KI", "10"),
+        *("--plant", "analytic", "--episodes", "3", "--seed", "5", "--target", "2.5,1", "--duration", "4"),
+        *("--against", "pd", "--out", "r.json", "--json", "--record", "rec", "--video", "vid"),
+        *("--weights", "effort=4e-3", "--certificates", "--no-progress"),
+    )
+    assert typed == EvaluateConfig(
+        operator="proportional",
+        alpha=0.0,
+        controller="kinematic",
+        KI=10.0,
+        plant="analytic",
+        episodes=3,
+        seed=5,
+        target=(2.5, 1.0),
+        duration=4.0,
+        against="pd",
+        out="r.json",
+        json=True,
+        record="rec",
+        video="vid",
+        weights={"effort": 4e-3},
+        certificates=True,
+        no_progress=True,
+    )
+    assert parse("--operator", "trained", "--alpha", "1", "--algo", "sac", "--model", "m.zip") == EvaluateConfig(
+        operator="trained", alpha=1.0, algo="sac", model="m.zip"
+    )
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices["evaluate"]
+    sub.format_help()
+    flags = [a.option_strings[0] for a in sub._actions if a.option_strings[0] != "-h"]
+    assert flags == ["--" + f.name.replace("_", "-") for f in dataclasses.fields(EvaluateConfig)]
+    assert all(a.help for a in sub._actions)
+
+
 def test_train_defaults_are_the_train_configs():
     """``consensus-env train`` with only the required options is ``TrainConfig``'s defaults."""
     pytest.importorskip("stable_baselines3")
