@@ -22,6 +22,7 @@ NEW = {
     "plant": "euler",
     "network": "every_4th",
     "reward": "force_rate",
+    "noise": "double",
 }
 CASES = [
     # (registry, command, the option and its value, the command's other required options)
@@ -43,6 +44,9 @@ CASES = [
     ("plant", "delay-margin", ["--plant", "euler"], []),
     ("network", "benchmark", ["--network", "every_4th"], []),
     ("reward", "evaluate", ["--weights", "force_rate=0.002"], ["--operator", "pd", "--alpha", "1"]),
+    ("reward", "benchmark", ["--weights", "force_rate=0.002"], []),
+    ("reward", "train", ["--weights", "force_rate=0.002"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
+    ("noise", "train", ["--noise", "double"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
 ]
 
 
@@ -62,8 +66,13 @@ def stub_sb3(monkeypatch):
         monkeypatch.setitem(sys.modules, "stable_baselines3", stub)
 
 
-def _register(registry: str, load) -> None:
-    if registry == "controller":
+def _register(registry: str, load, monkeypatch) -> None:
+    if registry == "noise":  # a named noise is an entry of the table (it has no registration function)
+        from baselines.training.config import NOISE_PRESETS
+        from consensus_env.scenarios import PAPER_NOISE
+
+        monkeypatch.setitem(NOISE_PRESETS, "double", tuple(2 * v for v in PAPER_NOISE))
+    elif registry == "controller":
         load("lagged_servo")
     elif registry == "operator":
         load("saturated_operator")
@@ -86,12 +95,14 @@ def _subparser(parser, command: str):
 @pytest.mark.parametrize(
     "registry, command, option, required", CASES, ids=lambda v: "-".join(v) if isinstance(v, list) else v
 )
-def test_a_name_registered_later_is_a_choice_of_the_command(registry, command, option, required, example, stub_sb3):
+def test_a_name_registered_later_is_a_choice_of_the_command(
+    registry, command, option, required, example, stub_sb3, monkeypatch
+):
     parser = build_parser()
     sub = _subparser(parser, command)
     before = sub.format_help()  # the command's module is imported and its options built now
     assert NEW[registry] not in before
-    _register(registry, example)
+    _register(registry, example, monkeypatch)
     args = parser.parse_args([command, *option, *required])
     dest = option[0].lstrip("-").replace("-", "_")
     value = getattr(args, dest)
