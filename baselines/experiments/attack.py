@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import inspect
 import json
 import shutil
 import sys
@@ -46,19 +47,34 @@ from pathlib import Path
 
 import numpy as np
 
-from consensus_env.cell import DYNAMIC, Cell
+from consensus_env import backends
+from consensus_env.cell import ALPHAS, DYNAMIC, KINEMATIC, KIS, Cell, sweep_cells
 from consensus_env.envs.core import OBS, OperatorTask, make_config
 from consensus_env.files import atomic_write_text
 from consensus_env.margins import FAILURES, MARGINS
 from consensus_env.network import PRESETS as NETWORK_PRESETS
 from consensus_env.network import Network
-from consensus_env.options import ALPHA, CONTROLLER, KI, OUT, SEED
+from consensus_env.options import ADDRESS, ALPHA, BACKEND, CONTROLLER, KI, NO_PROGRESS, OUT, SEED, WORKERS, typed
 from consensus_env.scenarios import PAPER_NOISE, configuration
 from consensus_env.simulation import STATUSES
 
 from ..arguments import DURATION, EPISODES, NETWORK
 
-__all__ = ["attack", "SignalPolicy", "SIGNALS", "load_config", "add_arguments", "run", "format_markdown"]
+__all__ = [
+    "attack",
+    "attack_sweep",
+    "cell_directory",
+    "check_alphas",
+    "check_KIs",
+    "check_arms_sets",
+    "format_sweep_markdown",
+    "SignalPolicy",
+    "SIGNALS",
+    "load_config",
+    "add_arguments",
+    "run",
+    "format_markdown",
+]
 
 SIGNALS = ("open", "feedback", "both")
 FORMAT = 2
@@ -260,14 +276,59 @@ def attack(
     progress: bool = False,
 ) -> dict:
     """Search (see the module doc); returns the report (also written to ``out_dir``)."""
-    import cma
+    s = _settings(
+        config=config,
+        alpha=alpha,
+        controller=controller,
+        KI=KI,
+        network=network,
+        arms=arms,
+        signal=signal,
+        segments=segments,
+        popsize=popsize,
+        episodes=episodes,
+        seed=seed,
+        sigma0=sigma0,
+        engage_time=engage_time,
+        duration=duration,
+        noise=noise,
+    )
+    _check_generations(generations)
+    return _search(s, generations=generations, out_dir=out_dir, confirm=confirm, progress=progress)
 
+
+def _check_generations(generations) -> int:
+    if not isinstance(generations, (int, np.integer)) or isinstance(generations, bool) or generations < 0:
+        raise ValueError(f"generations must be an integer >= 0, got {generations!r}")
+    return int(generations)
+
+
+def _settings(
+    *,
+    config,
+    alpha,
+    controller,
+    KI,
+    network,
+    arms,
+    signal,
+    segments,
+    popsize,
+    episodes,
+    seed,
+    sigma0,
+    engage_time,
+    duration,
+    noise,
+) -> dict:
+    """The attack's settings record (what its state file holds and a resumed run must match),
+    every value checked (ValueError naming the parameter), the env's settings by the env itself."""
     if signal not in SIGNALS:
         raise ValueError(f"signal must be one of {SIGNALS}, got {signal!r}")
-    for name, v, lo in (("segments", segments, 1), ("generations", generations, 0), ("popsize", popsize, 2)):
+    for name, v, lo in (("segments", segments, 1), ("popsize", popsize, 2)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-    if not isinstance(episodes, (int, np.integer)) or episodes < 1:
+    if not isinstance(episodes, (int, np.integer)) or isinstance(episodes, bool) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -298,6 +359,16 @@ def attack(
         "duration": float(duration),
         "noise": None if noise is None else [float(v) for v in noise],
     }
+    s = json.loads(json.dumps(s, default=_jsonable))  # as its state file holds it
+    make_config(operators=_operators(s["arms"]), **_env_kwargs(s, "analytic"))  # the env's own checks
+    return s
+
+
+def _search(s: dict, *, generations: int, out_dir, confirm: bool, progress: bool) -> dict:
+    """The search of the settings ``s`` (:func:`_settings`) into ``out_dir`` (see :func:`attack`)."""
+    import cma
+
+    arms, signal, popsize, seed = tuple(s["arms"]), s["signal"], s["popsize"], s["seed"]
     batch = _Batch(s, popsize)  # validates every env setting before any work
     dim = SignalPolicy.size(len(arms), s["segments"], signal)
     out = None if out_dir is None else Path(out_dir)
@@ -308,7 +379,7 @@ def attack(
     state = {"settings": s, "history": [], "best": None, "wall": 0.0}
     if state_path is not None and state_path.is_file():
         state = json.loads(state_path.read_text())
-        if state["settings"] != json.loads(json.dumps(s, default=_jsonable)):
+        if state["settings"] != s:
             raise ValueError(f"{state_path} holds another attack's state; choose another out_dir or delete it")
         for gen in state["history"]:  # CMA-ES is deterministic given its seed: replay its asks and tells
             xs = es.ask()
@@ -402,14 +473,283 @@ def format_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --- the attack over the sweep -------------------------------------------------------------------------
+#: A cell's settings that the sweep sets itself (from ``alphas``, ``KIs`` and ``arms_sets``) or that
+#: are the sweep's own: not keywords of :func:`attack_sweep`.
+_PER_CELL = ("alpha", "controller", "KI", "arms", "out_dir", "progress")
+#: The sweep's summary files in its ``out_dir``: ``summary.json`` and ``summary.md``.
+SUMMARY = "summary"
+#: The sweep's task files (one per cell, :func:`consensus_env.backends.run_cached`), under ``out_dir``.
+TASKS = "tasks"
+
+
+def _check_values(name: str, values, check) -> tuple[float, ...]:
+    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
+        raise ValueError(f"{name} must be a sequence of numbers, got {values!r}")
+    values = tuple(values)
+    for v in values:
+        try:
+            check(v)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
+    if len(set(values)) != len(values):
+        raise ValueError(f"{name} must be distinct, got {list(values)!r}")
+    return tuple(float(v) for v in values)
+
+
+def check_alphas(alphas) -> tuple[float, ...]:
+    """``alphas`` (the dynamic controller's cells) as floats if each is a valid alpha, once."""
+    return _check_values("alphas", alphas, lambda a: Cell(DYNAMIC, a))
+
+
+def check_KIs(KIs) -> tuple[float, ...]:
+    """``KIs`` (the kinematic controller's cells at alpha = 0) as floats if each is a valid KI, once."""
+    return _check_values("KIs", KIs, lambda k: Cell(KINEMATIC, 0.0, k))
+
+
+def check_arms_sets(arms_sets) -> list[tuple[int, ...]]:
+    """``arms_sets`` as tuples of arm indices: each a valid ``arms`` (:func:`attack`), distinct, at least one."""
+    if isinstance(arms_sets, (str, bytes)) or not hasattr(arms_sets, "__iter__"):
+        raise ValueError(
+            f"arms_sets must be a sequence of arm-index sequences such as [(0,), (0, 1)], got {arms_sets!r}"
+        )
+    sets = []
+    for arms in arms_sets:
+        try:
+            sets.append(_check_arms(arms))
+        except ValueError as exc:
+            raise ValueError(f"arms_sets: {exc}") from None
+    if not sets or len(set(sets)) != len(sets):
+        raise ValueError(f"arms_sets must be distinct sets of arms, at least one, got {[list(a) for a in sets]!r}")
+    return sets
+
+
+def cell_directory(cell: Cell, arms) -> str:
+    """The sub-directory of a sweep's ``out_dir`` that holds one cell's attack on ``arms``:
+    ``dynamic_alpha-0.05_arms-0``, ``kinematic_alpha-0_KI-10_arms-0-1-2-3-4-5``."""
+    return f"{cell.stem}_arms-" + "-".join(str(int(a)) for a in arms)
+
+
+def _attack_task(task: dict) -> dict:
+    """One cell of the sweep (a worker's task): its attack into ``task["dir"]``, its summary row."""
+    report = _search(
+        task["settings"], generations=task["generations"], out_dir=task["dir"], confirm=task["confirm"], progress=False
+    )
+    return _row(report)
+
+
+def _row(report: dict) -> dict:
+    """A cell's line of the sweep's summary, from its attack's report."""
+    s, w, hist = report["settings"], report["worst"], report["history"]
+    cell = Cell(s["controller"], s["alpha"], s["KI"])
+    analytic = [] if w is None else w["episodes"]
+    failing = [ep for ep in analytic if ep["failed"]]
+    pymunk = report.get("pymunk")
+    return {
+        "cell": cell.name,
+        "controller": cell.controller,
+        "alpha": cell.alpha,
+        "KI": cell.KI,
+        "arms": s["arms"],
+        "generations": len(hist),
+        "episodes": int(sum(g["episodes"] for g in hist)),
+        "failures": int(sum(g["failures"] for g in hist)),
+        "first_failure_generation": next((g["generation"] for g in hist if g["failures"]), None),
+        "worst_score": None if w is None else w["score"],
+        "least_margin": min((ep["min_margin"] for ep in analytic), default=None),
+        "first_check": min(failing, key=lambda ep: ep["time"])["failure"] if failing else None,
+        "pymunk": None
+        if pymunk is None
+        else [{k: ep[k] for k in ("seed", "failed", "status", "failure", "time", "min_margin")} for ep in pymunk],
+        "wall_search": report["wall_search"],
+        "wall_confirm": report.get("wall_confirm"),
+    }
+
+
+def attack_sweep(
+    out_dir,
+    *,
+    alphas=ALPHAS,
+    KIs=KIS,
+    arms_sets=((0,),),
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = False,
+    **settings,
+) -> dict:
+    """The attack (:func:`attack`) on every cell of the sweep
+    (:func:`consensus_env.cell.sweep_cells` of ``alphas`` and ``KIs``) for each set of attacked
+    arms of ``arms_sets``; returns the summary (also ``out_dir/summary.json`` and ``.md``).
+
+    ``settings`` are :func:`attack`'s other keywords (``config``, ``network``, ``signal``,
+    ``generations``, ``popsize``, ``episodes``, ``seed``, ``confirm``, ...; its defaults), the same
+    for every cell.  Each cell's attack is one task of :func:`consensus_env.backends.run_cached`
+    on ``backend`` (``workers``, ``address``) and writes what :func:`attack` writes into
+    ``out_dir/<cell_directory(cell, arms)>``; its task file ``out_dir/tasks/<that name>.json``
+    holds its settings (the configuration's fields resolved), ``generations`` and ``confirm``.
+    A run into the same ``out_dir`` reuses every cell whose task file matches and whose report
+    is there, and resumes the others from their ``state.json`` (more generations continue a
+    finished search).  The workers write the cells' directories, so with a Ray cluster of
+    several machines ``out_dir`` must be a path every node shares."""
+    params = inspect.signature(attack).parameters
+    unknown = sorted(k for k in settings if k not in params or k in _PER_CELL)
+    if unknown:
+        raise TypeError(
+            f"attack_sweep() got unexpected keyword argument(s) {unknown} (the cells come from alphas, KIs "
+            "and arms_sets; the rest are attack()'s keywords)"
+        )
+    backends.check_options(backend, workers, address)
+    out = backends.check_output_dir(out_dir, "out_dir")
+    cells = sweep_cells(check_alphas(alphas), check_KIs(KIs))
+    if not cells:
+        raise ValueError(f"alphas and KIs give no cell of the sweep, got alphas={alphas!r}, KIs={KIs!r}")
+    arms_sets = check_arms_sets(arms_sets)
+    kw = {k: p.default for k, p in params.items() if k not in _PER_CELL}
+    kw.update(settings)
+    generations, confirm = _check_generations(kw.pop("generations")), kw.pop("confirm")
+    if not isinstance(confirm, bool):
+        raise ValueError(f"confirm must be True or False, got {confirm!r}")
+    tasks = {}
+    for arms in arms_sets:
+        for cell in cells:
+            s = _settings(**kw, alpha=cell.alpha, controller=cell.controller, KI=cell.KI, arms=arms)
+            tasks[cell_directory(cell, arms)] = {"settings": s, "generations": generations, "confirm": confirm}
+    for name, task in tasks.items():  # a cell's directory holding another attack is refused before any work
+        state = out / name / STATE
+        if state.is_file() and json.loads(state.read_text(encoding="utf-8")).get("settings") != task["settings"]:
+            raise ValueError(f"out_dir: {state} holds another attack's state; choose another out_dir or delete it")
+    out = backends.prepare_output_dir(out, "out_dir")
+    for name in tasks:
+        if (out / name).is_dir():
+            backends.remove_stale_temporaries(out / name)
+    t0 = time.perf_counter()
+    rows, computed = backends.run_cached(
+        _attack_task,
+        tasks,
+        out / TASKS,
+        unpack=lambda task, data: (
+            data["result"]
+            if data.get("task") == task and (out / _dir_of(tasks, task) / "report.json").is_file()
+            else None
+        ),
+        send=lambda name, task: {**task, "dir": str((out / name).resolve())},
+        progress=progress,
+        desc="attack",
+        unit="cell",
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
+    common = {
+        k: v
+        for k, v in next(iter(tasks.values()))["settings"].items()
+        if k not in ("alpha", "controller", "KI", "arms")
+    }
+    summary = {
+        "settings": {
+            **common,
+            "generations": generations,
+            "confirm": confirm,
+            "alphas": [c.alpha for c in cells if c.controller == DYNAMIC],
+            "KIs": [c.KI for c in cells if c.controller == KINEMATIC],
+            "arms_sets": [list(a) for a in arms_sets],
+            "backend": backend,
+        },
+        "cells": [
+            {
+                "dir": name,
+                **row,
+                "replay": None
+                if row["pymunk"] is None
+                else f"consensus-env replay {Path(out_dir) / name / 'worst'} --check",
+            }
+            for name, row in rows.items()
+        ],
+        "computed": computed,
+        "wall": time.perf_counter() - t0,
+    }
+    atomic_write_text(out / f"{SUMMARY}.json", json.dumps(summary, indent=1, default=_jsonable) + "\n")
+    atomic_write_text(out / f"{SUMMARY}.md", format_sweep_markdown(summary))
+    return summary
+
+
+def _dir_of(tasks: dict, task) -> str:
+    return next(name for name, t in tasks.items() if t is task)
+
+
+def _pymunk_text(eps) -> str:
+    if eps is None:
+        return "-"
+    if not any(ep["failed"] for ep in eps):
+        return "ok"
+    return ", ".join(f"{ep['status']} {ep['failure']} {ep['time']:.1f} s" if ep["failed"] else "ok" for ep in eps)
+
+
+def format_sweep_markdown(summary: dict) -> str:
+    """The sweep's table: one line per cell and set of arms."""
+    s = summary["settings"]
+    lines = [
+        f"# Attack over the sweep on {s['config']} ({s['config_fields']}), signal {s['signal']}, network {s['network']}",
+        "",
+        f"{s['generations']} generations x {s['popsize']} candidates x {s['episodes']} episodes "
+        f"({s['duration']:g} s each, seed {s['seed']}) per cell on the analytic plant; the worst signal of each "
+        + ("rerun on pymunk." if s["confirm"] else "cell not rerun on pymunk (no confirmation)."),
+        "",
+        "| cell | arms | episodes | failures | least margin | first check fired | pymunk |",
+        "|---|---|---:|---:|---:|---|---|",
+    ]
+    for r in summary["cells"]:
+        gen = "" if r["first_failure_generation"] is None else f" (gen {r['first_failure_generation']})"
+        margin = "-" if r["least_margin"] is None else f"{r['least_margin']:.3f}"
+        lines.append(
+            f"| {r['cell']} | {','.join(str(a) for a in r['arms'])} | {r['episodes']} | {r['failures']}{gen} | "
+            f"{margin} | {r['first_check'] or '-'} | {_pymunk_text(r['pymunk'])} |"
+        )
+    lines += [
+        "",
+        "Failures: failed analytic episodes of the search (the generation of the first). Least margin and first "
+        "check: the worst signal's analytic episodes (0 when one failed; the check of its earliest failure). "
+        "pymunk: the worst signal rerun there, per episode.",
+    ]
+    replays = [r["replay"] for r in summary["cells"] if r["replay"]]
+    if replays:
+        lines += ["", "Replays:", ""] + [f"    {c}" for c in replays]
+    return "\n".join(lines) + "\n"
+
+
 # --- command line -----------------------------------------------------------------------------------
+def _parse_arms(text: str) -> tuple[int, ...]:
+    return tuple(int(a) for a in text.split(",")) if text.strip() else ()
+
+
+#: The single attack's cell and arms when neither is given (the defaults of :func:`attack`).
+_ONE_CELL = {"alpha": "--alpha", "controller": "--controller", "KI": "--KI", "arms": "--arms"}
+#: The options of the sweep only.
+_SWEEP_ONLY = {
+    "alphas": "--alphas",
+    "KIs": "--KIs",
+    "arms_sets": "--arms-sets",
+    "backend": "--backend",
+    "workers": "--workers",
+    "address": "--address",
+}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = inspect.signature(attack).parameters
     parser.add_argument("--config", default="robust", help="paper, robust, or a JSON file of Scenario fields")
-    ALPHA.add(parser, default=1.0)
-    CONTROLLER.add(parser)
+    ALPHA.add(parser, default=None, help=ALPHA.kwargs["help"] + f" (default {defaults['alpha'].default:g}; one cell)")
+    CONTROLLER.add(
+        parser, default=None, help=f"embedded controller (default {defaults['controller'].default}; one cell)"
+    )
     KI.add(parser)
     NETWORK.add(parser)
-    parser.add_argument("--arms", default="0", help="attacked arms, comma-separated 0-based indices (e.g. 0,3)")
+    parser.add_argument(
+        "--arms",
+        default=None,
+        help="attacked arms, comma-separated 0-based indices (e.g. 0,3; default 0; one cell)",
+    )
     parser.add_argument("--signal", choices=SIGNALS, default="both")
     parser.add_argument("--segments", type=int, default=15, help="piecewise-constant segments per episode")
     parser.add_argument("--generations", type=int, default=30)
@@ -421,37 +761,124 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     DURATION.add(parser, default=30.0)
     parser.add_argument("--no-noise", action="store_true", help="no measurement noise (default: the paper's)")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[], help="a Scenario field change")
-    OUT.add(parser, required=True, help="output directory (state, report, the worst signal's recording)")
+    OUT.add(
+        parser,
+        required=True,
+        help="output directory (state, report, the worst signal's recording; with --sweep one sub-directory "
+        "per cell and the summary)",
+    )
     parser.add_argument("--no-confirm", action="store_true", help="skip the pymunk confirmation and recording")
+    sweep = parser.add_argument_group("the attack over the sweep")
+    sweep.add_argument(
+        "--sweep",
+        action="store_true",
+        help="attack every cell of the sweep (the dynamic controller at each of --alphas, the kinematic one at "
+        "alpha = 0 at each of --KIs) for each of --arms-sets, each cell in OUT/<cell>, with OUT/summary.json "
+        "and .md; a second run reuses finished cells and resumes the others",
+    )
+    sweep.add_argument(
+        "--alphas",
+        type=typed("--alphas", _parse_numbers, "comma-separated numbers", check_alphas),
+        default=None,
+        metavar="A,A,...",
+        help=f"the sweep's alphas (default {','.join(f'{a:g}' for a in ALPHAS)})",
+    )
+    sweep.add_argument(
+        "--KIs",
+        type=typed("--KIs", _parse_numbers, "comma-separated numbers", check_KIs),
+        default=None,
+        metavar="K,K,...",
+        help=f"the sweep's kinematic KIs (default {','.join(f'{k:g}' for k in KIS)}; '' for none)",
+    )
+    sweep.add_argument(
+        "--arms-sets",
+        nargs="+",
+        type=typed("--arms-sets", _parse_arms, "comma-separated arm indices", _check_arms),
+        default=None,
+        metavar="ARMS",
+        help="the sets of attacked arms, each comma-separated (e.g. 0 0,1,2,3,4,5; default 0)",
+    )
+    BACKEND.add(sweep, default=None)
+    WORKERS.add(sweep)
+    ADDRESS.add(sweep)
+    NO_PROGRESS.add(sweep, help="hide the progress (the sweep's bar, the single attack's generations)")
+
+
+def _parse_numbers(text: str) -> list[float]:
+    return [float(v) for v in text.split(",")] if text.strip() else []
+
+
+def _common(args: argparse.Namespace) -> dict:
+    """The keywords of :func:`attack` that the command line sets for one cell and for the sweep."""
+    from consensus_env.options import parse_set
+
+    fields = {**load_config(args.config), **parse_set(args.set)}
+    return dict(
+        config=fields if args.set else args.config,
+        network=args.network,
+        signal=args.signal,
+        segments=args.segments,
+        generations=args.generations,
+        popsize=args.popsize,
+        episodes=args.episodes,
+        seed=args.seed,
+        sigma0=args.sigma0,
+        engage_time=args.engage_time,
+        duration=args.duration,
+        noise=None if args.no_noise else PAPER_NOISE,
+        confirm=not args.no_confirm,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from consensus_env.options import parse_set
-
     prog = "consensus-env attack"
     try:
-        fields = {**load_config(args.config), **parse_set(args.set)}
-        arms = tuple(int(a) for a in str(args.arms).split(",")) if str(args.arms).strip() else ()
+        if args.sweep:
+            given = [flag for dest, flag in _ONE_CELL.items() if getattr(args, dest) is not None]
+            if given:
+                raise ValueError(
+                    f"{', '.join(given)} set(s) one cell's attack; with --sweep the cells come from --alphas, --KIs "
+                    "and --arms-sets"
+                )
+            try:
+                arms_sets = check_arms_sets(args.arms_sets or ((0,),))
+            except ValueError as exc:
+                raise ValueError(f"--arms-sets: {exc}") from None
+            sweep_kw = dict(
+                alphas=ALPHAS if args.alphas is None else args.alphas,
+                KIs=KIS if args.KIs is None else args.KIs,
+            )
+            if not sweep_cells(**sweep_kw):
+                raise ValueError("--alphas and --KIs give no cell of the sweep")
+            backend = args.backend or "local"
+            try:
+                backends.check_options(backend, args.workers, args.address)
+            except ValueError as exc:
+                raise ValueError(f"--backend, --workers, --address: {exc}") from None
+            summary = attack_sweep(
+                args.out,
+                **sweep_kw,
+                arms_sets=arms_sets,
+                backend=backend,
+                workers=args.workers,
+                address=args.address,
+                progress=not args.no_progress,
+                **_common(args),
+            )
+            print(format_sweep_markdown(summary))
+            return 0
+        given = [flag for dest, flag in _SWEEP_ONLY.items() if getattr(args, dest) is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)}: only with --sweep (the attack over the sweep)")
+        defaults = inspect.signature(attack).parameters
         report = attack(
-            config=fields if args.set else args.config,
-            alpha=args.alpha,
-            controller=args.controller,
+            alpha=defaults["alpha"].default if args.alpha is None else args.alpha,
+            controller=defaults["controller"].default if args.controller is None else args.controller,
             KI=args.KI,
-            network=args.network,
-            arms=arms,
-            signal=args.signal,
-            segments=args.segments,
-            generations=args.generations,
-            popsize=args.popsize,
-            episodes=args.episodes,
-            seed=args.seed,
-            sigma0=args.sigma0,
-            engage_time=args.engage_time,
-            duration=args.duration,
-            noise=None if args.no_noise else PAPER_NOISE,
+            arms=defaults["arms"].default if args.arms is None else _parse_arms(str(args.arms)),
             out_dir=args.out,
-            confirm=not args.no_confirm,
-            progress=True,
+            progress=not args.no_progress,
+            **_common(args),
         )
     except ImportError as exc:
         print(f"{prog}: needs cma and minari (pip install 'consensus_env[attack]'): {exc}", file=sys.stderr)
