@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from baselines.experiments import attack as atk
+from baselines.experiments import attack_search as search
 from consensus_env.cli import main
 from consensus_env.envs import GYM_ID
 from consensus_env.envs.core import OBS
@@ -63,13 +64,13 @@ def test_batched_search_episodes_are_the_single_env_and_failures_score_by_time(t
         engage_time=2.0,
         duration=8.0,
     )
-    batch = atk._Batch(s, popsize=3)
+    batch = search._Batch(s, popsize=3)
     pull = np.full(2, -4.0)  # tanh(-4) ~ -1: the full pull toward the base
     cands = [atk.SignalPolicy(p, 1, 1, "open") for p in (pull, np.zeros(2), np.array([0.3, -0.2]))]
     results = batch.run(cands)
     for pol, eps in zip(cands, results):
         for ep in eps:
-            env = gymnasium.make(GYM_ID, robot=0, **atk._env_kwargs(s, "analytic"))
+            env = gymnasium.make(GYM_ID, robot=0, **search._env_kwargs(s, "analytic"))
             obs, info = env.reset(seed=ep["seed"])
             while True:
                 obs, r, term, trunc, info = env.step(pol.agent(0)(obs))
@@ -129,9 +130,9 @@ def test_a_signal_that_breaks_the_paper_does_not_break_robust(tmp_path):
     assert all(ep["failed"] for ep in paper["pymunk"])
     s = {**paper["settings"], "config_fields": dict(ROBUST, torque_limit=TABLE_I_TORQUE_LIMIT)}
     pol = atk.SignalPolicy(worst["params"], 1, s["segments"], s["signal"])
-    (analytic,) = atk._Batch(s, popsize=1).run([pol])
+    (analytic,) = search._Batch(s, popsize=1).run([pol])
     assert not any(ep["failed"] for ep in analytic) and all(ep["min_margin"] > 0 for ep in analytic)
-    assert not any(ep["failed"] for ep in atk._confirm(s, worst["params"], tmp_path / "robust"))
+    assert not any(ep["failed"] for ep in search._confirm(s, worst["params"], tmp_path / "robust"))
     assert replay(tmp_path / "robust", check=True).ok
 
 
@@ -145,8 +146,8 @@ def test_network_presets_are_attacked_as_the_env_runs_them(tmp_path, monkeypatch
     runs = {}
     for network in ("paper", "lossy"):
         s = dict(base, network=network)
-        (ep,) = atk._Batch(s, popsize=2).run([push])[0]
-        env = gymnasium.make(GYM_ID, robot=0, **atk._env_kwargs(s, "analytic"))
+        (ep,) = search._Batch(s, popsize=2).run([push])[0]
+        env = gymnasium.make(GYM_ID, robot=0, **search._env_kwargs(s, "analytic"))
         obs, info = env.reset(seed=5)
         while True:
             obs, r, term, trunc, info = env.step(push.agent(0)(obs))

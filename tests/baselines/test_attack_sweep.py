@@ -9,6 +9,7 @@ import json
 import pytest
 
 from baselines.experiments import attack as atk
+from baselines.experiments import attack_search as search
 from consensus_env.cell import Cell
 from consensus_env.cli import main
 from consensus_env.recording import replay
@@ -28,13 +29,13 @@ def _strip(history):
 def _count_generations(monkeypatch):
     """Count the batched generations run (one ``_Batch.run`` per generation), per cell's alpha and arms."""
     calls = []
-    run = atk._Batch.run
+    run = search._Batch.run
 
     def counted(self, policies):
         calls.append((self.s["controller"], self.s["alpha"], tuple(self.s["arms"])))
         return run(self, policies)
 
-    monkeypatch.setattr(atk._Batch, "run", counted)
+    monkeypatch.setattr(search._Batch, "run", counted)
     return calls
 
 

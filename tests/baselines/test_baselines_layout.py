@@ -156,10 +156,11 @@ def test_the_command_line_parser_imports_neither_torch_nor_sb3():
     [
         ("baselines.experiments.evaluate", ["statistics", "rollouts", "operator_choice"]),
         ("baselines.experiments.benchmark", ["cells", "tables", "figures"]),
+        ("baselines.experiments.attack", ["attack_search"]),
     ],
 )
 def test_a_split_module_re_exports_its_parts(module, parts):
-    """evaluate and benchmark were split into parts; every public name of a part is still
+    """evaluate, benchmark and attack were split into parts; every public name of a part is still
     importable from the module it left, as the very same object."""
     old = importlib.import_module(module)
     for part in parts:
