@@ -191,7 +191,8 @@ def attack_sweep(
     for every cell.  Each cell's attack is one task of :func:`consensus_env.backends.run_cached`
     on ``backend`` (``workers``, ``address``) and writes what :func:`attack` writes into
     ``out_dir/<cell_directory(cell, arms)>``; its task file ``out_dir/tasks/<that name>.json``
-    holds its settings (the configuration's fields resolved), ``generations`` and ``confirm``.
+    holds its directory's name, its settings (the configuration's fields resolved), ``generations``
+    and ``confirm``.
     A run into the same ``out_dir`` reuses every cell whose task file matches and whose report
     is there, and resumes the others from their ``state.json`` (more generations continue a
     finished search).  The workers write the cells' directories, so with a Ray cluster of
@@ -218,7 +219,8 @@ def attack_sweep(
     for arms in arms_sets:
         for cell in cells:
             s = attack_settings(**kw, alpha=cell.alpha, controller=cell.controller, KI=cell.KI, arms=arms)
-            tasks[cell_directory(cell, arms)] = {"settings": s, "generations": generations, "confirm": confirm}
+            name = cell_directory(cell, arms)
+            tasks[name] = {"name": name, "settings": s, "generations": generations, "confirm": confirm}
     for name, task in tasks.items():  # a cell's directory holding another attack is refused before any work
         state = out / name / STATE
         if state.is_file() and json.loads(state.read_text(encoding="utf-8")).get("settings") != task["settings"]:
@@ -233,9 +235,7 @@ def attack_sweep(
         tasks,
         out / TASKS,
         unpack=lambda task, data: (
-            data["result"]
-            if data.get("task") == task and (out / _dir_of(tasks, task) / "report.json").is_file()
-            else None
+            data["result"] if data.get("task") == task and (out / task["name"] / "report.json").is_file() else None
         ),
         send=lambda name, task: {**task, "dir": str((out / name).resolve())},
         progress=progress,
@@ -276,10 +276,6 @@ def attack_sweep(
     atomic_write_text(out / f"{SUMMARY}.json", json.dumps(summary, indent=1) + "\n")
     atomic_write_text(out / f"{SUMMARY}.md", format_sweep_markdown(summary))
     return summary
-
-
-def _dir_of(tasks: dict, task) -> str:
-    return next(name for name, t in tasks.items() if t is task)
 
 
 def _pymunk_text(eps) -> str:
