@@ -3,6 +3,7 @@
     consensus-env delay-margin [--alphas ...] [--KIs ...] [--episodes N] [--seed S]
         [--plant analytic|pymunk] [--duration T] [--window W] [--tol D] [--max-delay D]
         [--resolution R] [--lag TAU] [--confirm CELL,...] [--out DIR] [--no-figures]
+        [--backend local|ray] [--workers N] [--address ADDR]
 
 For each cell of the benchmark's sweep (dynamic alpha in
 :data:`~baselines.experiments.benchmark.ALPHAS`, kinematic KI in
@@ -31,7 +32,10 @@ closest to 0 over the episode.
 Output in ``OUT``: ``delay_margin.json`` (the settings and every probe), ``delay_margin.md``
 (the table) and ``delay_margin.png`` (the margin against alpha and KI).  ``--confirm`` names
 cells (``dynamic_alpha-0.05``, ``kinematic_alpha-0_KI-10``) whose bracket is rerun on the pymunk
-plant (same seeds): the table says whether pymunk agrees at both ends.
+plant (same seeds): the table says whether pymunk agrees at both ends.  Each cell is one task of
+:func:`consensus_env.backends.run_cached` (``--backend local|ray``), its result cached in
+``OUT/cells/<label>.json`` with its settings, so a second run into ``OUT`` reuses the cells whose
+settings did not change and an interrupted study resumes.
 """
 
 from __future__ import annotations
@@ -44,10 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
+from consensus_env import backends
 from consensus_env.cell import DYNAMIC, KINEMATIC, Cell, sweep_cells, takes_KI
 from consensus_env.files import agg_figure, atomic_write, atomic_write_text
 from consensus_env.margins import MARGINS
-from consensus_env.options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, SEED, arg_float_list
+from consensus_env.options import ADDRESS, BACKEND, NO_FIGURES, NO_PROGRESS, OUT, PLANT, SEED, WORKERS, arg_float_list
 from consensus_env.scenarios import PLANTS
 
 from ..arguments import DURATION, EPISODES, check_env_option, check_int, check_number, jsonable
@@ -282,6 +287,22 @@ def delay_margin(cell, seeds, *, max_delay=DEFAULTS["max_delay"], resolution=DEF
 
 
 # --- the study ------------------------------------------------------------------------------------
+def _cell_task(task: dict) -> dict:
+    """One cell of the study, as :func:`study` sends it to a worker: its :func:`delay_margin`
+    and, with ``confirm``, both ends of its bracket rerun on pymunk."""
+    cell = Cell(*task["cell"])
+    s, seeds = dict(task["settings"]), list(task["seeds"])
+    t0 = time.perf_counter()
+    r = delay_margin(cell, seeds, max_delay=task["max_delay"], resolution=task["resolution"], **s)
+    if task["confirm"]:
+        pm = {**s, "plant": "pymunk"}
+        ends = [d for d in (r["held"], r["lost"]) if d is not None]
+        r["pymunk"] = {f"{d:.6g}": probe(cell, d, seeds, **pm)["holds"] for d in ends}
+        r["pymunk_agrees"] = all(r["pymunk"][f"{d:.6g}"] == (d == r["held"]) for d in ends)
+    r["wall_time"] = time.perf_counter() - t0
+    return jsonable(r)
+
+
 def study(
     out,
     *,
@@ -294,10 +315,19 @@ def study(
     confirm=(),
     figures: bool = True,
     progress: bool = True,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
     **settings,
 ) -> dict:
     """Every cell's :func:`delay_margin` over seeds ``seed .. seed + episodes - 1``; ``confirm``:
-    cell labels whose bracket is rerun on pymunk.  Writes ``OUT/delay_margin.{json,md,png}``."""
+    cell labels whose bracket is rerun on pymunk.  Writes ``OUT/delay_margin.{json,md,png}``.
+
+    Each cell is one task of :func:`consensus_env.backends.run_cached` on ``backend``
+    (``local``: ``workers`` processes, default one per core up to the cap; ``ray``: Ray tasks at
+    ``address``), cached in ``OUT/cells/<label>.json`` with the settings it was made from: a
+    second run into the same ``OUT`` reuses every cell whose settings are unchanged (an
+    interrupted study resumes), and recomputes the others."""
     grid = cells(alphas, KIs)
     episodes = check_int("episodes", episodes, 1)
     seed = check_int("seed", seed, 0)
@@ -308,26 +338,46 @@ def study(
     if bad:
         raise ValueError(f"confirm names cells not in the grid: {bad}; the cells are {labels}")
     seeds = list(range(seed, seed + episodes))
+    max_delay = check_number("max_delay", max_delay, positive=True)
+    resolution = check_number("resolution", resolution, positive=True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows = []
-    for c in grid:
-        t0 = time.perf_counter()
-        r = delay_margin(c, seeds, max_delay=max_delay, resolution=resolution, **s)
-        r["wall_time"] = time.perf_counter() - t0
-        if r["label"] in confirm:
-            pm = {**s, "plant": "pymunk"}
-            ends = [d for d in (r["held"], r["lost"]) if d is not None]
-            r["pymunk"] = {f"{d:.6g}": probe(c, d, seeds, **pm)["holds"] for d in ends}
-            r["pymunk_agrees"] = all(r["pymunk"][f"{d:.6g}"] == (d == r["held"]) for d in ends)
-        rows.append(r)
+    tasks = {
+        label: jsonable(
+            {
+                "format": FORMAT,
+                "cell": list(c),
+                "seeds": seeds,
+                "settings": s,
+                "max_delay": max_delay,
+                "resolution": resolution,
+                "confirm": label in confirm,
+            }
+        )
+        for label, c in zip(labels, grid)
+    }
+
+    def done(label, r):
         if progress:
-            print(f"{r['label']}: held {r['held']}, lost {r['lost']} ({r['wall_time']:.1f} s)", file=sys.stderr)
+            print(f"{label}: held {r['held']}, lost {r['lost']} ({r['wall_time']:.1f} s)", file=sys.stderr)
+
+    results, computed = backends.run_cached(
+        _cell_task,
+        tasks,
+        out / "cells",
+        on_done=done,
+        json_kwargs=dict(indent=1),
+        progress=False,
+        backend=backend,
+        workers=workers,
+        address=address,
+    )
     payload = {
         "format": FORMAT,
         "settings": {**s, "seeds": seeds, "max_delay": max_delay, "resolution": resolution, "operator": "delayed_pd"},
-        "rows": rows,
+        "rows": list(results.values()),
+        "cells": {"computed": computed, "reused": [k for k in tasks if k not in computed]},
         "wall_time": time.perf_counter() - start,
     }
     atomic_write_text(out / "delay_margin.json", json.dumps(jsonable(payload), indent=1) + "\n")
@@ -396,6 +446,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lag", type=float, default=d["lag"], help="neuromuscular lag, s (default %(default)s)")
     parser.add_argument("--confirm", default="", help="comma-separated cells to rerun on pymunk at both ends")
     OUT.add(parser, default=DEFAULT_OUT)
+    BACKEND.add(parser)
+    WORKERS.add(parser)
+    ADDRESS.add(parser)
     NO_FIGURES.add(parser)
     NO_PROGRESS.add(parser)
 
@@ -418,6 +471,9 @@ def run(args: argparse.Namespace) -> int:
             confirm=[c for c in args.confirm.split(",") if c],
             figures=not args.no_figures,
             progress=not args.no_progress,
+            backend=args.backend,
+            workers=args.workers,
+            address=args.address,
         )
     except ValueError as exc:
         print(f"consensus-env delay-margin: {exc}", file=sys.stderr)

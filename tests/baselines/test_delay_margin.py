@@ -122,3 +122,42 @@ def test_the_command_writes_into_a_relative_out_from_another_cwd_twice(tmp_path,
     assert "tol" in capsys.readouterr().err
     assert main(["delay-margin", "--confirm", "nope", "--out", "rel/bad", "--no-progress"]) == 2
     assert "confirm" in capsys.readouterr().err
+
+
+def test_the_study_is_each_cells_delay_margin_cached_and_resumed(tmp_path, monkeypatch):
+    """study() runs every cell as one task of the shared runner: each row is that cell's own
+    delay_margin() on the same seeds; a second run into the same directory computes nothing and
+    writes the same table; a changed setting recomputes every cell; a cell file made from other
+    settings (an interrupted or older run) is recomputed, not read."""
+    from baselines.experiments import delay_margin as dm
+
+    kw = dict(alphas=[0.0], KIs=[0.0], episodes=1, max_delay=0.6, resolution=0.2, figures=False, progress=False)
+    first = dm.study(tmp_path, workers=1, **kw, **SMALL)
+    assert first["cells"]["computed"] == ["dynamic_alpha-0", "kinematic_alpha-0_KI-0"]
+    for row, cell in zip(first["rows"], cells(alphas=[0.0], KIs=[0.0])):
+        alone = delay_margin(cell, [0], max_delay=0.6, resolution=0.2, **SMALL)
+        assert (row["held"], row["lost"], row["mechanism"]) == (alone["held"], alone["lost"], alone["mechanism"])
+        assert [p["holds"] for p in row["probes"]] == [p["holds"] for p in alone["probes"]]
+    table = (tmp_path / "delay_margin.md").read_text()
+    calls = []
+    monkeypatch.setattr(dm, "delay_margin", lambda *a, **k: calls.append(a) or alone)
+    again = dm.study(tmp_path, workers=1, **kw, **SMALL)
+    assert again["cells"] == {"computed": [], "reused": first["cells"]["computed"]} and calls == []
+    assert (tmp_path / "delay_margin.md").read_text() == table
+    monkeypatch.undo()
+    cached = tmp_path / "cells" / "kinematic_alpha-0_KI-0.json"
+    data = json.loads(cached.read_text())
+    data["task"]["seeds"] = [7]  # as if made from other seeds
+    cached.write_text(json.dumps(data))
+    assert dm.study(tmp_path, workers=1, **kw, **SMALL)["cells"]["computed"] == ["kinematic_alpha-0_KI-0"]
+    changed = dm.study(tmp_path, workers=1, **{**kw, "resolution": 0.3}, **SMALL)
+    assert sorted(changed["cells"]["computed"]) == sorted(first["cells"]["computed"])
+
+
+def test_the_study_refuses_a_bad_backend_by_name(tmp_path):
+    from baselines.experiments.delay_margin import study
+
+    with pytest.raises(ValueError, match="backend"):
+        study(tmp_path, alphas=[0.0], KIs=[], episodes=1, backend="cluster", progress=False, **SMALL)
+    with pytest.raises(ValueError, match="workers"):
+        study(tmp_path, alphas=[0.0], KIs=[], episodes=1, workers=0, progress=False, **SMALL)
