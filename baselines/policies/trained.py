@@ -169,6 +169,22 @@ def load_model(source, algo: str, *, label: str, **load_kwargs):
         raise ValueError(f"{label} is not a compatible {algo} model: {type(e).__name__}: {e}") from None
 
 
+def _shipped_cells(algo: str) -> str:
+    """``"sac ships for dynamic alpha = 10, 0.1; kinematic KI = 1"``: the cells of ``algo``'s
+    shipped files, read from their names only (short enough for an error message)."""
+    cells: dict[str, list[str]] = {}
+    for path in sorted(MODELS_DIR.glob(f"{algo}_*{SUFFIX[algo]}")):
+        m = _SHIPPED_RE.match(path.name)
+        if m is None or m["algo"] != algo:
+            continue
+        key, value = ("KI", m["KI"]) if m["KI"] is not None else ("alpha", m["alpha"])
+        cells.setdefault(f"{m['controller']} {key}", []).append(value)
+    if not cells:
+        return f"no {algo} operator ships"
+    by_value = {k: sorted(v, key=float, reverse=True) for k, v in cells.items()}
+    return f"{algo} ships for " + "; ".join(f"{k} = {', '.join(v)}" for k, v in by_value.items())
+
+
 def shipped_models() -> dict:
     """The models shipped in ``baselines/models/``: file stem -> path, algo, controller, alpha,
     KI, size in bytes, and (from the model's JSON member) the command that regenerates it and
@@ -297,13 +313,12 @@ def trained_policy(
         candidates = [MODELS_DIR / shipped_name(a, cell) for a in ((algo,) if algo else ALGOS)]
         found = [p for p in candidates if p.is_file()]
         if not found:
-            have = sorted(shipped_models())
             raise FileNotFoundError(
                 f"no shipped {algo or 'trained'} operator for alpha={cell.alpha:g} (controller={cell.controller!r}"
                 + ("" if cell.KI is None else f", KI={cell.KI:g}")
-                + f"): {', '.join(p.name for p in candidates)} not in "
-                f"{MODELS_DIR}; shipped: {have}. Train one with `{_train_command(algo, cell)}` "
-                "or pass path="
+                + f"): {', '.join(p.name for p in candidates)} not in {MODELS_DIR}; "
+                + "; ".join(_shipped_cells(a) for a in ((algo,) if algo else ALGOS))
+                + f". Train one with `{_train_command(algo, cell)}` or pass path="
             )
         path = found[0]
     else:

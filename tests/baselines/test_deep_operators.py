@@ -84,6 +84,11 @@ def _env():
     return gymnasium.make(GYM_ID, alpha=0.05)
 
 
+def _sac_files(directory):
+    """The SAC files of a models directory."""
+    return sorted(directory.glob("sac_*"))
+
+
 # --- the registry -----------------------------------------------------------------------------------
 def test_the_registry_names_every_training_algorithm():
     assert registry.TRAINED_ALGOS == trained.ALGOS
@@ -132,6 +137,20 @@ def test_a_missing_model_names_the_algorithm_the_cell_and_the_train_command(mode
         msg = str(e.value)
         assert msg.startswith("operator 'sac': no shipped sac operator for alpha=0 (controller='dynamic')")
         assert "`consensus-env train --algo sac --alpha 0 --timesteps T --seed S --ship`" in msg
+        # the cells that do ship for that algorithm, from the directory's file names, and no others
+        assert "; sac ships for dynamic alpha = 0.05. Train one" in msg
+        assert "ppo" not in msg.split(". Train")[0] and "cmaes" not in msg
+        with pytest.raises(FileNotFoundError) as e:
+            registry.make_operator("trained", env, cell=dict(alpha=1.0, controller="dynamic", KI=None))
+        listed = str(e.value).split(" not in ")[1].split(". Train")[0]
+        assert listed.endswith(
+            "cmaes ships for dynamic alpha = 0.05, 0; ppo ships for dynamic alpha = 0.05; kinematic KI = 0; "
+            "sac ships for dynamic alpha = 0.05"
+        )
+        for stale in _sac_files(models):
+            stale.unlink()
+        with pytest.raises(FileNotFoundError, match="; no sac operator ships. Train"):
+            registry.make_operator("sac", env, cell=dict(alpha=0.0, controller="dynamic", KI=None))
         with pytest.raises(FileNotFoundError, match="train --algo ppo --alpha 0 --controller kinematic --KI 1 "):
             registry.make_operator("ppo", env, cell=dict(alpha=0.0, controller="kinematic", KI=1.0))
         with pytest.raises(FileNotFoundError, match="train --algo sac --alpha 0 --controller kinematic --KI 0 "):
