@@ -30,9 +30,9 @@ episode ends when it is terminated (the closed loop failed) or truncated (the ti
 Without measurement noise, with a fixed target, a network whose links draw nothing (no jitter,
 loss or random switching) and an operator that draws nothing, the episodes are deterministic:
 every seed gives the same numbers (the standard deviations are 0).  :func:`deterministic_episodes`
-is that rule (the result's ``deterministic``); ``once_if_deterministic=True`` then runs the first
-seed only, the result's ``seeds_represented`` naming every seed it stands for (the benchmark's
-cells do).  ``target="random"``, a noisy scenario or network, or a noisy human model makes the
+is that rule (the result's ``deterministic``); ``once_if_deterministic=True`` then reports the
+first seed only, the result's ``seeds_represented`` naming every seed it stands for (the
+benchmark's cells do), after checking that the first two seeds agree (:data:`VERIFY_SEEDS`).  ``target="random"``, a noisy scenario or network, or a noisy human model makes the
 seeds matter.
 
 Metrics, per episode, read from the env's ``info`` at the episode's last step:
@@ -94,6 +94,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -248,6 +249,34 @@ def _check_seeds(episodes, seed, seeds) -> list[int]:
 
 
 # --- the evaluation -----------------------------------------------------------------------------------
+#: Seeds a deterministic run still runs (``once_if_deterministic``): the second checks the first
+#: stands for it, so an operator that declares ``deterministic`` but draws from its seeds is caught.
+#: The worlds run as one batch after one warm-up, so the second costs little.
+VERIFY_SEEDS = 2
+
+
+def _check_same_episodes(name: str, per_episode: list) -> None:
+    """ValueError unless the episodes of ``per_episode`` (seeds that a deterministic run claims
+    give the same episode) agree in every metric, up to rounding (the worlds of one batch)."""
+    first = per_episode[0]
+    for ep in per_episode[1:]:
+        for key, value in first.items():
+            if key in ("seed", "trajectory"):
+                continue
+            other = ep[key]
+            same = (
+                math.isclose(value, other, rel_tol=1e-9, abs_tol=1e-12)
+                if isinstance(value, float) and isinstance(other, float)
+                else value == other
+            )
+            if not same:
+                raise ValueError(
+                    f"operator {name!r} declares deterministic=True, but seeds {first['seed']} and {ep['seed']} "
+                    f"gave different episodes ({key} {value!r} against {other!r}): its actions must be a "
+                    "function of its observations alone, or it must not declare deterministic"
+                )
+
+
 def evaluate(
     operator,
     *,
@@ -297,10 +326,11 @@ def evaluate(
     one MP4 per episode (:func:`consensus_env.recording.record_video`, the ``rgb_array`` frames);
     one operator only, each re-running the deterministic episodes in a single env.
     ``certificates=True`` adds each episode's ``certificate_ratio`` (:func:`certificate_ratios`,
-    one operator only, re-running the episodes too).  ``once_if_deterministic=True`` runs only
-    the first seed when :func:`deterministic_episodes` proves every seed gives the same episode
-    (the result then has ``episodes`` 1, ``seeds`` the first seed and ``seeds_represented`` all
-    of them).
+    one operator only, re-running the episodes too).  ``once_if_deterministic=True`` reports
+    only the first seed when :func:`deterministic_episodes` proves every seed gives the same
+    episode (the result then has ``episodes`` 1, ``seeds`` the first seed and
+    ``seeds_represented`` all of them); it runs the first :data:`VERIFY_SEEDS` seeds and raises
+    ValueError when they differ (an operator that declares ``deterministic`` falsely).
 
     Returns a JSON-serialisable dict (no NaN: undefined values are None); see the module doc.
     """
@@ -366,7 +396,7 @@ def evaluate(
                 policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                 deterministic = deterministic_episodes(cfg, policy)
                 if deterministic and once_if_deterministic:
-                    seed_list, n = seed_list[:1], 1
+                    seed_list, n = seed_list[:VERIFY_SEEDS], min(n, VERIFY_SEEDS)
                 bar = start_bar(n * cfg.max_agent_steps)
                 per_episode = run_parallel_episodes(env, policy, seed_list, bar)
             finally:
@@ -383,10 +413,10 @@ def evaluate(
                         cfg = env.config
                         policy = make_operator(operator, env, model=model, algo=algo, **operator_cell(cfg))
                         deterministic = deterministic_episodes(cfg, policy)
-                        if deterministic and once_if_deterministic and n > 1:
-                            seed_list, n = seed_list[:1], 1
-                            if size > 1:
-                                continue  # this env closes; the next one has the one world
+                        if deterministic and once_if_deterministic and n > VERIFY_SEEDS:
+                            seed_list, n = seed_list[:VERIFY_SEEDS], VERIFY_SEEDS
+                            if size > n:
+                                continue  # this env closes; the next one has the verifying worlds
                     if bar is None:
                         bar = start_bar(n * cfg.max_agent_steps)
                     chunk = seed_list[start : start + size]
@@ -400,6 +430,9 @@ def evaluate(
     finally:
         if bar is not None:
             bar.close()
+    if deterministic and once_if_deterministic and n > 1:
+        _check_same_episodes(operator_name(operator), per_episode)
+        seed_list, n, per_episode = seed_list[:1], 1, per_episode[:1]
 
     if record is not None or video is not None:
         _record_and_film(operator, policy, seed_list, record, video, target=tgt, **scen, **env_kwargs)

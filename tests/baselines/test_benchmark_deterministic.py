@@ -194,3 +194,49 @@ def test_the_paired_comparison_of_deterministic_cells_is_one_exact_difference(tm
 def test_once_if_deterministic_must_be_a_bool():
     with pytest.raises(ValueError, match="once_if_deterministic"):
         evaluate("pd", seeds=[0], alpha=0.05, duration=0.5, once_if_deterministic="yes")
+
+
+class _FalselyDeterministic:
+    """PD that declares ``deterministic`` but adds to each world's force a bias drawn from that
+    world's reset seed."""
+
+    deterministic = True
+
+    def __init__(self, env):
+        self.pd = registry.make_operator("pd", env)
+        self.bias = np.zeros(2)
+
+    def reset(self, seeds):
+        self.bias = np.stack([np.random.default_rng(int(s)).uniform(-0.5, 0.5, size=2) for s in seeds])
+
+    def __call__(self, obs):
+        return np.clip(self.pd(obs) + self.bias, -1.0, 1.0)
+
+
+def test_a_false_deterministic_declaration_is_caught_not_trusted():
+    """An operator that declares itself deterministic but draws from its seeds: the rule believes
+    the declaration (it reads no actions), but running once checks a second seed and refuses
+    the run by name; without the declaration the same operator runs every seed and they differ.
+    An honest operator passes the check and reports its first seed."""
+    import gymnasium
+
+    from consensus_env.envs import GYM_ID
+
+    env = gymnasium.make(GYM_ID, alpha=0.05, duration=0.5)
+    try:
+        liar = _FalselyDeterministic(env)
+        assert registry.deterministic_operator(liar) is True
+        with pytest.raises(ValueError, match=r"declares deterministic=True, but seeds 0 and 1 gave different"):
+            evaluate(liar, seeds=SEEDS, alpha=0.05, duration=0.5, once_if_deterministic=True)
+        with pytest.raises(ValueError, match="seeds 0 and 1"):  # one world per vector env, too
+            evaluate(liar, seeds=SEEDS, alpha=0.05, duration=0.5, once_if_deterministic=True, num_envs=1)
+        honest = _FalselyDeterministic(env)
+        honest.reset = lambda seeds: None  # the bias stays 0
+        r = evaluate(honest, seeds=SEEDS, alpha=0.05, duration=0.5, once_if_deterministic=True)
+        assert r["episodes"] == 1 and r["seeds_represented"] == SEEDS
+        assert r["returns"] == evaluate("pd", seeds=[0], alpha=0.05, duration=0.5)["returns"]
+        liar.deterministic = False
+        r = evaluate(liar, seeds=SEEDS, alpha=0.05, duration=0.5, once_if_deterministic=True)
+        assert r["deterministic"] is False and len(set(r["returns"])) == len(SEEDS)
+    finally:
+        env.close()
