@@ -32,7 +32,8 @@ import numpy as np
 
 from consensus_env.cell import DYNAMIC, Cell
 
-from .scripted import base_policy, base_record
+from . import scripted
+from .linear import LinearOperator
 
 __all__ = [
     "ALGOS",
@@ -67,8 +68,10 @@ FIXED_TARGET_DIR = MODELS_DIR / "fixed_target"
 #: Size limit of a shipped model, bytes.
 MAX_MODEL_BYTES = 2_000_000
 #: Base operators a residual model adds its action to (``TrainConfig.base``): the paper's PD
-#: human, or none (the model's action is the operator's).
-BASES = ("pd", "none")
+#: human, the cell's shipped CMA-ES operator (a linear correction of PD: the deep model then
+#: corrects the best linear operator, and starts as it), or none (the model's action is the
+#: operator's).
+BASES = ("pd", "cmaes", "none")
 #: The plain-JSON member of a model zip that holds the run's settings.
 METADATA_MEMBER = "consensus_env.json"
 _SHIPPED_RE = re.compile(
@@ -183,6 +186,32 @@ def _shipped_cells(algo: str) -> str:
         return f"no {algo} operator ships"
     by_value = {k: sorted(v, key=float, reverse=True) for k, v in cells.items()}
     return f"{algo} ships for " + "; ".join(f"{k} = {', '.join(v)}" for k, v in by_value.items())
+
+
+def base_policy(spec: dict | None):
+    """The operator a residual model's actions are added to, rebuilt from its record in the
+    model's metadata: a scripted operator (:func:`baselines.policies.scripted.base_policy`), or
+    a linear one (``{"name": "cmaes", "weights", "bias", "base", "file"}``, the weights and bias
+    in the record, so the model file needs nothing else); None (a plain model) gives None."""
+    if isinstance(spec, dict) and spec.get("name") == "cmaes":
+        try:
+            return LinearOperator(spec["weights"], spec["bias"], scripted.base_policy(spec["base"]))
+        except (KeyError, TypeError):
+            raise ValueError(f"a residual model's cmaes base needs weights, bias and base: {spec!r}") from None
+    return scripted.base_policy(spec)
+
+
+def base_record(base) -> dict | None:
+    """The metadata record of a base operator (the inverse of :func:`base_policy`)."""
+    if isinstance(base, LinearOperator):
+        return {
+            "name": "cmaes",
+            "weights": base.weights.tolist(),
+            "bias": base.bias.tolist(),
+            "base": scripted.base_record(base.base),
+            "file": None if base.path is None else Path(base.path).name,
+        }
+    return scripted.base_record(base)
 
 
 def shipped_models() -> dict:

@@ -179,7 +179,8 @@ class TrainConfig:
     base: str = field(
         default="pd",
         metadata={
-            "help": "pd: the model's action corrects the paper's PD operator (starts as PD; default); none: the model acts alone",
+            "help": "pd: the model's action corrects the paper's PD operator (starts as PD; default); cmaes: it corrects "
+            "the cell's shipped CMA-ES operator (starts as it); none: the model acts alone",
             "choices": BASES,
         },
     )

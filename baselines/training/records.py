@@ -16,7 +16,8 @@ import numpy as np
 from consensus_env.files import agg_figure, atomic_write_bytes, png_bytes
 
 from ..experiments.evaluate import compact
-from ..policies.scripted import base_record
+from ..policies.scripted import base_record as scripted_record
+from ..policies.trained import base_record
 from .config import CSV_COLUMNS, TrainConfig
 
 __all__ = [
@@ -45,8 +46,25 @@ def pd_operator(cfg: TrainConfig):
 
 
 def base_operator(cfg: TrainConfig):
-    """The base operator of a residual run (``cfg.base``), None for ``base="none"``."""
-    return None if cfg.base == "none" else pd_operator(cfg)
+    """The base operator of a residual run (``cfg.base``): the PD operator, the cell's shipped
+    CMA-ES operator (``base="cmaes"``; FileNotFoundError naming the cell when none ships), or None
+    for ``base="none"``."""
+    if cfg.base == "none":
+        return None
+    if cfg.base == "cmaes":
+        from consensus_env.cell import Cell
+
+        from ..policies.trained import trained_policy
+
+        linear = trained_policy(Cell(cfg.controller, cfg.alpha, cfg.KI), algo="cmaes")
+        pd = pd_operator(cfg)
+        if scripted_record(linear.base) != scripted_record(pd):
+            raise ValueError(
+                f"base 'cmaes': {linear.path.name} corrects a PD operator of other settings than this run's "
+                f"env ({scripted_record(linear.base)} against {scripted_record(pd)})"
+            )
+        return linear
+    return pd_operator(cfg)
 
 
 def curve_csv_bytes(rows) -> bytes:
