@@ -32,8 +32,9 @@ loss or random switching) and an operator that draws nothing, the episodes are d
 every seed gives the same numbers (the standard deviations are 0).  :func:`deterministic_episodes`
 is that rule (the result's ``deterministic``); ``once_if_deterministic=True`` then reports the
 first seed only, the result's ``seeds_represented`` naming every seed it stands for (the
-benchmark's cells do), after checking that the first two seeds agree (:data:`VERIFY_SEEDS`).  ``target="random"``, a noisy scenario or network, or a noisy human model makes the
-seeds matter.
+benchmark's cells do), after checking that the first two seeds agree (:data:`VERIFY_SEEDS`).
+``target="random"``, a noisy scenario or network, or a noisy human model makes the seeds
+matter.
 
 Metrics, per episode, read from the env's ``info`` at the episode's last step:
 
