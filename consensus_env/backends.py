@@ -6,7 +6,8 @@ calling process as soon as it is ready (the caller stores results and shows prog
 workers, local or on a Ray cluster, never touch the output directory).  ``fn`` must be a
 module-level function and tasks plain picklable values; results are then the same whatever the
 backend, the number of workers or the order of completion, as long as ``fn`` is a pure function
-of its task.
+of its task.  Each worker first loads the plugins the calling process loaded
+(:mod:`consensus_env.plugins`), so the names they registered are known there too.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
+
+from .plugins import loaded_plugins, restore_plugins
 
 __all__ = [
     "BACKENDS",
@@ -182,7 +185,14 @@ def _run_local(fn, tasks, on_done, workers: int) -> None:
             on_done(task, fn(task))
         return
     # "spawn": fresh interpreters, the same on every platform, and safe next to tqdm's thread
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    # each worker first loads the plugins this process loaded (consensus_env.plugins)
+    state = loaded_plugins()
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=restore_plugins if state else None,
+        initargs=(state,) if state else (),
+    ) as pool:
         pending = {pool.submit(fn, task): task for task in tasks}
         try:
             while pending:
@@ -207,6 +217,12 @@ def import_ray():
     return ray
 
 
+def _with_plugins(state, fn, task):
+    """A Ray task: ``fn(task)`` once the worker has loaded the plugins of ``state``."""
+    restore_plugins(state)
+    return fn(task)
+
+
 def _run_ray(fn, tasks, on_done, address) -> None:
     ray = import_ray()
     started = False
@@ -217,8 +233,13 @@ def _run_ray(fn, tasks, on_done, address) -> None:
             ray.init(num_cpus=RAY_LOCAL_CPUS, include_dashboard=False)
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(fn)
-        refs = {remote.remote(task): task for task in tasks}
+        state = loaded_plugins()
+        if state:  # each task first loads the plugins this process loaded (once per worker)
+            remote = ray.remote(num_cpus=1)(_with_plugins)
+            refs = {remote.remote(state, fn, task): task for task in tasks}
+        else:
+            remote = ray.remote(num_cpus=1)(fn)
+            refs = {remote.remote(task): task for task in tasks}
         pending = list(refs)
         try:
             while pending:

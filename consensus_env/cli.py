@@ -4,6 +4,11 @@ Each subcommand lives in its own module, imported only when that subcommand is r
 ``--help`` is asked for: ``consensus-env --help`` imports none of them (nor numba, pymunk, torch,
 stable-baselines3, Gymnasium or NumPy), and ``reproduce`` does not need the training extras.  A
 subcommand module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+
+Plugins (:mod:`consensus_env.plugins`): the installed entry points of ``consensus_env.plugins``
+are loaded when a subcommand is chosen, before its module is imported; ``--plugin MODULE`` or
+``--plugin FILE.py`` (repeatable, before the subcommand) loads one more as it is parsed.  A
+plugin that fails is a usage error naming it (exit status 2).
 """
 
 from __future__ import annotations
@@ -46,6 +51,20 @@ SUBCOMMANDS = {
 }
 
 
+class _PluginAction(argparse.Action):
+    """``--plugin SPEC``: load the plugin as the option is parsed (before the subcommand's parser
+    reads its choices); the values given are kept in order."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .plugins import PluginError, load_plugin
+
+        try:
+            load_plugin(values)
+        except PluginError as exc:
+            parser.error(str(exc))
+        setattr(namespace, self.dest, [*(getattr(namespace, self.dest, None) or []), values])
+
+
 class _SubcommandParser(argparse.ArgumentParser):
     """The parser of one subcommand: its module is imported, and its options added, the first time
     the parser parses or prints its help (when the subcommand is chosen)."""
@@ -59,6 +78,12 @@ class _SubcommandParser(argparse.ArgumentParser):
         module, self._module_name = self._module_name, None
         if module is None:
             return
+        from .plugins import PluginError, load_plugins
+
+        try:
+            load_plugins()
+        except PluginError as exc:
+            self.error(str(exc))
         try:
             importlib.import_module(module).add_arguments(self)
         except ImportError as exc:  # an optional extra is missing: the subcommand explains itself
@@ -80,6 +105,13 @@ class _SubcommandParser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line; a subcommand's module is imported when the subcommand is parsed."""
     parser = argparse.ArgumentParser(prog="consensus-env", description=__doc__.splitlines()[0].replace("``", ""))
+    parser.add_argument(
+        "--plugin",
+        action=_PluginAction,
+        metavar="MODULE|FILE.py",
+        help="load a plugin that registers extensions: a module on sys.path or in the current directory, or a "
+        "Python file (repeatable; the installed plugins, entry points of consensus_env.plugins, load without it)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_SubcommandParser)
     for name, (module, help_) in SUBCOMMANDS.items():
         sub.add_parser(name, help=help_, description=help_, module=module)
