@@ -156,6 +156,8 @@ def _load_file(spec: str) -> str:
             return key
         raise PluginError(f"plugin={spec!r}: a module named {name!r} is already imported (from {present!r})")
     module_spec = importlib.util.spec_from_file_location(name, path)
+    if module_spec is None or module_spec.loader is None:  # pragma: no cover (a .py file always has one)
+        raise PluginError(f"plugin={spec!r}: Python cannot import this file")
     module = importlib.util.module_from_spec(module_spec)
     sys.modules[name] = module  # dataclasses and pickle look the module up by its name
     try:
