@@ -231,3 +231,18 @@ def test_the_benchmark_on_two_workers_runs_a_plugin_operator(fresh, tmp_path):
         here = json.loads(json.dumps(cells.run_cell(d["settings"]), allow_nan=False))
         assert here["result"]["per_episode"] == d["result"]["per_episode"]
         assert here["trajectory"] == d["trajectory"]
+
+
+def test_ray_tasks_run_a_plugin_operator(fresh):
+    """Ray's workers load the calling process's plugins too: a cell of the plugin's operator run
+    as a Ray task (a local instance) equals the same cell computed here."""
+    ray = pytest.importorskip("ray")
+    assert not ray.is_initialized()
+    from baselines.experiments import cells
+
+    plug.load_plugin(SATURATED)
+    settings = cells._settings("dynamic", 0.05, None, "saturated", 1, 0, 1.0, "paper", "analytic")
+    got = []
+    backends.run_tasks(cells.run_cell, [settings], lambda task, result: got.append(result), backend="ray")
+    assert not ray.is_initialized()
+    assert [r["result"]["per_episode"] for r in got] == [cells.run_cell(settings)["result"]["per_episode"]]
