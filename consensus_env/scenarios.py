@@ -110,6 +110,10 @@ class Scenario:
                                on a saturated joint (anti-windup)
     saturation_time 1          with torque_limit: a joint saturated for longer than this ends the run
                                with status "saturated", s (:mod:`consensus_env.margins`)
+    port_energy   None         None, or the energy tank of each arm's operator port (J): the most
+                               energy the port may inject while the tank is not refilled; a force
+                               that would overdraw it is scaled (:func:`port_tank`)
+    port_refill   0            with port_energy: the tank's constant refill rate, W
     ============  ===========  ================================================================
 
     Robust options (``sigma``, ``e_mod``, ``vartheta_bounds``, ``torque_limit``,
@@ -148,6 +152,8 @@ class Scenario:
     torque_limit: float | None = None
     KD: float | tuple = 20.0
     saturation_time: float = SATURATION_TIME
+    port_energy: float | None = None
+    port_refill: float = 0.0
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -179,6 +185,7 @@ class Scenario:
             ("sigma", False),
             ("e_mod", False),
             ("saturation_time", True),
+            ("port_refill", False),
         ):
             v = getattr(self, name)
             if not _is_real(v) or not np.isfinite(v):
@@ -248,6 +255,15 @@ class Scenario:
             if not _is_real(v) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"torque_limit must be None or a finite number > 0 (N m), got {v!r}")
             set_("torque_limit", float(v))
+        if self.port_energy is not None:
+            v = self.port_energy
+            if not _is_real(v) or not np.isfinite(v) or v < 0:
+                raise ValueError(f"port_energy must be None or a finite number >= 0 (J), got {v!r}")
+            set_("port_energy", float(v))
+        elif self.port_refill != 0.0:
+            raise ValueError(
+                f"port_refill={self.port_refill!r} refills the operator port's energy tank: it needs port_energy"
+            )
         SERVOS[self.controller].check(self)
 
     @property

@@ -13,6 +13,7 @@ from .control import Controller
 from .model import jacobian, theta_of
 from .plants import FusablePlant, Plant, plant_factory
 from .plants.analytic import PARALLEL_WORLDS, fused_period
+from .port import port_tank
 from .scenarios import Scenario
 
 __all__ = [
@@ -101,7 +102,9 @@ class ClosedLoop:
 
     Attributes (true plant state, for operators and metrics; the controller sees only the
     measured, possibly noisy, q, q', x): ``t``, ``q``, ``dq``, ``x``, ``dx``, ``xo``, ``xo0``,
-    ``force`` (last applied operator force), ``status``, ``max_gap``; ``failure`` (B,) the
+    ``force`` (last applied operator force: the requested one scaled by the port's energy tank
+    when ``Scenario.port_energy`` is set, :mod:`consensus_env.port`), ``port_level`` (N,) the
+    tanks' levels (J; None without a tank), ``status``, ``max_gap``; ``failure`` (B,) the
     check that ended each copy's run (:data:`consensus_env.margins.FAILURE_CHECKS`, "" while
     it runs); ``margins`` ``{check: (B,)}`` the last period's failure margins and ``margin``
     their least, ``min_margin`` (B,) the least ``margin`` since the copy's reset
@@ -126,6 +129,8 @@ class ClosedLoop:
         self.q, self.dq = self.world.q.copy(), self.world.dq.copy()
         self.x, self.dx = self.world.x.copy(), self.world.dx.copy()
         self.force = np.zeros((self.N, 2))
+        #: the operator ports' energy tanks (J), one per arm; None without Scenario.port_energy
+        self.port_level = None if sc.port_energy is None else np.full(self.N, sc.port_energy)
         self._max_gap = np.zeros(self.B)
         self._forced = False
         self.tau = np.zeros((self.N, 2))
@@ -169,6 +174,8 @@ class ClosedLoop:
         self.x[sl], self.dx[sl] = self.world.x[sl], self.world.dx[sl]
         self.force[sl] = 0.0
         self.tau[sl] = 0.0
+        if self.port_level is not None:
+            self.port_level[sl] = sc.port_energy
         self.controller.reset_copy(b, self.world.x[sl])
         self.controller.seed_links(b, self.rngs[b])  # a random network's draws: spawned, the noise stream is untouched
         self.xo0[sl] = self.controller.xo[sl]
@@ -193,6 +200,7 @@ class ClosedLoop:
             "saturated": self._saturated[b * self.n : (b + 1) * self.n].copy(),
             "max_gap": float(self._max_gap[b]),
             "xo0": self.xo0[b * self.n : (b + 1) * self.n].copy(),
+            "port_level": None if self.port_level is None else self.port_level[b * self.n : (b + 1) * self.n].copy(),
         }
 
     def restore(self, b: int, snap: dict, seed) -> None:
@@ -212,6 +220,9 @@ class ClosedLoop:
         self._saturated[sl] = snap.get("saturated", 0)
         self._max_gap[b] = snap.get("max_gap", self.world.gap[b])
         self.xo0[sl] = snap["xo0"]
+        if self.port_level is not None:
+            level = snap.get("port_level")
+            self.port_level[sl] = self.scenario.port_energy if level is None else level
         self.force[sl] = 0.0
         self.tau[sl] = 0.0
         self._det_sign[sl] = np.sign(self.controller.det[sl])
@@ -337,6 +348,8 @@ class ClosedLoop:
         active = running
         if not active.any():
             return self._status_out()
+        if self.port_level is not None:
+            F = self._port(F, active)
         n = self.n
         qm, dqm, xm = self._measure()
         sc = self.scenario
@@ -384,6 +397,23 @@ class ClosedLoop:
             if F is not None:
                 F = np.where(keep, F, 0.0)
         return self._finish_period(tau, F, active, stepped=False)
+
+    def _port(self, F: np.ndarray | None, active: np.ndarray) -> np.ndarray | None:
+        """The forces the operator ports apply this period: ``F`` through each arm's energy tank
+        (:func:`consensus_env.port.port_tank`) for the ``active`` copies, whose tanks are
+        updated; the other copies' tanks and forces are left as they are."""
+        sc = self.scenario
+        assert self.port_level is not None and sc.port_energy is not None
+        req = np.zeros((self.N, 2)) if F is None else F
+        applied, level = port_tank(req, self.dx, self.port_level, sc.port_energy, sc.port_refill, self.dt)
+        if active.all():
+            self.port_level[:] = level
+        else:
+            rows = np.repeat(active, self.n)
+            self.port_level[rows] = level[rows]
+            if applied is not req:
+                applied = np.where(rows[:, None], applied, req)
+        return applied if F is not None else None
 
     def _failed_checks(self, tau: np.ndarray, det: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per copy: (singular, runaway).  Singular: the estimated Jacobian's determinant is below
