@@ -39,7 +39,10 @@ ENV_DOC = r"""
     | 1 | force on the arm's end-effector along Y, divided by ``max_force`` | -1 | 1 | (N / max_force) |
 
     The force ``F = max_force * clip(a, -1, 1)`` (newtons, default ``max_force = 40``) is held
-    over the agent step and applied at the end-effector (joint torques ``tau_h = J^T F``).
+    over the agent step and applied at the end-effector (joint torques ``tau_h = J^T F``).  With
+    the Scenario field ``port_energy`` the port has an energy tank (:mod:`consensus_env.port`):
+    a force that would inject more energy than the tank holds is scaled down on the plant (the
+    reward, the effort and ``info["force"]`` still count the force asked for).
     Finite values outside the box are clipped and counted in ``info["clipped"]``; NaN, inf, a
     wrong shape, a non-numeric dtype, or unknown/missing agents raise ``ValueError``.
 
