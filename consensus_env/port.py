@@ -30,13 +30,17 @@ def port_tank(
     at the period's start (m/s), ``level`` (N,) the tank levels (J).  The tank first refills by
     ``refill * dt`` (up to ``capacity``); a port whose injection ``F . v * dt`` exceeds that has
     its force scaled by ``available / (F . v * dt)`` and the tank is left empty; every other force
-    is returned unchanged (the same values, bit for bit).  ``F`` and ``level`` are not modified."""
+    is returned unchanged (the same values, bit for bit).  A power beyond the floats (an
+    overflowing ``F . v``) that is not a withdrawal is treated as an injection larger than any
+    tank: that force becomes 0.  ``F`` and ``level`` are not modified."""
     available = np.minimum(level + refill * dt, capacity)
-    drawn = np.einsum("ij,ij->i", F, v) * dt
-    over = drawn > available
+    with np.errstate(over="ignore", invalid="ignore"):  # a product beyond the floats: inf or NaN
+        drawn = np.einsum("ij,ij->i", F, v) * dt
+    over = ~(drawn <= available)  # NaN (opposite infinite terms) counts as injecting
     if not over.any():
         return F, available - np.maximum(drawn, 0.0)
-    scale = np.where(over, available / np.where(over, drawn, 1.0), 1.0)
+    ok = over & np.isfinite(drawn)
+    scale = np.where(ok, available / np.where(ok, drawn, 1.0), np.where(over, 0.0, 1.0))
     applied = np.where(over[:, None], F * scale[:, None], F)
     after = np.where(over, 0.0, available - np.maximum(drawn, 0.0))
     return applied, after

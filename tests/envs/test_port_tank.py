@@ -217,3 +217,22 @@ def test_bad_tank_settings_name_the_field_and_the_value(field, value):
 def test_a_refill_without_a_tank_is_an_error():
     with pytest.raises(ValueError, match=r"port_refill=0\.5 .*needs port_energy"):
         ce.paper_scenario(port_refill=0.5)
+
+
+def test_the_law_on_a_few_closed_forms():
+    """port_tank by hand: a push within the tank is applied and paid; one beyond it is scaled to
+    what the tank holds (refill first, capped at the capacity); a withdrawal is untouched and
+    pays nothing; a power beyond the floats that is not a withdrawal becomes no force."""
+    from consensus_env.port import port_tank
+
+    F = np.array([[10.0, 0.0], [10.0, 0.0], [-10.0, 0.0], [1e300, 1e300], [-1e300, -1e300], [1e300, -1e300]])
+    v = np.array([[1.0, 5.0], [4.0, 0.0], [2.0, 0.0], [1e300, 1e300], [1e300, 1e300], [1e300, 1e300]])
+    level = np.array([1.0, 0.1, 0.0, 1.0, 0.5, 1.0])
+    applied, after = port_tank(F, v, level, capacity=1.0, refill=2.0, dt=0.01)
+    # refill 0.02 J, capped at 1: available (1, 0.12, 0.02, 1, 0.52, 1)
+    assert np.array_equal(applied[0], F[0]) and after[0] == pytest.approx(1.0 - 0.1)
+    assert applied[1] == pytest.approx(F[1] * 0.12 / 0.4) and after[1] == 0.0
+    assert np.array_equal(applied[2], F[2]) and after[2] == pytest.approx(0.02)
+    assert np.array_equal(applied[3], [0.0, 0.0]) and after[3] == 0.0
+    assert np.array_equal(applied[4], F[4]) and after[4] == pytest.approx(0.52)
+    assert np.array_equal(applied[5], [0.0, 0.0]) and after[5] == 0.0
