@@ -236,3 +236,24 @@ def test_the_law_on_a_few_closed_forms():
     assert np.array_equal(applied[3], [0.0, 0.0]) and after[3] == 0.0
     assert np.array_equal(applied[4], F[4]) and after[4] == pytest.approx(0.52)
     assert np.array_equal(applied[5], [0.0, 0.0]) and after[5] == 0.0
+
+
+def test_a_recording_with_a_tank_replays_bit_for_bit(tmp_path):
+    """A recorded episode carries the tank in its settings and replays bit for bit; the tank
+    acted in it (the same pushes without a tank give another episode)."""
+    from consensus_env.recording import load_recording, record_episodes
+    from consensus_env.replaying import replay
+
+    kw = dict(alpha=1.0, plant="analytic", engage_time=1.0, duration=3.0, **ce.ROBUST)
+
+    def push(obs):
+        return np.array([1.0, 1.0], dtype=np.float32)
+
+    runs = {}
+    for energy in (0.5, None):
+        d = record_episodes(push, [2], tmp_path / f"tank{energy}", operator="push", port_energy=energy, **kw)
+        rec = load_recording(d)
+        assert rec.make_env().unwrapped.config.scenario.port_energy == energy
+        runs[energy] = rec.episodes[0].observations
+    assert replay(tmp_path / "tank0.5", check=True).ok
+    assert not np.array_equal(runs[0.5], runs[None])
