@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["port_tank"]
+__all__ = ["port_tank", "port_forces"]
 
 
 def port_tank(
@@ -44,3 +44,26 @@ def port_tank(
     applied = np.where(over[:, None], F * scale[:, None], F)
     after = np.where(over, 0.0, available - np.maximum(drawn, 0.0))
     return applied, after
+
+
+def port_forces(
+    F: np.ndarray | None,
+    v: np.ndarray,
+    level: np.ndarray,
+    active: np.ndarray,
+    n: int,
+    capacity: float,
+    refill: float,
+    dt: float,
+) -> np.ndarray | None:
+    """:func:`port_tank` over a closed loop's copies: the forces the ports apply this period.
+    ``F`` (B n, 2) or None (no operator: every tank still refills), ``active`` (B,) the copies
+    still running; their tanks in ``level`` (B n,) are updated in place, the other copies'
+    tanks and forces are left as they are."""
+    req = np.zeros_like(v) if F is None else F
+    applied, after = port_tank(req, v, level, capacity, refill, dt)
+    rows = np.repeat(active, n)
+    level[rows] = after[rows]
+    if not active.all() and applied is not req:
+        applied = np.where(rows[:, None], applied, req)
+    return applied if F is not None else None

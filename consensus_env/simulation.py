@@ -13,7 +13,7 @@ from .control import Controller
 from .model import jacobian, theta_of
 from .plants import FusablePlant, Plant, plant_factory
 from .plants.analytic import PARALLEL_WORLDS, fused_period
-from .port import port_tank
+from .port import port_forces
 from .scenarios import Scenario
 
 __all__ = [
@@ -348,11 +348,11 @@ class ClosedLoop:
         active = running
         if not active.any():
             return self._status_out()
-        if self.port_level is not None:
-            F = self._port(F, active)
+        sc = self.scenario
+        if self.port_level is not None:  # the operator ports' energy tanks (consensus_env.port)
+            F = port_forces(F, self.dx, self.port_level, active, self.n, sc.port_energy, sc.port_refill, self.dt)
         n = self.n
         qm, dqm, xm = self._measure()
-        sc = self.scenario
         w = self.world
         if self._fused is not None and active.all():  # one compiled call: controller, checks, plant substeps
             w = cast(FusablePlant, w)
@@ -397,23 +397,6 @@ class ClosedLoop:
             if F is not None:
                 F = np.where(keep, F, 0.0)
         return self._finish_period(tau, F, active, stepped=False)
-
-    def _port(self, F: np.ndarray | None, active: np.ndarray) -> np.ndarray | None:
-        """The forces the operator ports apply this period: ``F`` through each arm's energy tank
-        (:func:`consensus_env.port.port_tank`) for the ``active`` copies, whose tanks are
-        updated; the other copies' tanks and forces are left as they are."""
-        sc = self.scenario
-        assert self.port_level is not None and sc.port_energy is not None
-        req = np.zeros((self.N, 2)) if F is None else F
-        applied, level = port_tank(req, self.dx, self.port_level, sc.port_energy, sc.port_refill, self.dt)
-        if active.all():
-            self.port_level[:] = level
-        else:
-            rows = np.repeat(active, self.n)
-            self.port_level[rows] = level[rows]
-            if applied is not req:
-                applied = np.where(rows[:, None], applied, req)
-        return applied if F is not None else None
 
     def _failed_checks(self, tau: np.ndarray, det: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per copy: (singular, runaway).  Singular: the estimated Jacobian's determinant is below
