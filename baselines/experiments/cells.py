@@ -371,9 +371,13 @@ def grid(
 
 def cell_name(s: dict) -> str:
     """File-name stem of a cell: ``dynamic_alpha-0.05_pd``, ``kinematic_alpha-0_KI-10_zero``,
-    ``robust_dynamic_alpha-10_pd``, ``joint_pd_KD-20_pd``."""
+    ``robust_dynamic_alpha-10_pd``, ``joint_pd_KD-20_pd``; a cell of given reward weights
+    ``weights-effort0.004_dynamic_alpha-0.05_pd`` (terms in name order), so that a weighted run
+    into the same directory keeps the default cells' files beside its own."""
+    weights = s.get("weights")
     name = (
-        ("" if s.get("network", "paper") == "paper" else f"{s['network']}-network_")
+        ("" if not weights else "weights-" + "-".join(f"{k}{weights[k]:.12g}" for k in sorted(weights)) + "_")
+        + ("" if s.get("network", "paper") == "paper" else f"{s['network']}-network_")
         + ("" if s.get("config", "paper") == "paper" else f"{s['config']}_")
         + (
             f"joint_pd_KD-{s['KD']:.12g}"

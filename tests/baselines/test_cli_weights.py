@@ -29,9 +29,11 @@ def test_benchmark_weights_move_each_cells_return_by_the_closed_form(tmp_path, c
         cells[label] = {p.name: json.loads(p.read_text()) for p in sorted((out / "cells").glob("*.json"))}
         settings = json.loads((out / "results.json").read_text())["settings"]
         assert settings["weights"] == (None if label == "default" else {"effort": 4e-3})
-    assert cells["default"].keys() == cells["heavy"].keys() and len(cells["default"]) == 5
+    # a weighted cell's file is the default cell's name behind the weights
+    assert cells["heavy"].keys() == {f"weights-effort0.004_{n}" for n in cells["default"]}
+    assert len(cells["default"]) == 5
     for name, d in cells["default"].items():
-        h = cells["heavy"][name]
+        h = cells["heavy"][f"weights-effort0.004_{name}"]
         assert "weights" not in d["settings"] and h["settings"]["weights"] == {"effort": 4e-3}
         for de, he in zip(d["result"]["per_episode"], h["result"]["per_episode"], strict=True):
             assert he["effort_l2"] == de["effort_l2"]  # the same episode; only the price of effort moves
@@ -40,7 +42,7 @@ def test_benchmark_weights_move_each_cells_return_by_the_closed_form(tmp_path, c
             assert he["return"] < de["return"]
 
 
-def test_a_benchmark_cell_of_other_weights_is_recomputed_not_reused(tmp_path, capsys):
+def test_a_benchmark_cell_of_other_weights_is_recomputed_and_kept_beside_the_default(tmp_path, capsys):
     argv = ["benchmark", "--quick", "--operators", "pd", "--duration", "0.5", "--plant", "analytic"]
     argv += ["--workers", "1", "--no-figures", "--no-progress", "--out", str(tmp_path)]
     assert main([*argv, "--weights", "effort=4e-3"]) == 0
@@ -49,6 +51,12 @@ def test_a_benchmark_cell_of_other_weights_is_recomputed_not_reused(tmp_path, ca
     assert "0 cell(s) computed, 5 reused" in capsys.readouterr().out
     assert main(argv) == 0
     assert "5 cell(s) computed, 0 reused" in capsys.readouterr().out
+    # both kinds of cell now live side by side: neither run overwrote the other's files
+    assert len(list((tmp_path / "cells").glob("*.json"))) == 10
+    assert main([*argv, "--weights", "effort=4e-3"]) == 0
+    assert "0 cell(s) computed, 5 reused" in capsys.readouterr().out
+    assert main(argv) == 0
+    assert "0 cell(s) computed, 5 reused" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
