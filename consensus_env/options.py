@@ -225,15 +225,19 @@ def arg_float_pair(flag: str, check: Callable | None = None):
     return typed(flag, parse_pair, "X,Y (two numbers)", check)
 
 
-def arg_int_list(flag: str):
-    """argparse type: comma-separated integers."""
-    return typed(flag, lambda text: [int(v) for v in text.split(",")], "comma-separated integers", None)
+def arg_int_list(flag: str, check=None):
+    """argparse type: comma-separated integers, then ``check(values)`` if given."""
+    return typed(flag, lambda text: [int(v) for v in text.split(",")], "comma-separated integers", check)
 
 
-def arg_float_list(flag: str):
-    """argparse type: comma-separated numbers (an empty text is the empty list)."""
+def arg_float_list(flag: str, check=None):
+    """argparse type: comma-separated numbers (an empty or blank text is the empty list), then
+    ``check(values)`` if given."""
     return typed(
-        flag, lambda text: [float(v) for v in text.split(",")] if text else [], "comma-separated numbers", None
+        flag,
+        lambda text: [float(v) for v in text.split(",")] if text.strip() else [],
+        "comma-separated numbers",
+        check,
     )
 
 

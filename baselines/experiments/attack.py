@@ -36,7 +36,19 @@ from pathlib import Path
 from consensus_env import backends
 from consensus_env.cell import ALPHAS, DYNAMIC, KINEMATIC, KIS, Cell, sweep_cells
 from consensus_env.files import atomic_write_text
-from consensus_env.options import ADDRESS, ALPHA, BACKEND, CONTROLLER, KI, NO_PROGRESS, OUT, SEED, WORKERS, typed
+from consensus_env.options import (
+    ADDRESS,
+    ALPHA,
+    BACKEND,
+    CONTROLLER,
+    KI,
+    NO_PROGRESS,
+    OUT,
+    SEED,
+    WORKERS,
+    arg_float_list,
+    typed,
+)
 from consensus_env.scenarios import PAPER_NOISE
 
 from ..arguments import DURATION, EPISODES, NETWORK, jsonable
@@ -378,14 +390,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     sweep.add_argument(
         "--alphas",
-        type=typed("--alphas", _parse_numbers, "comma-separated numbers", check_alphas),
+        type=arg_float_list("--alphas", check_alphas),
         default=None,
         metavar="A,A,...",
         help=f"the sweep's alphas (default {','.join(f'{a:g}' for a in ALPHAS)})",
     )
     sweep.add_argument(
         "--KIs",
-        type=typed("--KIs", _parse_numbers, "comma-separated numbers", check_KIs),
+        type=arg_float_list("--KIs", check_KIs),
         default=None,
         metavar="K,K,...",
         help=f"the sweep's kinematic KIs (default {','.join(f'{k:g}' for k in KIS)}; '' for none)",
@@ -402,10 +414,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     WORKERS.add(sweep)
     ADDRESS.add(sweep)
     NO_PROGRESS.add(sweep, help="hide the progress (the sweep's bar, the single attack's generations)")
-
-
-def _parse_numbers(text: str) -> list[float]:
-    return [float(v) for v in text.split(",")] if text.strip() else []
 
 
 def _common(args: argparse.Namespace) -> dict:
