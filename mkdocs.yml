@@ -4,6 +4,9 @@ site_name: consensus_env
 site_description: Networked pymunk arms under an observer-based adaptive task-space consensus controller, with operator RL environments
 docs_dir: docs
 strict: true
+# `consensus-env networks` caches its runs beside its figures (docs/img/cells, ignored by git)
+exclude_docs: |
+  img/cells/
 
 theme:
   name: material

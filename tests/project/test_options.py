@@ -74,7 +74,7 @@ def test_bad_declarations_are_errors_naming_the_keyword(make, match):
         make()
 
 
-@pytest.mark.parametrize("command", ["reproduce", "failures", "frontier", "benchmark"])
+@pytest.mark.parametrize("command", ["reproduce", "failures", "frontier", "benchmark", "networks"])
 def test_workers_is_checked_alike_by_every_command(command, capsys):
     with pytest.raises(SystemExit) as exit_:
         main([command, "--workers", "0"])
