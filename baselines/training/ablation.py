@@ -13,7 +13,11 @@ finished runs are reused (resumable).  ``table`` prints the markdown table of a 
     python -m baselines.training.ablation table --out /tmp/ablation
 
 The score seeds default to 40000.. (distinct from the learning-curve seeds 10000.. and from the
-acceptance seeds 20000..).  Training runs single-threaded; ``--jobs`` runs go side by side.
+acceptance seeds 20000..).  Training runs single-threaded; the runs are tasks of the shared
+runner (:func:`consensus_env.backends.run_tasks`): ``--workers`` of them side by side in local
+processes (``--jobs`` is the same option), or Ray tasks with ``--backend ray`` (``--address``).
+Each run writes its own records into ``OUT/runs`` (the one cache: a finished run is reused, an
+interrupted sweep resumes), so with Ray every node must see ``OUT``.
 """
 
 from __future__ import annotations
@@ -24,14 +28,13 @@ import hashlib
 import json
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from consensus_env.options import OUT
+from consensus_env import backends
+from consensus_env.options import ADDRESS, BACKEND, OUT, WORKERS, arg_int
 
 from ..arguments import TIMESTEPS
 from .config import TrainConfig
@@ -201,6 +204,17 @@ def _own_session() -> None:
         pass
 
 
+def _sweep_task(task: dict) -> dict:
+    """:func:`run_one` as a task of the sweep: in a worker process of the local pool, first in
+    a session of its own (:func:`_own_session`; never the calling process, which keeps its
+    terminal)."""
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None:
+        _own_session()
+    return run_one(task)
+
+
 def run_sweep(
     out,
     settings,
@@ -208,12 +222,24 @@ def run_sweep(
     alphas,
     algo="ppo",
     timesteps=500_000,
-    jobs=2,
+    jobs=None,
     score_seed=40_000,
     score_episodes=32,
     score_env=None,
+    *,
+    backend="local",
+    address=None,
 ) -> list[dict]:
-    """Every (setting, alpha, seed) run, ``jobs`` at a time; returns their score records."""
+    """Every (setting, alpha, seed) run, each one task of :func:`consensus_env.backends.run_tasks`
+    on ``backend`` (``local``: ``jobs`` worker processes, default one per core up to the cap,
+    ``jobs=1`` in this process; ``ray``: Ray tasks at ``address``); prints each record in the
+    order of the runs as soon as it and those before it are done, and returns the records in
+    that order.  A run already finished in ``out`` is reused (its records are its files)."""
+    try:
+        backends.check_workers(jobs)
+    except ValueError as exc:
+        raise ValueError(f"jobs (the local worker processes): {exc}") from None
+    backends.check_options(backend, jobs, address)
     score_env = {"plant": "analytic", "substeps": 1} if score_env is None else dict(score_env)
     tasks = [
         dict(
@@ -232,11 +258,18 @@ def run_sweep(
     ]
     for t in tasks:  # bad settings fail before anything runs
         config_of(t["setting"], t["algo"], t["alpha"], t["seed"], t["timesteps"])
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_own_session) as pool:
-        records = []
-        for rec in pool.map(run_one, tasks):
-            print(format_record(rec), flush=True)
-            records.append(rec)
+    index = {id(t): i for i, t in enumerate(tasks)}
+    records: list = [None] * len(tasks)
+    shown = 0
+
+    def done(task, record) -> None:
+        nonlocal shown
+        records[index[id(task)]] = record
+        while shown < len(records) and records[shown] is not None:
+            print(format_record(records[shown]), flush=True)
+            shown += 1
+
+    backends.run_tasks(_sweep_task, tasks, done, backend=backend, workers=jobs, address=address)
     return records
 
 
@@ -330,7 +363,16 @@ def main(argv=None) -> int:
     r.add_argument("--alphas", type=_list(float), default=[0.05])
     r.add_argument("--algo", default="ppo", choices=("ppo", "sac"))
     TIMESTEPS.add(r, default=500_000)
-    r.add_argument("--jobs", type=int, default=2)
+    BACKEND.add(r)
+    WORKERS.add(r)
+    r.add_argument(
+        "--jobs",
+        dest="workers",
+        type=arg_int("--jobs", backends.check_workers),
+        metavar="N",
+        help="the same as --workers",
+    )
+    ADDRESS.add(r)
     c = sub.add_parser("score", help="score finished runs again on other seeds or another plant")
     OUT.add(c, required=True)
     c.add_argument("--runs", default="*", help="glob of run names under OUT/runs")
@@ -358,10 +400,12 @@ def main(argv=None) -> int:
         args.alphas,
         args.algo,
         args.timesteps,
-        args.jobs,
+        args.workers,
         args.score_seed,
         args.score_episodes,
         env,
+        backend=args.backend,
+        address=args.address,
     )
     return 0
 
