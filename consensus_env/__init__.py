@@ -30,6 +30,7 @@ if TYPE_CHECKING:  # what type checkers and the API docs see; at run time: __get
         Scenario,
         paper_scenario,
         preset,
+        register_scenario_preset,
         robust_scenario,
         tiled_scenario,
     )
@@ -47,6 +48,7 @@ _HOMES = {
         "Scenario",
         "paper_scenario",
         "preset",
+        "register_scenario_preset",
         "robust_scenario",
         "tiled_scenario",
     ),
@@ -75,6 +77,7 @@ __all__ = [
     "tiled_scenario",
     "preset",
     "PRESETS",
+    "register_scenario_preset",
     "ROBUST",
     "ClosedLoop",
     "PDOperator",

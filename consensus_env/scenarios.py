@@ -32,6 +32,7 @@ __all__ = [
     "TELEOPERATOR",
     "sluggish_scenario",
     "PRESETS",
+    "register_scenario_preset",
     "preset",
     "ROBUST",
     "TABLE_I_TORQUE_LIMIT",
@@ -282,19 +283,19 @@ class Scenario:
     def __eq__(self, other) -> bool:
         if not isinstance(other, Scenario):
             return NotImplemented
-        for f in fields(self):
-            a, b = getattr(self, f.name), getattr(other, f.name)
-            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-                if not np.array_equal(np.asarray(a), np.asarray(b)):
-                    return False
-            elif a != b:
-                return False
-        return True
+        return all(_same(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
 
     __hash__ = None  # type: ignore[assignment]
 
 
 codec.register_dataclass(Scenario)  # recorded as {"__Scenario__": {every field}}
+
+
+def _same(a, b) -> bool:
+    """Whether two field values are equal (arrays entry by entry)."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    return not a != b
 
 
 def _is_real(v) -> bool:
@@ -473,29 +474,97 @@ def sluggish_scenario(KD: float, KP: float = 20.0, plant: str = "analytic") -> S
 #: The paper's measurement noise of Sec. V-D: (sigma_q rad, sigma_dq rad/s, sigma_x m).
 PAPER_NOISE = (0.002, 0.005, 0.01)
 
-#: Named presets for the paper's Sec. V runs: (scenario changes, operator?) pairs.
-PRESETS: dict[str, dict] = {
-    "V-A": dict(changes={}, operator=False, duration=40.0, paper_x=2.0837, paper_y=0.5645),
-    "V-B alpha=10": dict(changes=dict(alpha=10.0), operator=True, duration=60.0, paper_x=2.1111),
-    "V-B alpha=0.05": dict(changes=dict(alpha=0.05), operator=True, duration=60.0, paper_x=2.5347),
-    "V-B alpha=0": dict(changes=dict(alpha=0.0), operator=True, duration=60.0, paper_x=2.5979),
-    "V-C KI=10": dict(
-        changes=dict(controller="kinematic", alpha=0.0, KI=10.0), operator=True, duration=60.0, paper_x=2.3762
-    ),
-    "V-C KI=0": dict(
-        changes=dict(controller="kinematic", alpha=0.0, KI=0.0), operator=True, duration=60.0, paper_x=2.59
-    ),
-    "V-D noise": dict(
-        changes=dict(controller="kinematic", alpha=0.0, KI=0.0, noise=PAPER_NOISE),
-        operator=True,
-        duration=60.0,
-        paper_x=None,
-    ),
-}
+#: The named runs (the paper's Sec. V, and any registered with :func:`register_scenario_preset`):
+#: name -> entry, in registration order.  An entry holds ``changes`` (Scenario field changes of
+#: :func:`paper_scenario`), ``operator`` (whether the paper's PD operator acts: robot 1 from
+#: t = 10 s), ``duration`` (s), ``paper_x`` / ``paper_y`` (the final mean X / Y the paper reports,
+#: m, or None) and ``figures`` (the paper's figures of X and Y, or None).  ``consensus-env
+#: reproduce`` runs them (its ``--preset`` choices are this registry, read when it parses).
+PRESETS: dict[str, dict] = {}
+
+
+def register_scenario_preset(
+    name: str,
+    changes,
+    *,
+    duration: float,
+    operator: bool = False,
+    paper_x: float | None = None,
+    paper_y: float | None = None,
+    figures=(None, None),
+) -> None:
+    """Add the named run ``name`` to :data:`PRESETS` (``preset(name)``, ``consensus-env reproduce
+    --preset NAME``): the scenario ``paper_scenario(**changes)`` simulated for ``duration`` seconds,
+    with the paper's PD operator if ``operator``; ``paper_x``, ``paper_y`` are the reference final
+    values (m) the table compares with, ``figures`` the paper's figures (X, Y) the plots cite.
+    Every value is checked here (a ValueError naming it); registering a name again is an error
+    unless the entry is the same."""
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ValueError(f"name must be a non-empty string without surrounding spaces, got {name!r}")
+    if not isinstance(changes, dict) or not all(isinstance(k, str) for k in changes):
+        raise ValueError(f"changes must be a dict of Scenario field changes, got {changes!r}")
+    try:
+        paper_scenario(**changes)
+    except ValueError as exc:
+        raise ValueError(f"changes of scenario preset {name!r}: {exc}") from None
+    if not _is_real(duration) or not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be a finite number of seconds > 0, got {duration!r}")
+    if not isinstance(operator, (bool, np.bool_)):
+        raise ValueError(f"operator must be True or False, got {operator!r}")
+    for key, v in (("paper_x", paper_x), ("paper_y", paper_y)):
+        if v is not None and (not _is_real(v) or not np.isfinite(v)):
+            raise ValueError(f"{key} must be None or a finite number (m), got {v!r}")
+    if (
+        isinstance(figures, str)
+        or not isinstance(figures, (tuple, list))
+        or len(figures) != 2
+        or not all(f is None or (isinstance(f, str) and f.strip()) for f in figures)
+    ):
+        raise ValueError(f"figures must be a pair (X, Y), each None or a figure's name, got {figures!r}")
+    entry = dict(
+        changes=dict(changes),
+        operator=bool(operator),
+        duration=float(duration),
+        paper_x=None if paper_x is None else float(paper_x),
+        paper_y=None if paper_y is None else float(paper_y),
+        figures=tuple(figures),
+    )
+    if name in PRESETS:
+        old = PRESETS[name]
+        if not all(_same(old[k], entry[k]) for k in entry if k != "changes") or not _same_changes(
+            old["changes"], entry["changes"]
+        ):
+            raise ValueError(f"name: scenario preset {name!r} is already registered, as {old!r}")
+        return
+    PRESETS[name] = entry
+
+
+def _same_changes(a: dict, b: dict) -> bool:
+    return set(a) == set(b) and all(_same(a[k], b[k]) for k in a)
 
 
 def preset(name: str) -> Scenario:
-    """The scenario of a named Sec. V run (see :data:`PRESETS`)."""
+    """The scenario of a named run (see :data:`PRESETS`)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose from {list(PRESETS)}")
     return paper_scenario(**PRESETS[name]["changes"])
+
+
+_KINEMATIC = dict(controller="kinematic", alpha=0.0)
+register_scenario_preset("V-A", {}, duration=40.0, paper_x=2.0837, paper_y=0.5645, figures=("Fig. 2", "Fig. 3"))
+for _alpha, _x, _fig in ((10.0, 2.1111, "Fig. 4"), (0.05, 2.5347, "Fig. 5"), (0.0, 2.5979, "Fig. 6")):
+    register_scenario_preset(
+        f"V-B alpha={_alpha:g}", dict(alpha=_alpha), operator=True, duration=60.0, paper_x=_x, figures=(_fig, None)
+    )
+for _KI, _x, _fig in ((10.0, 2.3762, "Fig. 7"), (0.0, 2.59, "Fig. 8")):
+    register_scenario_preset(
+        f"V-C KI={_KI:g}", dict(_KINEMATIC, KI=_KI), operator=True, duration=60.0, paper_x=_x, figures=(_fig, None)
+    )
+register_scenario_preset(
+    "V-D noise",
+    dict(_KINEMATIC, KI=0.0, noise=PAPER_NOISE),
+    operator=True,
+    duration=60.0,
+    figures=("Fig. 9", None),
+)
+del _alpha, _KI, _x, _fig

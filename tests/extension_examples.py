@@ -21,8 +21,8 @@ def load_example(name: str):
 
 def restoring_registries(monkeypatch):
     """A generator for a fixture: yields :func:`load_example`; afterwards every registry an example
-    (or the test) filled is as it was: plants, link models, controllers, reward terms, operators and
-    network presets."""
+    (or the test) filled is as it was: plants, link models, controllers, reward terms, operators,
+    network presets and scenario presets."""
     import consensus_env.network as network
     from baselines.policies import registry as operators
     from consensus_env.control import SERVOS
@@ -30,12 +30,13 @@ def restoring_registries(monkeypatch):
     from consensus_env.link_models import LINK_MODELS
     from consensus_env.plants import PLANTS, base
     from consensus_env.rewards import REWARD_TERMS
+    from consensus_env.scenarios import PRESETS as SCENARIO_PRESETS
 
     monkeypatch.setattr(base, "_FACTORIES", dict(base._FACTORIES))
     monkeypatch.setattr(PLANTS, "_registry", base._FACTORIES)
     for names in (network.LOSS_MODELS, network.DELAY_MODELS):
         monkeypatch.setattr(names, "_registry", LINK_MODELS)
-    registries = (LINK_MODELS, SERVOS, REWARD_TERMS, operators._REGISTRY, PRESETS)
+    registries = (LINK_MODELS, SERVOS, REWARD_TERMS, operators._REGISTRY, PRESETS, SCENARIO_PRESETS)
     saved = [dict(r) for r in registries]
     yield load_example
     for r, before in zip(registries, saved):

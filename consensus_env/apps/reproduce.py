@@ -44,7 +44,7 @@ import numpy as np
 from .. import backends
 from ..cell import scenario_KI
 from ..files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
-from ..options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS
+from ..options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS, listing
 from ..scenarios import PLANTS, PRESETS, configuration, preset
 from ..simulation import PDOperator, simulate
 
@@ -103,17 +103,6 @@ COLUMNS: dict[str, str | None] = {
     "max_gap": "m",  # largest pivot gap of the run (pymunk joints are soft)
 }
 
-# The paper's figure numbers (X, Y) of each preset; the paper plots Y only for Sec. V-A.
-_PAPER_FIGURES = {
-    "V-A": ("Fig. 2", "Fig. 3"),
-    "V-B alpha=10": ("Fig. 4", None),
-    "V-B alpha=0.05": ("Fig. 5", None),
-    "V-B alpha=0": ("Fig. 6", None),
-    "V-C KI=10": ("Fig. 7", None),
-    "V-C KI=0": ("Fig. 8", None),
-    "V-D noise": ("Fig. 9", None),
-}
-
 
 # --- argument checks -----------------------------------------------------------------------------
 def _check_presets(presets) -> list[str]:
@@ -135,6 +124,10 @@ def _check_presets(presets) -> list[str]:
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise ValueError(f"presets names {dupes} more than once")
+    slugs = [slug(n) for n in names]
+    clash = sorted(n for n, s in zip(names, slugs) if slugs.count(s) > 1)
+    if clash:
+        raise ValueError(f"presets {clash} would write the same figure files (slug {slug(clash[0])!r})")
     return names
 
 
@@ -356,7 +349,7 @@ def _title(name: str, axis: str) -> str:
     if sc.noise is not None:
         parts.append("measurement noise")
     parts.append("PD operator on robot 1" if spec["operator"] else "no operator")
-    fig = _PAPER_FIGURES.get(name, (None, None))[0 if axis == "X" else 1]
+    fig = spec.get("figures", (None, None))[0 if axis == "X" else 1]
     ref = f" (cf. paper {fig})" if fig else ""
     return f"Sec. {name}: {axis} of the end-effectors{ref}\n" + ", ".join(parts)
 
@@ -498,12 +491,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env reproduce``."""
     OUT.add(parser, default=DEFAULT_OUT)
     QUICK.add(parser, help=f"scale every duration by {QUICK_SCALE:g} (a smoke test, not the paper's values)")
-    parser.add_argument(
-        "--preset",
-        action="append",
-        metavar="NAME",
-        choices=list(PRESETS),
-        help="run only this preset (repeatable); one of: " + ", ".join(repr(p) for p in PRESETS),
+    listing(
+        parser.add_argument(
+            "--preset",
+            action="append",
+            metavar="NAME",
+            choices=PRESETS,  # the registry itself: a preset registered later is a choice
+            help="run only this preset (repeatable); one of: %(presets)s",
+        ),
+        presets=lambda: [repr(p) for p in PRESETS],
     )
     PLANT.add(parser, help="the arms' plant for every run (default: the presets' own, pymunk)")
     parser.add_argument(

@@ -1,4 +1,4 @@
-"""A controller, operator, plant, network preset or reward term registered after the package is
+"""A controller, operator, plant, network preset, reward term or scenario preset registered after the package is
 imported, and after the command's parser is built, is a choice of every command that takes one:
 the parser accepts the new name and its ``--help`` shows it.  The worked examples of
 docs/extending.md register the names (examples/extending/)."""
@@ -23,6 +23,7 @@ NEW = {
     "network": "every_4th",
     "reward": "force_rate",
     "noise": "double",
+    "scenario": "short_run",
 }
 CASES = [
     # (registry, command, the option and its value, the command's other required options)
@@ -47,6 +48,7 @@ CASES = [
     ("reward", "benchmark", ["--weights", "force_rate=0.002"], []),
     ("reward", "train", ["--weights", "force_rate=0.002"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
     ("noise", "train", ["--noise", "double"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
+    ("scenario", "reproduce", ["--preset", "short_run"], []),
 ]
 
 
@@ -72,6 +74,10 @@ def _register(registry: str, load, monkeypatch) -> None:
         from consensus_env.scenarios import PAPER_NOISE
 
         monkeypatch.setitem(NOISE_PRESETS, "double", tuple(2 * v for v in PAPER_NOISE))
+    elif registry == "scenario":
+        from consensus_env.scenarios import register_scenario_preset
+
+        register_scenario_preset("short_run", dict(alpha=2.0), duration=0.05)
     elif registry == "controller":
         load("lagged_servo")
     elif registry == "operator":
