@@ -22,9 +22,10 @@ def load_example(name: str):
 def restoring_registries(monkeypatch):
     """A generator for a fixture: yields :func:`load_example`; afterwards every registry an example
     (or the test) filled is as it was: plants, link models, controllers, reward terms, operators,
-    network presets and scenario presets."""
+    human models, network presets and scenario presets."""
     import consensus_env.network as network
     from baselines.policies import registry as operators
+    from baselines.policies.human import MODELS as HUMAN_MODELS
     from consensus_env.control import SERVOS
     from consensus_env.graph import PRESETS
     from consensus_env.link_models import LINK_MODELS
@@ -36,7 +37,7 @@ def restoring_registries(monkeypatch):
     monkeypatch.setattr(PLANTS, "_registry", base._FACTORIES)
     for names in (network.LOSS_MODELS, network.DELAY_MODELS):
         monkeypatch.setattr(names, "_registry", LINK_MODELS)
-    registries = (LINK_MODELS, SERVOS, REWARD_TERMS, operators._REGISTRY, PRESETS, SCENARIO_PRESETS)
+    registries = (LINK_MODELS, SERVOS, REWARD_TERMS, operators._REGISTRY, HUMAN_MODELS, PRESETS, SCENARIO_PRESETS)
     saved = [dict(r) for r in registries]
     yield load_example
     for r, before in zip(registries, saved):

@@ -46,7 +46,12 @@ from ..arguments import MODEL
 from ..policies.human import MODELS, fitted_record
 from ..policies.scripted import config_of
 
-__all__ = ["fit", "GRIDS", "add_arguments", "run"]
+__all__ = ["fit", "FITTED", "GRIDS", "add_arguments", "run"]
+
+#: The models :func:`fit` fits: each by a regression of its own law (above), so a model registered
+#: with :func:`baselines.policies.registry.register_human_model` is run (``evaluate``, a fitted-model
+#: file naming it), not fitted.
+FITTED = ("delayed_pd", "crossover", "impedance")
 
 #: The grids of the parameters that enter nonlinearly (s).
 GRIDS = {
@@ -149,8 +154,8 @@ def _profile_ci(values, rss, n) -> list:
 def fit(recording, model: str) -> dict:
     """Fit ``model`` (``delayed_pd``, ``crossover`` or ``impedance``) to ``recording``; returns
     the fitted-model record (see the module doc)."""
-    if model not in MODELS:
-        raise ValueError(f"model must be one of {list(MODELS)}, got {model!r}")
+    if model not in FITTED:
+        raise ValueError(f"model must be one of the models fit-human fits, {list(FITTED)}, got {model!r}")
     eps, cfg, rec = _episodes(recording)
     F = np.concatenate([a.astype(np.float64) for _, a in eps]) * cfg.max_force
     mask = np.all(np.abs(np.concatenate([a for _, a in eps])) < 1.0, axis=1)
@@ -255,7 +260,7 @@ def fit(recording, model: str) -> dict:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``consensus-env fit-human``."""
     parser.add_argument("recording", metavar="RECORDING", help="a single-operator recording directory")
-    MODEL.add(parser, required=True, choices=tuple(MODELS), metavar=None, help="the human operator model to fit")
+    MODEL.add(parser, required=True, choices=FITTED, metavar=None, help="the human operator model to fit")
     OUT.add(parser, metavar="FIT.json", help="write the fit here (evaluate --operator human:FILE)")
     JSON.add(parser, help="print the fit as one JSON object")
 

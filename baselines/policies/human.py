@@ -77,6 +77,8 @@ from consensus_env.envs.core import OBS, VEL_SCALE
 from .scripted import PDPolicy, config_of
 
 __all__ = [
+    "HumanModel",
+    "check_model",
     "DelayedPD",
     "CrossoverOperator",
     "ImpedanceOperator",
@@ -102,9 +104,16 @@ def _param(name: str, value, *, positive: bool = False) -> float:
     return float(value)
 
 
-class _HumanModel:
+class HumanModel:
     """The shared machinery: parameters, per-world generators and episode state, time from the
-    observation, a linear-interpolation delay line and a first-order lag."""
+    observation, a linear-interpolation delay line and a first-order lag.
+
+    A model subclasses it with its :data:`PARAMETERS`, its :data:`NOISE` parameters and
+    ``_force(k, obs, e, v)``: the force ``(B, 2)`` (N) at agent steps ``k`` ``(B,)`` from the
+    observations ``obs`` ``(B, D)``, the offsets ``e = x - x_h`` and the velocities ``x'`` (m,
+    m/s), drawing from ``self._normal``; the building blocks ``_delayed``, ``_lagged`` and
+    ``_signal_noise``, and the episode state hooks ``_new_state`` / ``_clear_state``, are its
+    to use (:func:`check_model`)."""
 
     #: parameter name -> (default, must be > 0)
     PARAMETERS: dict = {}
@@ -246,7 +255,7 @@ class _HumanModel:
         raise NotImplementedError
 
 
-class DelayedPD(_HumanModel):
+class DelayedPD(HumanModel):
     """The paper's PD human with a reaction delay and a first-order neuromuscular lag (see the
     module doc): ``F = e^{-delay s} / (lag s + 1) (-kd x' - kp e)``, plus ``noise |F| n``."""
 
@@ -267,7 +276,7 @@ class DelayedPD(_HumanModel):
         return self._signal_noise(self._lagged(self._delayed(k, u, self.delay), self.lag), self.noise)
 
 
-class CrossoverOperator(_HumanModel):
+class CrossoverOperator(HumanModel):
     """McRuer's crossover model with Levison's remnant (see the module doc):
     ``F = K_p (T_L s + 1) / (T_I s + 1) e^{-tau_e s}`` on the perceived error and rate, each
     perceived with white noise of variance ``rho`` times its running mean square."""
@@ -299,7 +308,7 @@ class CrossoverOperator(_HumanModel):
         return self._lagged(self._delayed(k, u, self.tau_e), self.T_I)
 
 
-class ImpedanceOperator(_HumanModel):
+class ImpedanceOperator(HumanModel):
     """The hand as a mass-spring-damper on a minimum-jerk reference to the target, with
     signal-dependent noise (see the module doc):
     ``F = K (1 + kappa |F_prev|) (r - x) + B (r' - x') - M x''`` and ``F + c |F| n``."""
@@ -343,8 +352,50 @@ class ImpedanceOperator(_HumanModel):
         return F
 
 
-#: The models by registry name.
+#: The models by registry name: the shipped three, and those that
+#: :func:`baselines.policies.registry.register_human_model` adds (it makes each an operator of kind
+#: ``"human"`` too; it lives there because the operator registry imports this module).
 MODELS = {"delayed_pd": DelayedPD, "crossover": CrossoverOperator, "impedance": ImpedanceOperator}
+
+#: Constructor arguments of every model: a parameter may not be called so.
+_RESERVED = ("reach", "max_force", "dt")
+
+
+def check_model(cls) -> type:
+    """``cls`` if it is a human operator model: a :class:`HumanModel` subclass with a ``_force``
+    of its own, ``PARAMETERS`` a dict of ``name -> (default, must be > 0)`` (names that are
+    identifiers, valid defaults), ``NOISE`` a tuple of some of those names, and built with its
+    defaults; else a ValueError naming what is wrong."""
+    if not isinstance(cls, type) or not issubclass(cls, HumanModel) or cls is HumanModel:
+        raise ValueError(f"cls must be a subclass of HumanModel, got {cls!r}")
+    if cls._force is HumanModel._force:
+        raise ValueError(f"cls {cls.__name__} must define _force(k, obs, e, v), the force (B, 2) in N")
+    params = cls.PARAMETERS
+    if not isinstance(params, dict):
+        raise ValueError(f"{cls.__name__}.PARAMETERS must be a dict name -> (default, positive), got {params!r}")
+    for name, spec in params.items():
+        if (
+            not isinstance(name, str)
+            or not name.isidentifier()
+            or name.startswith("_")
+            or name in _RESERVED
+            or hasattr(HumanModel, name)
+        ):
+            raise ValueError(
+                f"{cls.__name__}.PARAMETERS: {name!r} must be an identifier without a leading '_' that is not "
+                f"one of {_RESERVED} nor a HumanModel attribute"
+            )
+        if not isinstance(spec, tuple) or len(spec) != 2 or not isinstance(spec[1], bool):
+            raise ValueError(f"{cls.__name__}.PARAMETERS[{name!r}] must be (default, positive: bool), got {spec!r}")
+        try:
+            _param(name, spec[0], positive=spec[1])
+        except ValueError as exc:
+            raise ValueError(f"{cls.__name__}.PARAMETERS default: {exc}") from None
+    noise = cls.NOISE
+    if not isinstance(noise, tuple) or not all(n in params for n in noise):
+        raise ValueError(f"{cls.__name__}.NOISE must be a tuple of names of its PARAMETERS, got {noise!r}")
+    cls(reach=1.0, max_force=1.0, dt=1.0)
+    return cls
 
 
 # --- fitted models ------------------------------------------------------------------------------

@@ -23,6 +23,11 @@ draw from its seeds.
 ``ppo`` and ``sac``, that algorithm's; each also loads a file you name with ``model``),
 ``"human"`` (the models of :mod:`baselines.policies.human`) and ``"hostile"`` (the policies of
 :mod:`baselines.policies.hostile` that try to break the network).
+
+A human operator model is registered with :func:`register_human_model`, which adds it to
+:data:`baselines.policies.human.MODELS` and registers it here as an operator of kind ``"human"``
+in one call (the model list lives in that module, which this one imports, so the call that
+fills both is here).
 """
 
 from __future__ import annotations
@@ -38,12 +43,14 @@ from consensus_env.envs.core import OBS
 
 from .hostile import hostile_policies
 from .human import MODELS as HUMAN_MODELS
+from .human import check_model
 from .scripted import SCRIPTED, config_of
 
 __all__ = [
     "OperatorContext",
     "OperatorEntry",
     "register_operator",
+    "register_human_model",
     "operator_names",
     "registered_operators",
     "operator_entry",
@@ -98,6 +105,11 @@ _REGISTRY: dict[str, OperatorEntry] = {}
 
 def register_operator(name: str, factory: Callable, *, description: str, kind: str = "scripted", options=()) -> None:
     """Register the operator ``name`` (see the module doc); a name is registered once."""
+    _REGISTRY[name] = _entry(name, factory, description, kind, options)
+
+
+def _entry(name, factory, description, kind, options) -> OperatorEntry:
+    """The checked entry of a name not yet registered."""
     if not isinstance(name, str) or not name or ":" in name or name != name.strip():
         raise ValueError(f"name must be a non-empty string without ':' or surrounding spaces, got {name!r}")
     if name in _REGISTRY:
@@ -110,7 +122,28 @@ def register_operator(name: str, factory: Callable, *, description: str, kind: s
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if isinstance(options, str) or not all(isinstance(o, str) and o.isidentifier() for o in options):
         raise ValueError(f"options must be a sequence of keyword names, got {options!r}")
-    _REGISTRY[name] = OperatorEntry(name, factory, description, kind, tuple(options))
+    return OperatorEntry(name, factory, description, kind, tuple(options))
+
+
+def register_human_model(name: str, cls: type, *, description: str) -> None:
+    """Register the human operator model ``cls`` (a :class:`~baselines.policies.human.HumanModel`
+    subclass, checked by :func:`~baselines.policies.human.check_model`) as ``name``: it joins
+    :data:`baselines.policies.human.MODELS` (a fitted-model file may name it:
+    ``evaluate --operator human:FILE``) and is the operator ``name`` of kind ``"human"``, its
+    options the model's parameters (``make_operator(name, env, **parameters)``, ``evaluate``,
+    the benchmark's ``--operators``).  One call fills both, so the two lists never differ.  A name
+    is registered once; again only with the same class and description (nothing happens)."""
+    if isinstance(name, str) and name in _REGISTRY:
+        old = _REGISTRY[name]
+        if old.kind == "human" and HUMAN_MODELS.get(name) is cls and old.description == description:
+            return
+        raise ValueError(f"name {name!r} is already a registered operator ({old.kind}: {old.description})")
+    if isinstance(name, str) and HUMAN_MODELS.get(name, cls) is not cls:
+        raise ValueError(f"name {name!r} is already the human model {HUMAN_MODELS[name]!r}")
+    check_model(cls)
+    entry = _entry(name, _human(name), description, "human", tuple(cls.PARAMETERS))
+    HUMAN_MODELS[name] = cls
+    _REGISTRY[name] = entry
 
 
 def operator_names(*kinds: str) -> tuple[str, ...]:
@@ -293,8 +326,6 @@ _HUMAN_DESCRIPTIONS = {
     "crossover": "McRuer's crossover model with Levison's remnant",
     "impedance": "a mass-spring-damper hand on a minimum-jerk reference, signal-dependent noise",
 }
-for _name, _model in HUMAN_MODELS.items():
-    register_operator(
-        _name, _human(_name), description=_HUMAN_DESCRIPTIONS[_name], kind="human", options=tuple(_model.PARAMETERS)
-    )
+for _name, _model in tuple(HUMAN_MODELS.items()):  # the shipped models: made operators (and checked)
+    register_human_model(_name, _model, description=_HUMAN_DESCRIPTIONS[_name])
 del _name, _model

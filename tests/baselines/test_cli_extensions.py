@@ -1,7 +1,7 @@
-"""A controller, operator, plant, network preset, reward term or scenario preset registered after the package is
-imported, and after the command's parser is built, is a choice of every command that takes one:
-the parser accepts the new name and its ``--help`` shows it.  The worked examples of
-docs/extending.md register the names (examples/extending/)."""
+"""A controller, operator, human operator model, plant, network preset, reward term or scenario
+preset registered after the package is imported, and after the command's parser is built, is a
+choice of every command that takes one: the parser accepts the new name and its ``--help`` shows
+it.  The worked examples of docs/extending.md register the names (examples/extending/)."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ NEW = {
     "reward": "force_rate",
     "noise": "double",
     "scenario": "short_run",
+    "human": "tremor",
 }
 CASES = [
     # (registry, command, the option and its value, the command's other required options)
@@ -49,6 +50,9 @@ CASES = [
     ("reward", "train", ["--weights", "force_rate=0.002"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
     ("noise", "train", ["--noise", "double"], ["--alpha", "1", "--timesteps", "10", "--seed", "0"]),
     ("scenario", "reproduce", ["--preset", "short_run"], []),
+    ("human", "evaluate", ["--operator", "tremor"], ["--alpha", "1"]),
+    ("human", "evaluate", ["--against", "tremor"], ["--operator", "pd", "--alpha", "1"]),
+    ("human", "benchmark", ["--operators", "zero,tremor"], []),
 ]
 
 
@@ -78,6 +82,8 @@ def _register(registry: str, load, monkeypatch) -> None:
         from consensus_env.scenarios import register_scenario_preset
 
         register_scenario_preset("short_run", dict(alpha=2.0), duration=0.05)
+    elif registry == "human":
+        load("tremor_hand")
     elif registry == "controller":
         load("lagged_servo")
     elif registry == "operator":
