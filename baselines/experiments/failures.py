@@ -7,8 +7,8 @@ For every configuration (``paper``: the paper's controller; ``robust``: with
 :data:`consensus_env.ROBUST`), every setting of the benchmark's sweep (dynamic alpha in
 :data:`~baselines.experiments.benchmark.ALPHAS`, kinematic KI in
 :data:`~baselines.experiments.benchmark.KIS` at alpha = 0) and every operator of
-:data:`OPERATORS` (the zero operator, the paper's PD human and the hostile policies of
-:mod:`baselines.policies.hostile`), it runs ``episodes`` episodes on random targets with the
+:data:`OPERATORS` (the zero operator, the paper's PD human and the registered hostile operators:
+the policies of :mod:`baselines.policies.hostile` and any registered later), it runs ``episodes`` episodes on random targets with the
 paper's Sec. V-D measurement noise (seeds ``seed, seed + 1, ...``; without noise a constant
 policy would give the same trajectory on every seed), and counts the episodes whose closed
 loop failed.  On each seed it also checks what the env promises: a failed episode's return is
@@ -32,7 +32,6 @@ import numpy as np
 
 from consensus_env import backends
 from consensus_env.cell import DYNAMIC, Cell, sweep_cells
-from consensus_env.envs.core import make_config
 from consensus_env.files import atomic_write_text
 from consensus_env.options import ALPHA, BACKEND, CONTROLLER, KI, NO_PROGRESS, OUT, PLANT, QUICK, SEED, WORKERS
 from consensus_env.recording import encode
@@ -40,7 +39,6 @@ from consensus_env.scenarios import CONFIGURATIONS, PAPER_NOISE, PLANTS
 
 from ..arguments import DURATION, EPISODES
 from ..policies import registry
-from ..policies.hostile import hostile_policies
 
 __all__ = [
     "failures",
@@ -50,6 +48,7 @@ __all__ = [
     "format_trace",
     "CONFIGS",
     "OPERATORS",
+    "TRACED",
     "NOISE",
     "add_arguments",
     "run",
@@ -59,8 +58,12 @@ __all__ = [
 CONFIGS = CONFIGURATIONS
 #: The paper's measurement noise of Sec. V-D.
 NOISE = PAPER_NOISE
-#: Operators, in table order: zero, PD and the registered hostile policies.
-OPERATORS = ("zero", "pd", *registry.operator_names("hostile"))
+#: Operators, in table order: zero, PD and the registered hostile operators (those of
+#: :mod:`baselines.policies.hostile`, and any registered with kind ``"hostile"``).  A live view:
+#: one registered later is in the study.
+OPERATORS = registry.registered_operators("hostile", include=("zero", "pd"))
+#: The operators :func:`trace` (``--trace``) runs: those of the study and the proportional one.
+TRACED = registry.registered_operators("hostile", include=("zero", "pd", "proportional"))
 FORMAT = 1
 
 
@@ -89,19 +92,17 @@ def run_task(s: dict) -> dict:
     env_kwargs = dict(CONFIGS[s["config"]], plant=s["plant"], noise=NOISE)
     if s["duration"] is not None:
         env_kwargs["duration"] = s["duration"]
+    cell = dict(alpha=s["alpha"], controller=s["controller"], KI=s["KI"])
     op = s["operator"]
-    if op not in ("zero", "pd"):
-        steps = make_config(**({} if s["duration"] is None else {"duration": s["duration"]})).max_agent_steps
-        op = hostile_policies(steps, seed=s["seed"])[op]
+    if op not in ("zero", "pd"):  # a hostile operator: the registry's, seeded with the task's seed
+        op = _operator(op, s["seed"], env_kwargs, cell)
     start = time.perf_counter()
     r = evaluate(
         op,
         seeds=list(range(s["seed"], s["seed"] + s["episodes"])),
-        alpha=s["alpha"],
-        controller=s["controller"],
-        KI=s["KI"],
         target="random",
         num_envs=min(16, s["episodes"]),
+        **cell,
         **env_kwargs,
     )
     eps = r["per_episode"]
@@ -112,6 +113,19 @@ def run_task(s: dict) -> dict:
         "times": [e["time"] for e in eps],
         "wall_time": time.perf_counter() - start,
     }
+
+
+def _operator(name: str, seed: int, env_kwargs: dict, cell: dict):
+    """The registered operator ``name`` made for an env of the task's settings."""
+    import gymnasium
+
+    from consensus_env.envs import GYM_ID
+
+    env = gymnasium.make(GYM_ID, **Cell(**cell).options(), target="random", **env_kwargs)
+    try:
+        return registry.make_operator(name, env, seed=seed)
+    finally:
+        env.close()
 
 
 def _tasks(configs, episodes, seed, plant, duration, alphas, KIs):
@@ -274,11 +288,8 @@ def trace(
 
     if config not in CONFIGS:
         raise ValueError(f"config must be one of {list(CONFIGS)}, got {config!r}")
-    traced = ("pd", "zero", "proportional", *registry.operator_names("hostile"))
-    if operator not in traced:
-        raise ValueError(
-            f"operator must be 'pd', 'zero', 'proportional' or one of {list(traced[3:])}, got {operator!r}"
-        )
+    if operator not in TRACED:
+        raise ValueError(f"operator must be one of {TRACED}, got {operator!r}")
     kw = dict(CONFIGS[config], **Cell(controller, alpha, KI).options(), target="random", noise=noise, **env_kwargs)
     env = gymnasium.make(GYM_ID, **kw).unwrapped
     try:
@@ -341,7 +352,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--trace",
         metavar="OPERATOR",
         default=None,
-        help="pd, zero or a hostile policy (const0..const7, bang2, bang10, bang40, random)",
+        choices=TRACED,
+        help="one of %(choices)s (the study's operators: zero, pd, the registered hostile ones; and proportional)",
     )
     ALPHA.add(trace_group, default=10.0)
     CONTROLLER.add(trace_group)

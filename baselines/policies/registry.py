@@ -154,11 +154,15 @@ def operator_names(*kinds: str) -> tuple[str, ...]:
     return tuple(n for n, e in _REGISTRY.items() if not kinds or e.kind in kinds)
 
 
-def registered_operators(*kinds: str) -> Names:
-    """The names of the given kinds (all kinds if none) as a live view: a name registered later is
-    in it (command-line choices and help read it when they parse or print)."""
+def registered_operators(*kinds: str, include=()) -> Names:
+    """The names of the given kinds (all kinds if none), and the names ``include`` whatever their
+    kind, as a live view in registration order: a name registered later is in it (command-line
+    choices and help read it when they parse or print)."""
     operator_names(*kinds)  # checks the kinds
-    return Names(_REGISTRY, lambda e: not kinds or e.kind in kinds)
+    if isinstance(include, str) or not all(isinstance(n, str) for n in include):
+        raise ValueError(f"include must be a sequence of operator names, got {include!r}")
+    named = frozenset(include)
+    return Names(_REGISTRY, lambda e: not kinds or e.kind in kinds or e.name in named)
 
 
 def operator_entry(name: str) -> OperatorEntry:

@@ -1,7 +1,8 @@
-"""A controller, operator, human operator model, plant, network preset, reward term or scenario
-preset registered after the package is imported, and after the command's parser is built, is a
-choice of every command that takes one: the parser accepts the new name and its ``--help`` shows
-it.  The worked examples of docs/extending.md register the names (examples/extending/)."""
+"""A controller, operator (a hostile one too), human operator model, plant, network preset,
+reward term or scenario preset registered after the package is imported, and after the
+command's parser is built, is a choice of every command that takes one: the parser accepts the
+new name and its ``--help`` shows it.  The worked examples of docs/extending.md register the
+names (examples/extending/)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ NEW = {
     "noise": "double",
     "scenario": "short_run",
     "human": "tremor",
+    "hostile": "shove",
 }
 CASES = [
     # (registry, command, the option and its value, the command's other required options)
@@ -53,6 +55,7 @@ CASES = [
     ("human", "evaluate", ["--operator", "tremor"], ["--alpha", "1"]),
     ("human", "evaluate", ["--against", "tremor"], ["--operator", "pd", "--alpha", "1"]),
     ("human", "benchmark", ["--operators", "zero,tremor"], []),
+    ("hostile", "failures", ["--trace", "shove"], []),
 ]
 
 
@@ -84,6 +87,11 @@ def _register(registry: str, load, monkeypatch) -> None:
         register_scenario_preset("short_run", dict(alpha=2.0), duration=0.05)
     elif registry == "human":
         load("tremor_hand")
+    elif registry == "hostile":  # the failure study runs every registered hostile operator
+        from baselines.policies.hostile import ConstantPolicy
+        from baselines.policies.registry import register_operator
+
+        register_operator("shove", lambda context, seed: ConstantPolicy(0.0), description="pushes +X", kind="hostile")
     elif registry == "controller":
         load("lagged_servo")
     elif registry == "operator":

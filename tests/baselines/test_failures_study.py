@@ -2,6 +2,9 @@
 
 import json
 
+import pytest
+from extension_examples import restoring_registries
+
 from baselines.experiments import failures as fl
 
 #: One cell, every operator, one short episode each on the analytic plant.
@@ -35,3 +38,59 @@ def test_a_rerun_reuses_every_task_file_and_recomputes_a_changed_one(tmp_path, m
     for name, before in files.items():  # recomputed as they were, but for the wall time
         after = json.loads((out / "tasks" / name).read_text())
         assert {**after, "wall_time": None} == {**json.loads(before), "wall_time": None}, name
+
+
+# --- the study's operators are a live view of the registry ---------------------------------------
+@pytest.fixture
+def registries(monkeypatch):
+    """What a test registers is unregistered afterwards."""
+    yield from restoring_registries(monkeypatch)
+
+
+def test_a_hostile_operator_registered_later_is_in_the_study_and_runs(registries):
+    from baselines.experiments.evaluate import evaluate
+    from baselines.policies import registry
+    from baselines.policies.hostile import ConstantPolicy
+
+    assert "shove" not in fl.OPERATORS
+    made = []
+
+    def factory(context, seed):
+        made.append((seed, context.alpha, context.config.max_agent_steps))
+        return ConstantPolicy(0.25 * 3.141592653589793)
+
+    registry.register_operator("shove", factory, description="pushes along +X+Y, always", kind="hostile")
+    assert fl.OPERATORS[-1] == "shove" and fl.OPERATORS[:2] == ("zero", "pd") and "shove" in fl.TRACED
+    assert "proportional" not in fl.OPERATORS and "proportional" in fl.TRACED
+    tasks = fl._tasks(("paper",), 2, 5, "analytic", 0.5, (0.05,), ())
+    assert [s["operator"] for s in tasks] == list(fl.OPERATORS)
+    (s,) = [s for s in tasks if s["operator"] == "shove"]
+    result = fl.run_task(s)
+    assert made == [(5, 0.05, 10)]  # the registry's factory, with the task's seed, cell and 0.5 s / 0.05 s steps
+    kw = dict(alpha=0.05, controller="dynamic", target="random", plant="analytic", duration=0.5, noise=fl.NOISE)
+    direct = evaluate(ConstantPolicy(0.25 * 3.141592653589793), seeds=[5, 6], **kw)["per_episode"]
+    assert result["returns"] == [e["return"] for e in direct]
+    assert result["statuses"] == [e["status"] for e in direct]
+
+
+def test_a_shipped_hostile_operator_is_the_policy_it_was():
+    """The registry builds the hostile policies as the study did: the task's seed and episode length."""
+    from baselines.experiments.evaluate import evaluate
+    from baselines.policies.hostile import hostile_policies
+
+    tasks = fl._tasks(("paper",), 2, 5, "analytic", 0.5, (0.05,), ())
+    (s,) = [s for s in tasks if s["operator"] == "random"]
+    kw = dict(alpha=0.05, controller="dynamic", target="random", plant="analytic", duration=0.5, noise=fl.NOISE)
+    direct = evaluate(hostile_policies(10, seed=5)["random"], seeds=[5, 6], **kw)["per_episode"]
+    assert fl.run_task(s)["returns"] == [e["return"] for e in direct]
+
+
+def test_registered_operators_includes_names_of_any_kind_in_registration_order():
+    from baselines.policies import registry
+
+    view = registry.registered_operators("hostile", include=("pd", "zero"))
+    assert tuple(view) == ("zero", "pd", *registry.operator_names("hostile"))
+    assert registry.registered_operators(include=("pd",)) == registry.operator_names()
+    for bad in ("pd", [1]):
+        with pytest.raises(ValueError, match="include must be a sequence of operator names"):
+            registry.registered_operators("hostile", include=bad)
