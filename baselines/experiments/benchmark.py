@@ -87,8 +87,10 @@ statements on the numbers and says which hold.
 
 The parts, each re-exported here: the grid, the cells and the cell files in
 :mod:`baselines.experiments.cells`; the rows, tables and summary in
-:mod:`baselines.experiments.tables`; the figures in :mod:`baselines.experiments.figures`.  This
-module runs the sweep (:func:`benchmark`) and the command line.
+:mod:`baselines.experiments.tables`; the figures in :mod:`baselines.experiments.figures`; the
+command's options, one :class:`BenchmarkConfig` field each, in
+:mod:`baselines.experiments.benchmark_config`.  This module runs the sweep (:func:`benchmark`)
+and the command line.
 """
 
 from __future__ import annotations
@@ -103,18 +105,17 @@ from consensus_env import backends
 from consensus_env.cell import DYNAMIC, KINEMATIC
 from consensus_env.files import atomic_write, atomic_write_text, require_matplotlib
 from consensus_env.network import Network  # noqa: F401 - re-exported
+from consensus_env.options import add_fields
 from consensus_env.recording import encode  # noqa: F401 - re-exported
-from consensus_env.scenarios import CONFIGURATIONS, paper_scenario  # noqa: F401 - paper_scenario: re-exported
+from consensus_env.scenarios import CONFIGURATIONS, paper_scenario  # noqa: F401 - re-exported
 
 from ..arguments import (
-    arg_float,
-    arg_int,
-    arg_target,
     check_env_option,  # noqa: F401 - re-exported
     check_scenario_field,  # noqa: F401 - re-exported
     check_target,  # noqa: F401 - re-exported
 )
 from ..policies import registry  # noqa: F401 - re-exported
+from .benchmark_config import DEFAULT_OUT, BenchmarkConfig, config_from_args
 from .cells import (
     ALPHAS,
     CONFIGS,
@@ -126,7 +127,7 @@ from .cells import (
     ROBUST_OPERATORS,  # noqa: F401 - re-exported
     SCRIPTED_OPERATORS,
     cell_name,
-    check_duration,
+    check_duration,  # noqa: F401 - re-exported
     check_joint_pd_KDs,
     check_operators,
     deterministic_cell,
@@ -166,6 +167,8 @@ __all__ = [
     "format_markdown",
     "add_arguments",
     "run",
+    "BenchmarkConfig",
+    "config_from_args",
     "ALPHAS",
     "KIS",
     "SCRIPTED_OPERATORS",
@@ -178,7 +181,6 @@ __all__ = [
     "FORMAT",
 ]
 
-DEFAULT_OUT = "benchmark_out"
 #: The reduced grid of ``--quick``.
 QUICK = dict(alphas=(10.0, 0.05, 0.0), KIs=(10.0, 0.0), operators=("zero", "pd"), episodes=1, duration=10.0)
 # the names these helpers had when they lived here
@@ -337,126 +339,9 @@ def benchmark(
 
 
 # --- command line -------------------------------------------------------------------------------------
-def _arg_operators(text: str) -> tuple[str, ...]:
-    """argparse type of ``--operators``: comma-separated names, checked by :func:`check_operators`."""
-    try:
-        return check_operators(tuple(o.strip() for o in text.split(",") if o.strip()))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--operators: {exc}") from None
-
-
-def _arg_joint_pd(text: str) -> tuple[float, ...]:
-    """argparse type of ``--joint-pd``: comma-separated dampings, checked by :func:`check_joint_pd_KDs`."""
-    try:
-        return check_joint_pd_KDs(tuple(float(v) for v in text.split(",") if v.strip()))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--joint-pd: {exc}") from None
-
-
-def _arg_configs(text: str) -> tuple[str, ...]:
-    configs = tuple(c.strip() for c in text.split(",") if c.strip())
-    if not configs or any(c not in CONFIGURATIONS for c in configs):
-        raise argparse.ArgumentTypeError(
-            f"configs must be a comma-separated list from {list(CONFIGURATIONS)}, got {text!r}"
-        )
-    return configs
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``consensus-env benchmark``."""
-    from consensus_env.options import (
-        ADDRESS,
-        BACKEND,
-        CERTIFICATES,
-        NO_FIGURES,
-        NO_PROGRESS,
-        OUT,
-        PLANT,
-        QUICK,
-        SEED,
-        TARGET,
-        WEIGHTS,
-        WORKERS,
-        listing,
-    )
-
-    from ..arguments import DURATION, EPISODES, NETWORK
-
-    QUICK.add(
-        parser,
-        help="reduced grid: alpha in {10, 0.05, 0}, KI in {10, 0}, zero and PD operators, "
-        "1 episode of 10 s (a smoke test; what CI runs)",
-    )
-    OUT.add(
-        parser,
-        default=DEFAULT_OUT,
-        help="output directory; finished cells in DIR/cells are reused (default: %(default)s)",
-    )
-    BACKEND.add(parser)
-    ADDRESS.add(parser)
-    EPISODES.add(
-        parser,
-        type=arg_int("--episodes", check_episodes),
-        default=None,
-        help=f"episodes (seeds) per cell (default {DEFAULT_EPISODES}; --quick: 1)",
-    )
-    SEED.add(
-        parser,
-        type=arg_int("--seed", check_seed),
-        default=0,
-        help="seed of the first episode of every cell (default 0)",
-    )
-    DURATION.add(
-        parser,
-        type=arg_float("--duration", check_duration),
-        help="episode length after the warm-up, s (default: the env's 30; --quick: 10)",
-    )
-    TARGET.add(
-        parser,
-        type=arg_target("--target"),
-        help="'paper' (x_h = (2.6, 0.9), default), 'random' (one per seed) or X,Y in metres",
-    )
-    PLANT.add(parser)
-    NETWORK.add(parser)
-    parser.add_argument(
-        "--configs",
-        type=_arg_configs,
-        default=None,
-        help=f"comma-separated configurations from {list(CONFIGURATIONS)} (default: {','.join(CONFIGS)}; "
-        "--quick: paper); the robust one runs the zero and PD operators",
-    )
-    operators = parser.add_argument(
-        "--operators",
-        type=_arg_operators,
-        default=None,
-        help="comma-separated operators from %(operators)s (default: zero,pd,proportional and trained where a "
-        "model ships; --quick: zero,pd); cmaes, ppo and sac run that algorithm's shipped models where they ship",
-    )
-    listing(operators, operators=OPERATORS)
-    parser.add_argument(
-        "--joint-pd",
-        dest="joint_pd",
-        metavar="KD,KD,...",
-        type=_arg_joint_pd,
-        default=(),
-        help="also run Remark 5's PD teleoperator (teleoperator_scenario, 0.5 s delays, K_P = 20) at these "
-        "dampings K_D (each > 10, the preset's delay condition), paper configuration, in the same table",
-    )
-    CERTIFICATES.add(
-        parser,
-        help="also measure every episode's gain certificates and add the worst measured/bound per cell to the "
-        "table (re-runs every episode with every period recorded: about 3.3 times the cost; most bounds need "
-        "--plant analytic); a ratio above 1 exits 1",
-    )
-    WEIGHTS.add(
-        parser,
-        help="reward-term weights of every cell (consensus_env.rewards.REWARD_TERMS: %(terms)s; a term not named "
-        "keeps its default), for example effort=4e-3: they move the returns only; cells of other weights are "
-        "recomputed",
-    )
-    WORKERS.add(parser)
-    NO_FIGURES.add(parser)
-    NO_PROGRESS.add(parser)
+    """Options of ``consensus-env benchmark``: the fields of :class:`BenchmarkConfig`."""
+    add_fields(parser, BenchmarkConfig)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -464,38 +349,20 @@ def run(args: argparse.Namespace) -> int:
     gain certificate fails (``--certificates``), 2 on a usage problem or a missing dependency."""
     prog = "consensus-env benchmark"
     start = time.perf_counter()
+    cfg = config_from_args(args)
     try:
-        payload = benchmark(
-            args.out,
-            quick=args.quick,
-            backend=args.backend,
-            address=args.address,
-            episodes=args.episodes,
-            seed=args.seed,
-            duration=args.duration,
-            target=args.target,
-            plant=args.plant,
-            configs=args.configs,
-            network=args.network,
-            operators=args.operators,
-            workers=args.workers,
-            progress=not args.no_progress,
-            figures=not args.no_figures,
-            joint_pd_KDs=args.joint_pd,
-            certificates=args.certificates,
-            weights=args.weights,
-        )
+        payload = benchmark(**cfg.kwargs())
     except (ImportError, ValueError) as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     for note in payload["notes"]:
         print(note)
     print(format_markdown(payload["rows"], payload["summary"]))
-    out = Path(args.out)
+    out = Path(cfg.out)
     c = payload["cells"]
     print(
         f"Wrote {out / 'results.csv'}, results.json, results.md"
-        + ("" if args.no_figures else " and figures/*.png")
+        + ("" if cfg.no_figures else " and figures/*.png")
         + f" in {time.perf_counter() - start:.1f} s ({len(c['computed'])} cell(s) computed, "
         f"{len(c['reused'])} reused from {out / 'cells'})."
     )

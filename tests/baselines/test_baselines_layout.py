@@ -155,7 +155,7 @@ def test_the_command_line_parser_imports_neither_torch_nor_sb3():
     "module, parts",
     [
         ("baselines.experiments.evaluate", ["statistics", "rollouts", "operator_choice"]),
-        ("baselines.experiments.benchmark", ["cells", "tables", "figures"]),
+        ("baselines.experiments.benchmark", ["cells", "tables", "figures", "benchmark_config"]),
         ("baselines.experiments.attack", ["attack_search"]),
     ],
 )
