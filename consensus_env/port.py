@@ -12,13 +12,20 @@ The ledger is kept per control period (zero-order hold): the power of period ``k
 force ``F_k`` against the end-effector velocity ``v_k`` at the period's start (what the port's
 own sensor reads), and the energy drawn is ``P_k * dt``.  Each arm that an operator pushes has a
 tank of its own (``Scenario.port_energy``, ``Scenario.port_refill``), full at the start of a run.
+
+A tank bounds energy, not force: a force held against a joint's stop does no work (the joint
+does not move), so it costs the tank nothing while the plant's stop, not the controller, holds
+it.  The stop-aware port (``Scenario.port_stop_band``, with ``Scenario.elbow_limits``) removes
+the part of the force that pushes the elbow further into a stop it is within ``band`` rad of
+(:func:`port_stop`), the virtual fixture of a haptic device at its workspace boundary.  It acts
+before the tank, so the tank pays for the force applied.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["port_tank", "port_forces"]
+__all__ = ["port_tank", "port_stop", "port_forces", "apply_port"]
 
 
 def port_tank(
@@ -44,6 +51,49 @@ def port_tank(
     applied = np.where(over[:, None], F * scale[:, None], F)
     after = np.where(over, 0.0, available - np.maximum(drawn, 0.0))
     return applied, after
+
+
+def port_stop(F: np.ndarray, q: np.ndarray, limits: tuple[float, float], band: float) -> np.ndarray:
+    """The forces with the part that pushes an elbow into its stop removed, near the stop.
+
+    ``F`` (N, 2) end-effector forces (N), ``q`` (N, 2) joint angles (rad), ``limits`` the elbow's
+    ``(low, high)`` stops, ``band`` (rad, less than half the range).  The elbow torque of ``F`` is
+    ``tau_2 = (J^T F)_2 = l_2 u . F`` with ``u = (-sin(q_1 + q_2), cos(q_1 + q_2))``, whatever the
+    link lengths; it pushes into the high stop when ``u . F > 0`` and into the low one when
+    ``u . F < 0``.  That component, ``(u . F) u``, is removed with a weight rising linearly from 0
+    at ``band`` from the stop to 1 on it (and beyond), so the applied force is continuous in the
+    state and its elbow torque into a stop is 0 on the stop.  A force that pulls the elbow away
+    from the stop, and every force farther than ``band`` from both stops, is returned as it is
+    (the same array when no force is changed).  ``F`` is not modified."""
+    lo, hi = limits
+    q2 = q[:, 1]
+    phi = q[:, 0] + q2
+    u = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
+    along = np.einsum("ij,ij->i", u, F)
+    w_hi = np.clip((q2 - (hi - band)) / band, 0.0, 1.0)
+    w_lo = np.clip(((lo + band) - q2) / band, 0.0, 1.0)
+    into = w_hi * np.maximum(along, 0.0) + w_lo * np.minimum(along, 0.0)
+    if not np.any(into != 0.0):
+        return F
+    return np.where((into != 0.0)[:, None], F - into[:, None] * u, F)
+
+
+def apply_port(F: np.ndarray | None, loop, active: np.ndarray) -> np.ndarray | None:
+    """The forces a closed loop's operator ports apply this period: the stop-aware port
+    (:func:`port_stop`, ``Scenario.port_stop_band``), then the energy tank (:func:`port_forces`,
+    ``Scenario.port_energy``).  ``loop`` is the :class:`~consensus_env.simulation.ClosedLoop`; its
+    true joint angles and end-effector velocities are the port's sensors; ``active`` (B,) the
+    copies still running (the others' forces and tanks are left as they are)."""
+    sc = loop.scenario
+    if F is not None and sc.port_stop_band is not None:
+        assert sc.elbow_limits is not None  # Scenario checks it
+        stopped = port_stop(F, loop.q, sc.elbow_limits, sc.port_stop_band)
+        if stopped is not F and not active.all():
+            stopped = np.where(np.repeat(active, loop.n)[:, None], stopped, F)
+        F = stopped
+    if loop.port_level is None:
+        return F
+    return port_forces(F, loop.dx, loop.port_level, active, loop.n, sc.port_energy, sc.port_refill, loop.dt)
 
 
 def port_forces(

@@ -35,6 +35,8 @@ __all__ = [
     "register_scenario_preset",
     "preset",
     "ROBUST",
+    "TANK",
+    "GUARDED",
     "TABLE_I_TORQUE_LIMIT",
     "robust_scenario",
     "CONFIGURATIONS",
@@ -115,6 +117,10 @@ class Scenario:
                                energy the port may inject while the tank is not refilled; a force
                                that would overdraw it is scaled (:func:`port_tank`)
     port_refill   0            with port_energy: the tank's constant refill rate, W
+    port_stop_band None        with elbow_limits: None, or the band (rad) near an elbow stop in which
+                               the port removes the force's push into the stop (:func:`port_stop`)
+    adaptation_stop_band None  with elbow_limits: None, or the band (rad) near an elbow stop in which
+                               an arm's estimates (eq. 13, 14) are held (stop-aware adaptation)
     ============  ===========  ================================================================
 
     Robust options (``sigma``, ``e_mod``, ``vartheta_bounds``, ``torque_limit``,
@@ -155,6 +161,8 @@ class Scenario:
     saturation_time: float = SATURATION_TIME
     port_energy: float | None = None
     port_refill: float = 0.0
+    port_stop_band: float | None = None
+    adaptation_stop_band: float | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -265,6 +273,18 @@ class Scenario:
             raise ValueError(
                 f"port_refill={self.port_refill!r} refills the operator port's energy tank: it needs port_energy"
             )
+        for name in ("port_stop_band", "adaptation_stop_band"):  # bands (rad) near the elbow's stops
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if self.elbow_limits is None:
+                raise ValueError(f"{name}={v!r} is a band near the elbow's stops: it needs elbow_limits")
+            half = (self.elbow_limits[1] - self.elbow_limits[0]) / 2
+            if not _is_real(v) or not np.isfinite(v) or not 0 < v < half:
+                raise ValueError(
+                    f"{name} must be None or a number in (0, {half:g}) rad (half the elbow range), got {v!r}"
+                )
+            set_(name, float(v))
         SERVOS[self.controller].check(self)
 
     @property
@@ -374,14 +394,29 @@ TABLE_I_TORQUE_LIMIT: float = 300.0
 ROBUST: dict = dict(elbow_limits=(0.3, float(np.pi) - 0.3), theta_bounds=(1.0, 4.0), vartheta_bounds=(0.0, 30.0))
 
 
-#: The named configurations of the controller the experiments compare: the paper's, and
-#: :data:`ROBUST`.  Each maps to Scenario field changes.
-CONFIGURATIONS: dict = {"paper": {}, "robust": ROBUST}
+#: The configuration that survives ``consensus-env attack`` at its full budget: :data:`ROBUST`,
+#: the motors' :data:`TABLE_I_TORQUE_LIMIT` and a 5 J energy tank on each operator port without
+#: refill (``consensus_env.port``).  0 of 36,288 attacked episodes fail over the 18 cells of the
+#: sweep, one operator and six, every worst signal rerun on pymunk, and the Sec. V values do not
+#: move (docs/failures.md, "An energy tank on the operator port").  Its price: a legitimate
+#: operator runs out of energy on the way to a far target (PD ends 5 to 8 cm short of it), so it
+#: is the configuration for a study of what an adversary can do, not :data:`ROBUST`.
+TANK: dict = dict(ROBUST, torque_limit=TABLE_I_TORQUE_LIMIT, port_energy=5.0)
+
+#: :data:`TANK` with a refill that leaves a legitimate operator its target (0.5 W) and the two
+#: bands at the elbow's stops that keep the refilled tank's pinned elbow from breaking it: the
+#: port removes a force's push into a stop within 0.1 rad of it, and an arm within 0.02 rad of
+#: a stop holds its estimates (docs/failures.md, "Bands at the elbow's stops").
+GUARDED: dict = dict(TANK, port_refill=0.5, port_stop_band=0.1, adaptation_stop_band=0.02)
+
+#: The named configurations of the controller the experiments compare: the paper's,
+#: :data:`ROBUST`, :data:`TANK` and :data:`GUARDED`.  Each maps to Scenario field changes.
+CONFIGURATIONS: dict = {"paper": {}, "robust": ROBUST, "tank": TANK, "guarded": GUARDED}
 
 
 def configuration(config) -> dict:
     """The Scenario field changes of ``config``: a name of :data:`CONFIGURATIONS` (``"paper"``,
-    ``"robust"``), a mapping of field changes, or a JSON file holding one (lists become tuples).
+    ``"robust"``, ``"tank"``, ``"guarded"``), a mapping of field changes, or a JSON file holding one (lists become tuples).
     The fields themselves are validated where they are applied (:class:`Scenario`)."""
     import json
     from pathlib import Path

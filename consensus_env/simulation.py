@@ -13,7 +13,7 @@ from .control import Controller
 from .model import jacobian, theta_of
 from .plants import FusablePlant, Plant, plant_factory
 from .plants.analytic import PARALLEL_WORLDS, fused_period
-from .port import port_forces
+from .port import apply_port
 from .scenarios import Scenario
 
 __all__ = [
@@ -349,15 +349,15 @@ class ClosedLoop:
         if not active.any():
             return self._status_out()
         sc = self.scenario
-        if self.port_level is not None:  # the operator ports' energy tanks (consensus_env.port)
-            F = port_forces(F, self.dx, self.port_level, active, self.n, sc.port_energy, sc.port_refill, self.dt)
+        if self.port_level is not None or sc.port_stop_band is not None:  # the operator ports (consensus_env.port)
+            F = apply_port(F, self, active)
         n = self.n
         qm, dqm, xm = self._measure()
         w = self.world
         if self._fused is not None and active.all():  # one compiled call: controller, checks, plant substeps
             w = cast(FusablePlant, w)
             ctl = self.controller
-            ctrl_args = ctl.kernel_args(qm, dqm, xm)
+            ctrl_args, held = ctl.kernel_args(qm, dqm, xm), ctl.hold_estimates(qm)
             stepped = self._fused(
                 ctrl_args,
                 w.kernel_args(ctl._ktau, F),
@@ -372,6 +372,7 @@ class ClosedLoop:
                 self._codes,
             )
             tau, _ = ctl.kernel_done()
+            ctl.release_estimates(held)
             if stepped:
                 w.kernel_done()
                 return self._finish_period(tau, F, active, stepped=True)

@@ -98,6 +98,7 @@ class Controller:
         self.sigma, self.e_mod = sc.sigma, sc.e_mod
         self.robust = sc.sigma > 0 or sc.e_mod > 0
         self.torque_limit = sc.torque_limit
+        self.elbow_limits, self.adaptation_stop_band = sc.elbow_limits, sc.adaptation_stop_band
         for g in gain_fields():  # every registered gain, as an array (the kernel packs them all)
             setattr(self, g, np.asarray(getattr(sc, g)))
         self.links = None if net.is_paper else LinkProcess(net, B)
@@ -250,9 +251,36 @@ class Controller:
 
         Runs the compiled kernel when numba is available and the servo has one (see
         :mod:`consensus_env._kernels`), else :meth:`step_reference`."""
+        held = self.hold_estimates(q)
         if _kernels.AVAILABLE and self.servo.kernel_mode is not None:
-            return self.step_compiled(q, dq, x)
-        return self.step_reference(q, dq, x)
+            out = self.step_compiled(q, dq, x)
+        else:
+            out = self.step_reference(q, dq, x)
+        self.release_estimates(held)
+        return out
+
+    def hold_estimates(self, q: np.ndarray):
+        """Stop-aware adaptation (``Scenario.adaptation_stop_band``): the arms whose measured elbow
+        angle in ``q`` (N, 2) lies within the band of an elbow stop, with their estimates
+        ``theta_hat`` and ``vartheta_hat`` (eq. 14, 13) before the period, or None (no band, or no
+        arm near a stop).  :meth:`release_estimates` puts them back after the period, so that an
+        arm pressed against a stop (where it cannot follow its reference and the adaptation
+        drifts toward its boxes) keeps what it had learnt while it could move."""
+        band = self.adaptation_stop_band
+        if band is None:
+            return None
+        lo, hi = self.elbow_limits
+        rows = np.flatnonzero((q[:, 1] >= hi - band) | (q[:, 1] <= lo + band))
+        if not rows.size:
+            return None
+        return rows, self.theta_hat[rows].copy(), self.vartheta_hat[rows].copy()
+
+    def release_estimates(self, held) -> None:
+        """Undo this period's adaptation of the arms :meth:`hold_estimates` held (None: nothing)."""
+        if held is not None:
+            rows, theta, vartheta = held
+            self.theta_hat[rows] = theta
+            self.vartheta_hat[rows] = vartheta
 
     def step_compiled(self, q, dq, x):
         """The compiled fast path of :meth:`step` (same equations as :meth:`step_reference`)."""
