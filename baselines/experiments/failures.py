@@ -47,6 +47,7 @@ __all__ = [
     "trace",
     "format_trace",
     "CONFIGS",
+    "DEFAULT_CONFIGS",
     "OPERATORS",
     "TRACED",
     "NOISE",
@@ -54,8 +55,10 @@ __all__ = [
     "run",
 ]
 
-#: The configurations compared: the paper's controller, and the robust options.
+#: The configurations a study may compare (``consensus_env.scenarios.CONFIGURATIONS``).
 CONFIGS = CONFIGURATIONS
+#: The configurations compared by default: the paper's controller, and the robust options.
+DEFAULT_CONFIGS = ("paper", "robust")
 #: The paper's measurement noise of Sec. V-D.
 NOISE = PAPER_NOISE
 #: Operators, in table order: zero, PD and the registered hostile operators (those of
@@ -207,7 +210,7 @@ def failures(
     *,
     episodes: int = 15,
     seed: int = 20_000,
-    configs=tuple(CONFIGS),
+    configs=DEFAULT_CONFIGS,
     plant: str = "pymunk",
     duration=None,
     alphas=None,
@@ -339,7 +342,11 @@ def format_trace(rows: list[dict]) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     EPISODES.add(parser, default=15, help="episodes per operator and setting (default 15)")
     SEED.add(parser, default=20_000, help="first seed (default 20000)")
-    parser.add_argument("--configs", default=",".join(CONFIGS), help=f"comma-separated, from {list(CONFIGS)}")
+    parser.add_argument(
+        "--configs",
+        default=",".join(DEFAULT_CONFIGS),
+        help=f"comma-separated, from {list(CONFIGS)} (default: %(default)s)",
+    )
     PLANT.add(parser, default="pymunk", help="the arms' plant (default: %(default)s)")
     DURATION.add(parser)
     QUICK.add(parser, help="2 episodes of 5 s per task (a smoke test)")

@@ -297,3 +297,47 @@ def test_a_price_that_would_not_stay_finite_is_refused():
         ce.OperatorEnv(gap_limit=1e200)
     with pytest.raises(ValueError, match="failure_price"):
         ce.OperatorEnv(failure="truncate", failure_price=5.0)
+
+
+def test_tank_configuration_is_robust_with_the_motors_and_a_tank():
+    """``CONFIGURATIONS["tank"]``: ROBUST, the Table I torque limit and a 5 J tank per port;
+    ``"guarded"`` adds the refill and the bands at the elbow's stops."""
+    from consensus_env.scenarios import CONFIGURATIONS, TABLE_I_TORQUE_LIMIT, TANK, configuration
+
+    assert CONFIGURATIONS["tank"] is TANK
+    assert CONFIGURATIONS["guarded"] == dict(TANK, port_refill=0.5, port_stop_band=0.1, adaptation_stop_band=0.02)
+    assert configuration("tank") == dict(ce.ROBUST, torque_limit=TABLE_I_TORQUE_LIMIT, port_energy=5.0)
+    sc = ce.paper_scenario(**configuration("tank"))
+    assert sc.port_energy == 5.0 and sc.port_refill == 0.0 and sc.torque_limit == TABLE_I_TORQUE_LIMIT
+
+
+def _run_pd(sc, duration):
+    """``simulate``'s loop by hand (the PD operator of Sec. V): the final positions and the least
+    level of robot 1's tank (None without a tank)."""
+    loop, op = ce.ClosedLoop(sc, seed=0), ce.PDOperator()
+    least = None if loop.port_level is None else float(loop.port_level[0])
+    for _ in range(int(round(duration / sc.dt))):
+        assert loop.step(op.force(loop.t, loop.x, loop.dx)) == "ok"
+        if least is not None:
+            least = min(least, float(loop.port_level[0]))
+    return loop.x.copy(), least
+
+
+@pytest.mark.parametrize("config", ["tank", "guarded"])
+@pytest.mark.parametrize("name", ["V-B alpha=0.05", "V-C KI=0"])
+def test_the_paper_operator_never_empties_the_tank_so_sec_v_is_robust_with_the_motors(name, config):
+    """Sec. V's PD operator under TANK (and GUARDED, whose refill only raises the level and whose
+    bands act only near the elbow's stops) never empties its 5 J tank (the least level stays
+    above 0 all run), so every Sec. V run is the one under ROBUST and the torque limit alone, bit
+    for bit, and its consensus within 2 mm of the paper's configuration."""
+    from consensus_env.scenarios import CONFIGURATIONS, TANK
+
+    duration = ce.PRESETS[name]["duration"]
+    base = ce.preset(name).replace(plant="analytic")
+    no_tank = {k: v for k, v in TANK.items() if k != "port_energy"}
+    x_tank, least = _run_pd(base.replace(**CONFIGURATIONS[config]), duration)
+    x_plain, _ = _run_pd(base.replace(**no_tank), duration)
+    x_paper, _ = _run_pd(base, duration)
+    assert least is not None and 0.0 < least < 5.0  # the operator drew on the tank, never emptied it
+    assert np.array_equal(x_tank, x_plain)
+    assert np.all(np.abs(x_tank.mean(axis=0) - x_paper.mean(axis=0)) < 2e-3)
