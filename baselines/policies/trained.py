@@ -172,14 +172,20 @@ def load_model(source, algo: str, *, label: str, **load_kwargs):
         raise ValueError(f"{label} is not a compatible {algo} model: {type(e).__name__}: {e}") from None
 
 
+def _shipped_files(algo: str | None = None):
+    """``(path, match)`` of every file in ``baselines/models/`` named as a shipped model (of
+    ``algo``, or of any algorithm) with its algorithm's suffix, in name order."""
+    for path in sorted(MODELS_DIR.glob("*.*" if algo is None else f"{algo}_*{SUFFIX[algo]}")):
+        m = _SHIPPED_RE.match(path.name)
+        if m is not None and SUFFIX.get(m["algo"]) == "." + m["ext"] and algo in (None, m["algo"]):
+            yield path, m
+
+
 def _shipped_cells(algo: str) -> str:
     """``"sac ships for dynamic alpha = 10, 0.1; kinematic KI = 1"``: the cells of ``algo``'s
     shipped files, read from their names only (short enough for an error message)."""
     cells: dict[str, list[str]] = {}
-    for path in sorted(MODELS_DIR.glob(f"{algo}_*{SUFFIX[algo]}")):
-        m = _SHIPPED_RE.match(path.name)
-        if m is None or m["algo"] != algo:
-            continue
+    for _, m in _shipped_files(algo):
         key, value = ("KI", m["KI"]) if m["KI"] is not None else ("alpha", m["alpha"])
         cells.setdefault(f"{m['controller']} {key}", []).append(value)
     if not cells:
@@ -219,10 +225,7 @@ def shipped_models() -> dict:
     KI, size in bytes, and (from the model's JSON member) the command that regenerates it and
     its final evaluation."""
     found = {}
-    for path in sorted(MODELS_DIR.glob("*.*")):
-        m = _SHIPPED_RE.match(path.name)
-        if m is None or SUFFIX.get(m["algo"]) != "." + m["ext"]:
-            continue
+    for path, m in _shipped_files():
         if m["ext"] == "json":
             from .linear import load_operator
 
