@@ -404,9 +404,11 @@ ROBUST: dict = dict(elbow_limits=(0.3, float(np.pi) - 0.3), theta_bounds=(1.0, 4
 TANK: dict = dict(ROBUST, torque_limit=TABLE_I_TORQUE_LIMIT, port_energy=5.0)
 
 #: :data:`TANK` with a refill that leaves a legitimate operator its target (0.5 W) and the two
-#: bands at the elbow's stops that keep the refilled tank's pinned elbow from breaking it: the
-#: port removes a force's push into a stop within 0.1 rad of it, and an arm within 0.02 rad of
-#: a stop holds its estimates (docs/failures.md, "Bands at the elbow's stops").
+#: bands at the elbow's stops: the port removes a force's push into a stop within 0.1 rad of it,
+#: and an arm within 0.02 rad of a stop holds its estimates.  On the hardest cell of the attack
+#: (six operators, alpha = 1) 0 of 2,016 episodes fail where the refilled tank without the bands
+#: lost 271; the other 17 cells have not been attacked at the full budget for it
+#: (docs/failures.md, "Bands at the elbow's stops").
 GUARDED: dict = dict(TANK, port_refill=0.5, port_stop_band=0.1, adaptation_stop_band=0.02)
 
 #: The named configurations of the controller the experiments compare: the paper's,
