@@ -14,10 +14,8 @@ pay for the rest (numba, pymunk, pettingzoo's env classes).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from .envs.registration import register_envs, register_on_import  # noqa: F401 (ce.register_envs)
-from .lazy import lazy_names
+from .lazy import TYPE_CHECKING, lazy_names
 
 if TYPE_CHECKING:  # what type checkers and the API docs see; at run time: __getattr__ below
     from .envs import OperatorEnv, OperatorVectorEnv, env, parallel_env

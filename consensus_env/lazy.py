@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Iterable, Mapping
-from typing import Any
+
+#: ``typing.TYPE_CHECKING`` without importing typing (several ms of ``import consensus_env``, so of
+#: ``consensus-env --help``); type checkers take any ``TYPE_CHECKING`` to be true.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Mapping
+    from typing import Any
 
 
 def lazy_names(package: str, namespace: dict, homes: Mapping[str, str], public: Iterable[str]):

@@ -5,9 +5,7 @@ The env classes are imported on first use (PEP 562): ``import consensus_env`` ne
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from ..lazy import lazy_names
+from ..lazy import TYPE_CHECKING, lazy_names
 from .registration import GYM_ID, GYM_ID_V0, register_envs
 
 if TYPE_CHECKING:

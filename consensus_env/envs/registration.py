@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.abc
-import importlib.util
 import sys
 from collections.abc import Callable
 
@@ -73,10 +71,15 @@ def _register_pettingzoo() -> None:
             pettingzoo.register(kind, PZ_ID, entry_point=entry)
 
 
-class _AfterImport(importlib.abc.MetaPathFinder):
-    """A finder that finds nothing itself: for each package named in ``pending`` it asks the rest
-    of ``sys.meta_path`` for the package's spec and hands it back with a loader that runs the
-    package's action once the package has executed (then forgets the package)."""
+# The finder and the loader below are duck-typed (``find_spec``; ``create_module`` and
+# ``exec_module``), not subclasses of importlib.abc's: importing importlib.abc imports
+# importlib.resources, tempfile, weakref and random, a third of what ``import consensus_env`` costs.
+
+
+class _AfterImport:
+    """A meta path finder that finds nothing itself: for each package named in ``pending`` it asks
+    the rest of ``sys.meta_path`` for the package's spec and hands it back with a loader that runs
+    the package's action once the package has executed (then forgets the package)."""
 
     def __init__(self, pending: dict[str, Callable[[], None]]):
         self._pending = dict(pending)
@@ -87,13 +90,15 @@ class _AfterImport(importlib.abc.MetaPathFinder):
             return None
         if not self._pending:
             sys.meta_path.remove(self)
+        import importlib.util
+
         spec = importlib.util.find_spec(fullname)  # the real finders' answer (this one no longer matches)
         if spec is not None and spec.loader is not None:
             spec.loader = _ThenRun(spec.loader, action)
         return spec
 
 
-class _ThenRun(importlib.abc.Loader):
+class _ThenRun:
     """``loader``, followed by ``action()`` once the module has executed."""
 
     def __init__(self, loader, action: Callable[[], None]):
