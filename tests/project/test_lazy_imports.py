@@ -18,6 +18,10 @@ from consensus_env import cli
 REPO = Path(__file__).resolve().parents[2]
 #: Packages that ``consensus-env --help`` must not import (each costs start-up time).
 HEAVY = ("numba", "pymunk", "torch", "stable_baselines3", "pettingzoo", "gymnasium", "numpy", "matplotlib", "pygame")
+#: Standard-library modules that the package's start-up need not import (together about half of
+#: what ``import consensus_env`` cost): importlib.abc brings importlib.resources, tempfile, weakref
+#: and random; typing is several ms by itself.
+SLOW_STDLIB = ("typing", "importlib.abc", "importlib.resources", "tempfile", "weakref", "random")
 
 
 def _imported(code: str) -> set[str]:
@@ -29,8 +33,16 @@ def _imported(code: str) -> set[str]:
     return set(line.split()[1:])
 
 
+def _slow_stdlib(code: str) -> list[str]:
+    """The modules of SLOW_STDLIB that ``code`` imports and a bare interpreter (its ``site``) does not."""
+    return sorted(m for m in (_imported(code) - _imported("pass")) if m in SLOW_STDLIB)
+
+
+TOP_LEVEL_HELP = "import sys; from consensus_env.cli import main; sys.argv = ['consensus-env', '--help']; main()"
+
+
 def test_the_top_level_help_imports_no_subcommand_and_no_heavy_package():
-    mods = _imported("import sys; from consensus_env.cli import main; sys.argv = ['consensus-env', '--help']; main()")
+    mods = _imported(TOP_LEVEL_HELP)
     assert "consensus_env.cli" in mods  # the reading is of the real command
     ours = sorted(m for m in mods if m.split(".")[0] in ("consensus_env", "baselines"))
     assert ours == [
@@ -41,6 +53,16 @@ def test_the_top_level_help_imports_no_subcommand_and_no_heavy_package():
         "consensus_env.lazy",
     ]
     assert not [m for m in mods if m.split(".")[0] in HEAVY]
+
+
+@pytest.mark.parametrize("code", [TOP_LEVEL_HELP, "import consensus_env"])
+def test_the_package_start_up_imports_no_slow_standard_module(code):
+    assert _slow_stdlib(code) == []
+
+
+def test_the_reading_sees_a_slow_standard_module():
+    """The check above can fail: what the package imports is read, what ``site`` imports is not."""
+    assert {"typing", "importlib.abc"} <= set(_slow_stdlib("import consensus_env, typing, importlib.abc"))
 
 
 def test_the_reading_sees_a_subcommand_import():
