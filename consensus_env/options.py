@@ -66,6 +66,9 @@ __all__ = [
     "arg_float_pair",
     "arg_int_list",
     "arg_float_list",
+    "StoreTuple",
+    "AppendTuple",
+    "CollectSet",
     "add_fields",
 ]
 
@@ -239,6 +242,42 @@ def arg_float_list(flag: str, check=None):
         "comma-separated numbers",
         check,
     )
+
+
+# --- argparse actions whose values are a record's (tuples and mappings, not lists) ---------------------
+class StoreTuple(argparse.Action):
+    """``nargs="+"`` (unless told otherwise), the values as a tuple."""
+
+    def __init__(self, option_strings, dest, nargs="+", **kwargs):
+        super().__init__(option_strings, dest, nargs=nargs, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, tuple(values))
+
+
+class AppendTuple(argparse.Action):
+    """A repeatable option: the tuple of its values, in the order given (the default when it is
+    not given)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        earlier = getattr(namespace, self.dest, None)
+        setattr(namespace, self.dest, (*(earlier if earlier is not self.default else ()), values))
+
+
+class CollectSet(argparse.Action):
+    """A repeatable ``--set NAME=VALUE``: the mapping {NAME: VALUE} of every one given
+    (:func:`parse_set`'s rules; a NAME given twice is an error)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        earlier = getattr(namespace, self.dest, None)
+        earlier = {} if earlier is None or earlier is self.default else dict(earlier)
+        try:
+            ((name, value),) = parse_set([values]).items()
+            if name in earlier:
+                raise ValueError(f"--set {name} given twice")
+        except ValueError as exc:
+            raise argparse.ArgumentError(self, str(exc)) from None
+        setattr(namespace, self.dest, {**earlier, name: value})
 
 
 # --- the shared options -------------------------------------------------------------------------------
