@@ -36,22 +36,18 @@ from pathlib import Path
 from consensus_env import backends
 from consensus_env.cell import ALPHAS, DYNAMIC, KINEMATIC, KIS, Cell, sweep_cells
 from consensus_env.files import atomic_write_text
-from consensus_env.options import (
-    ADDRESS,
-    ALPHA,
-    BACKEND,
-    CONTROLLER,
-    KI,
-    NO_PROGRESS,
-    OUT,
-    SEED,
-    WORKERS,
-    arg_float_list,
-    typed,
-)
-from consensus_env.scenarios import PAPER_NOISE
 
-from ..arguments import DURATION, EPISODES, NETWORK, jsonable
+from ..arguments import jsonable
+from .attack_config import (  # noqa: F401 - re-exported
+    ONE_CELL,
+    SWEEP_ONLY,
+    AttackConfig,
+    add_config_arguments,
+    check_alphas,
+    check_arms_sets,
+    check_KIs,
+    config_from_args,
+)
 from .attack_search import (
     FORMAT,
     SIGNALS,
@@ -59,7 +55,7 @@ from .attack_search import (
     SignalPolicy,
     attack,
     attack_settings,
-    check_arms,
+    check_arms,  # noqa: F401 - re-exported
     check_generations,
     format_markdown,
     load_config,
@@ -67,6 +63,8 @@ from .attack_search import (
 )
 
 __all__ = [
+    "AttackConfig",
+    "config_from_args",
     "attack",
     "attack_sweep",
     "cell_directory",
@@ -95,47 +93,6 @@ _PER_CELL = ("alpha", "controller", "KI", "arms", "out_dir", "progress")
 SUMMARY = "summary"
 #: The sweep's task files (one per cell, :func:`consensus_env.backends.run_cached`), under ``out_dir``.
 TASKS = "tasks"
-
-
-def _check_values(name: str, values, check) -> tuple[float, ...]:
-    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
-        raise ValueError(f"{name} must be a sequence of numbers, got {values!r}")
-    values = tuple(values)
-    for v in values:
-        try:
-            check(v)
-        except ValueError as exc:
-            raise ValueError(f"{name}: {exc}") from None
-    if len(set(values)) != len(values):
-        raise ValueError(f"{name} must be distinct, got {list(values)!r}")
-    return tuple(float(v) for v in values)
-
-
-def check_alphas(alphas) -> tuple[float, ...]:
-    """``alphas`` (the dynamic controller's cells) as floats if each is a valid alpha, once."""
-    return _check_values("alphas", alphas, lambda a: Cell(DYNAMIC, a))
-
-
-def check_KIs(KIs) -> tuple[float, ...]:
-    """``KIs`` (the kinematic controller's cells at alpha = 0) as floats if each is a valid KI, once."""
-    return _check_values("KIs", KIs, lambda k: Cell(KINEMATIC, 0.0, k))
-
-
-def check_arms_sets(arms_sets) -> list[tuple[int, ...]]:
-    """``arms_sets`` as tuples of arm indices: each a valid ``arms`` (:func:`attack`), distinct, at least one."""
-    if isinstance(arms_sets, (str, bytes)) or not hasattr(arms_sets, "__iter__"):
-        raise ValueError(
-            f"arms_sets must be a sequence of arm-index sequences such as [(0,), (0, 1)], got {arms_sets!r}"
-        )
-    sets = []
-    for arms in arms_sets:
-        try:
-            sets.append(check_arms(arms))
-        except ValueError as exc:
-            raise ValueError(f"arms_sets: {exc}") from None
-    if not sets or len(set(sets)) != len(sets):
-        raise ValueError(f"arms_sets must be distinct sets of arms, at least one, got {[list(a) for a in sets]!r}")
-    return sets
 
 
 def cell_directory(cell: Cell, arms) -> str:
@@ -331,163 +288,22 @@ def format_sweep_markdown(summary: dict) -> str:
 
 
 # --- command line -----------------------------------------------------------------------------------
-def _parse_arms(text: str) -> tuple[int, ...]:
-    return tuple(int(a) for a in text.split(",")) if text.strip() else ()
-
-
-#: The single attack's cell and arms when neither is given (the defaults of :func:`attack`).
-_ONE_CELL = {"alpha": "--alpha", "controller": "--controller", "KI": "--KI", "arms": "--arms"}
-#: The options of the sweep only.
-_SWEEP_ONLY = {
-    "alphas": "--alphas",
-    "KIs": "--KIs",
-    "arms_sets": "--arms-sets",
-    "backend": "--backend",
-    "workers": "--workers",
-    "address": "--address",
-}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    defaults = inspect.signature(attack).parameters
-    parser.add_argument("--config", default="robust", help="paper, robust, or a JSON file of Scenario fields")
-    ALPHA.add(parser, default=None, help=ALPHA.kwargs["help"] + f" (default {defaults['alpha'].default:g}; one cell)")
-    CONTROLLER.add(
-        parser, default=None, help=f"embedded controller (default {defaults['controller'].default}; one cell)"
-    )
-    KI.add(parser)
-    NETWORK.add(parser)
-    parser.add_argument(
-        "--arms",
-        default=None,
-        help="attacked arms, comma-separated 0-based indices (e.g. 0,3; default 0; one cell)",
-    )
-    parser.add_argument("--signal", choices=SIGNALS, default="both")
-    parser.add_argument("--segments", type=int, default=15, help="piecewise-constant segments per episode")
-    parser.add_argument("--generations", type=int, default=30)
-    parser.add_argument("--popsize", type=int, default=12)
-    EPISODES.add(parser, default=2, help="episodes (seeds) per candidate")
-    SEED.add(parser, default=0)
-    parser.add_argument("--sigma0", type=float, default=0.5, help="CMA-ES initial step size")
-    parser.add_argument("--engage-time", type=float, default=10.0)
-    DURATION.add(parser, default=30.0)
-    parser.add_argument("--no-noise", action="store_true", help="no measurement noise (default: the paper's)")
-    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[], help="a Scenario field change")
-    OUT.add(
-        parser,
-        required=True,
-        help="output directory (state, report, the worst signal's recording; with --sweep one sub-directory "
-        "per cell and the summary)",
-    )
-    parser.add_argument("--no-confirm", action="store_true", help="skip the pymunk confirmation and recording")
-    sweep = parser.add_argument_group("the attack over the sweep")
-    sweep.add_argument(
-        "--sweep",
-        action="store_true",
-        help="attack every cell of the sweep (the dynamic controller at each of --alphas, the kinematic one at "
-        "alpha = 0 at each of --KIs) for each of --arms-sets, each cell in OUT/<cell>, with OUT/summary.json "
-        "and .md; a second run reuses finished cells and resumes the others",
-    )
-    sweep.add_argument(
-        "--alphas",
-        type=arg_float_list("--alphas", check_alphas),
-        default=None,
-        metavar="A,A,...",
-        help=f"the sweep's alphas (default {','.join(f'{a:g}' for a in ALPHAS)})",
-    )
-    sweep.add_argument(
-        "--KIs",
-        type=arg_float_list("--KIs", check_KIs),
-        default=None,
-        metavar="K,K,...",
-        help=f"the sweep's kinematic KIs (default {','.join(f'{k:g}' for k in KIS)}; '' for none)",
-    )
-    sweep.add_argument(
-        "--arms-sets",
-        nargs="+",
-        type=typed("--arms-sets", _parse_arms, "comma-separated arm indices", check_arms),
-        default=None,
-        metavar="ARMS",
-        help="the sets of attacked arms, each comma-separated (e.g. 0 0,1,2,3,4,5; default 0)",
-    )
-    BACKEND.add(sweep, default=None)
-    WORKERS.add(sweep)
-    ADDRESS.add(sweep)
-    NO_PROGRESS.add(sweep, help="hide the progress (the sweep's bar, the single attack's generations)")
-
-
-def _common(args: argparse.Namespace) -> dict:
-    """The keywords of :func:`attack` that the command line sets for one cell and for the sweep."""
-    from consensus_env.options import parse_set
-
-    fields = {**load_config(args.config), **parse_set(args.set)}
-    return dict(
-        config=fields if args.set else args.config,
-        network=args.network,
-        signal=args.signal,
-        segments=args.segments,
-        generations=args.generations,
-        popsize=args.popsize,
-        episodes=args.episodes,
-        seed=args.seed,
-        sigma0=args.sigma0,
-        engage_time=args.engage_time,
-        duration=args.duration,
-        noise=None if args.no_noise else PAPER_NOISE,
-        confirm=not args.no_confirm,
-    )
+    """Options of ``consensus-env attack``: the fields of :class:`AttackConfig`, the sweep's own in
+    the group "the attack over the sweep"."""
+    add_config_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    """One cell's attack, or with ``--sweep`` the attack over the sweep, of the record of ``args``;
+    print its report or summary.  Exit 2 on a usage problem or a missing dependency."""
     prog = "consensus-env attack"
+    cfg = config_from_args(args)
     try:
-        if args.sweep:
-            given = [flag for dest, flag in _ONE_CELL.items() if getattr(args, dest) is not None]
-            if given:
-                raise ValueError(
-                    f"{', '.join(given)} set(s) one cell's attack; with --sweep the cells come from --alphas, --KIs "
-                    "and --arms-sets"
-                )
-            try:
-                arms_sets = check_arms_sets(args.arms_sets or ((0,),))
-            except ValueError as exc:
-                raise ValueError(f"--arms-sets: {exc}") from None
-            sweep_kw = dict(
-                alphas=ALPHAS if args.alphas is None else args.alphas,
-                KIs=KIS if args.KIs is None else args.KIs,
-            )
-            if not sweep_cells(**sweep_kw):
-                raise ValueError("--alphas and --KIs give no cell of the sweep")
-            backend = args.backend or "local"
-            try:
-                backends.check_options(backend, args.workers, args.address)
-            except ValueError as exc:
-                raise ValueError(f"--backend, --workers, --address: {exc}") from None
-            summary = attack_sweep(
-                args.out,
-                **sweep_kw,
-                arms_sets=arms_sets,
-                backend=backend,
-                workers=args.workers,
-                address=args.address,
-                progress=not args.no_progress,
-                **_common(args),
-            )
-            print(format_sweep_markdown(summary))
+        if cfg.sweep:
+            print(format_sweep_markdown(attack_sweep(**cfg.kwargs())))
             return 0
-        given = [flag for dest, flag in _SWEEP_ONLY.items() if getattr(args, dest) is not None]
-        if given:
-            raise ValueError(f"{', '.join(given)}: only with --sweep (the attack over the sweep)")
-        defaults = inspect.signature(attack).parameters
-        report = attack(
-            alpha=defaults["alpha"].default if args.alpha is None else args.alpha,
-            controller=defaults["controller"].default if args.controller is None else args.controller,
-            KI=args.KI,
-            arms=defaults["arms"].default if args.arms is None else _parse_arms(str(args.arms)),
-            out_dir=args.out,
-            progress=not args.no_progress,
-            **_common(args),
-        )
+        report = attack(**cfg.kwargs())
     except ImportError as exc:
         print(f"{prog}: needs cma and minari (pip install 'consensus_env[attack]'): {exc}", file=sys.stderr)
         return 2
