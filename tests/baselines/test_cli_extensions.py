@@ -56,6 +56,8 @@ CASES = [
     ("human", "evaluate", ["--against", "tremor"], ["--operator", "pd", "--alpha", "1"]),
     ("human", "benchmark", ["--operators", "zero,tremor"], []),
     ("hostile", "failures", ["--trace", "shove"], []),
+    ("controller", "attack", ["--controller", "lagged"], ["--out", "atk"]),
+    ("network", "attack", ["--network", "every_4th"], ["--out", "atk"]),
 ]
 
 
