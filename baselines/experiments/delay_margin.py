@@ -36,6 +36,9 @@ plant (same seeds): the table says whether pymunk agrees at both ends.  Each cel
 :func:`consensus_env.backends.run_cached` (``--backend local|ray``), its result cached in
 ``OUT/cells/<label>.json`` with its settings, so a second run into ``OUT`` reuses the cells whose
 settings did not change and an interrupted study resumes.
+
+The command's options are the fields of :class:`DelayMarginConfig`, one each, in
+:mod:`baselines.experiments.delay_margin_config` (with the study's :data:`DEFAULTS`).
 """
 
 from __future__ import annotations
@@ -52,12 +55,13 @@ from consensus_env import backends
 from consensus_env.cell import DYNAMIC, KINEMATIC, Cell, sweep_cells, takes_KI
 from consensus_env.files import agg_figure, atomic_write, atomic_write_text
 from consensus_env.margins import MARGINS
-from consensus_env.options import ADDRESS, BACKEND, NO_FIGURES, NO_PROGRESS, OUT, PLANT, SEED, WORKERS, arg_float_list
+from consensus_env.options import add_fields
 from consensus_env.scenarios import PLANTS
 
-from ..arguments import DURATION, EPISODES, check_env_option, check_int, check_number, jsonable
+from ..arguments import check_env_option, check_int, check_number, jsonable
 from ..policies.human import DelayedPD
 from .benchmark import ALPHAS, KIS
+from .delay_margin_config import DEFAULT_OUT, DEFAULTS, DelayMarginConfig, config_from_args
 
 __all__ = [
     "bisect",
@@ -72,13 +76,10 @@ __all__ = [
     "run",
     "DEFAULTS",
     "DEFAULT_OUT",
+    "DelayMarginConfig",
+    "config_from_args",
 ]
 
-#: The study's defaults (seconds and metres).
-DEFAULTS = dict(
-    episodes=4, seed=0, plant="analytic", duration=20.0, window=5.0, tol=2.0, max_delay=1.0, resolution=0.005, lag=0.1
-)
-DEFAULT_OUT = "delay_margin_out"
 FORMAT = 1
 
 
@@ -432,49 +433,15 @@ def _figure(path: Path, payload: dict) -> None:
 
 # --- the command ------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    d = DEFAULTS
-    parser.add_argument("--alphas", type=arg_float_list("--alphas"), default=list(ALPHAS), help="dynamic alphas")
-    parser.add_argument("--KIs", type=arg_float_list("--KIs"), default=list(KIS), help="kinematic KIs")
-    EPISODES.add(parser, default=d["episodes"], help="seeds per probe (default %(default)s)")
-    SEED.add(parser, default=d["seed"])
-    PLANT.add(parser, default=d["plant"], help="the bisection's plant (default: %(default)s)")
-    DURATION.add(parser, default=d["duration"], help="episode length after the warm-up, s (default %(default)s)")
-    parser.add_argument("--window", type=float, default=d["window"], help="settling window, s (default %(default)s)")
-    parser.add_argument("--tol", type=float, default=d["tol"], help="settling force band, N (default %(default)s)")
-    parser.add_argument("--max-delay", type=float, default=d["max_delay"], help="s (default %(default)s)")
-    parser.add_argument("--resolution", type=float, default=d["resolution"], help="s (default %(default)s)")
-    parser.add_argument("--lag", type=float, default=d["lag"], help="neuromuscular lag, s (default %(default)s)")
-    parser.add_argument("--confirm", default="", help="comma-separated cells to rerun on pymunk at both ends")
-    OUT.add(parser, default=DEFAULT_OUT)
-    BACKEND.add(parser)
-    WORKERS.add(parser)
-    ADDRESS.add(parser)
-    NO_FIGURES.add(parser)
-    NO_PROGRESS.add(parser)
+    """Options of ``consensus-env delay-margin``: the fields of :class:`DelayMarginConfig`."""
+    add_fields(parser, DelayMarginConfig)
 
 
 def run(args: argparse.Namespace) -> int:
+    """The study of the record of ``args``; print its table.  Exit 2 on a usage problem."""
+    cfg = config_from_args(args)
     try:
-        payload = study(
-            args.out,
-            alphas=args.alphas,
-            KIs=args.KIs,
-            episodes=args.episodes,
-            seed=args.seed,
-            plant=args.plant,
-            duration=args.duration,
-            window=args.window,
-            tol=args.tol,
-            max_delay=args.max_delay,
-            resolution=args.resolution,
-            lag=args.lag,
-            confirm=[c for c in args.confirm.split(",") if c],
-            figures=not args.no_figures,
-            progress=not args.no_progress,
-            backend=args.backend,
-            workers=args.workers,
-            address=args.address,
-        )
+        payload = study(**cfg.kwargs())
     except ValueError as exc:
         print(f"consensus-env delay-margin: {exc}", file=sys.stderr)
         return 2
