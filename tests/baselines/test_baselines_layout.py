@@ -157,6 +157,7 @@ def test_the_command_line_parser_imports_neither_torch_nor_sb3():
         ("baselines.experiments.evaluate", ["statistics", "rollouts", "operator_choice"]),
         ("baselines.experiments.benchmark", ["cells", "tables", "figures", "benchmark_config"]),
         ("baselines.experiments.attack", ["attack_search", "attack_config"]),
+        ("baselines.experiments.delay_margin", ["delay_margin_config"]),
     ],
 )
 def test_a_split_module_re_exports_its_parts(module, parts):
