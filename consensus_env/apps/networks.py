@@ -23,7 +23,8 @@ computed in turn.  The command runs every cell of the chosen studies as one task
 :func:`consensus_env.backends.run_cached` (``--backend local|ray``, ``--workers``,
 ``--address``), cached in ``OUT/cells/<study>_<cell>.json`` with the task it was made from, so
 a second run into the same ``--out`` reuses every cell whose settings did not change (another
-``--plant`` or ``--quick`` recomputes) and an interrupted run resumes.
+``--plant`` or ``--quick`` recomputes) and an interrupted run resumes.  The command's options
+are the fields of :class:`NetworksConfig` (:mod:`consensus_env.apps.networks_config`).
 
 Usage::
 
@@ -44,9 +45,10 @@ import numpy as np
 from .. import backends
 from ..files import agg_figure
 from ..network import Bernoulli, Jitter, Network, SwitchingNetwork, paper_split
-from ..options import ADDRESS, BACKEND, NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS
+from ..options import add_fields
 from ..scenarios import PLANTS, paper_scenario
 from ..simulation import PDOperator, simulate
+from .networks_config import DEFAULT_OUT, STUDIES, NetworksConfig, config_from_args
 
 __all__ = [
     "alpha0_study",
@@ -61,10 +63,10 @@ __all__ = [
     "run_studies",
     "add_arguments",
     "run",
+    "NetworksConfig",
+    "config_from_args",
+    "DEFAULT_OUT",
 ]
-
-DEFAULT_OUT = "docs/img"
-STUDIES = ("alpha0", "alpha10", "switching", "effort")
 
 
 def _spread(x: np.ndarray) -> np.ndarray:
@@ -548,34 +550,16 @@ def run_studies(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``consensus-env networks``."""
-    parser.add_argument("--study", action="append", choices=STUDIES, help="run only this study (repeatable)")
-    PLANT.add(parser, default="pymunk", help="the plant (default: pymunk, the paper's)")
-    OUT.add(
-        parser, default=DEFAULT_OUT, help="figure directory; the runs are cached in OUT/cells (default: %(default)s)"
-    )
-    QUICK.add(parser, help="short runs and a coarse sweep (a smoke test, not the documented numbers)")
-    BACKEND.add(parser)
-    WORKERS.add(parser)
-    ADDRESS.add(parser)
-    NO_FIGURES.add(parser)
-    NO_PROGRESS.add(parser)
+    """Options of ``consensus-env networks``: the fields of :class:`NetworksConfig`."""
+    add_fields(parser, NetworksConfig)
 
 
 def run(args: argparse.Namespace) -> int:
+    """The studies of the record of ``args``; print their sections.  Exit 2 on a usage problem."""
     start = time.perf_counter()
+    cfg = config_from_args(args)
     try:
-        done = run_studies(
-            args.out,
-            args.study or STUDIES,
-            plant=args.plant,
-            quick=args.quick,
-            figures=not args.no_figures,
-            progress=not args.no_progress,
-            backend=args.backend,
-            workers=args.workers,
-            address=args.address,
-        )
+        done = run_studies(**cfg.kwargs())
     except ValueError as exc:
         print(f"consensus-env networks: {exc}", file=sys.stderr)
         return 2
@@ -583,7 +567,7 @@ def run(args: argparse.Namespace) -> int:
         print(text)
     print(
         f"{len(done['computed'])} run(s) computed, {len(done['reused'])} reused, {time.perf_counter() - start:.0f} s "
-        f"(cells in {Path(args.out) / 'cells'})",
+        f"(cells in {Path(cfg.out) / 'cells'})",
         file=sys.stderr,
     )
     return 0
