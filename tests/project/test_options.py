@@ -226,3 +226,24 @@ def test_the_top_level_help_is_plain_text(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "consensus-env command" in out and "``" not in out
+
+
+def test_the_record_actions_give_tuples_and_mappings():
+    """StoreTuple: the values after one flag as a tuple; AppendTuple: every repeat of a flag, in
+    order, as a tuple (the default when it is absent); CollectSet: repeated NAME=VALUE as a
+    mapping of literals, a NAME given twice or a malformed item a usage error."""
+    parser = argparse.ArgumentParser(exit_on_error=False)
+    parser.add_argument("--many", action=options.StoreTuple, type=int, default=None)
+    parser.add_argument("--each", action=options.AppendTuple, choices=("a", "b"), default=("z",))
+    parser.add_argument("--set", action=options.CollectSet, default=None)
+    args = parser.parse_args(["--many", "3", "1", "--each", "b", "--each", "a", "--each", "b"])
+    assert (args.many, args.each, args.set) == ((3, 1), ("b", "a", "b"), None)
+    assert parser.parse_args([]).each == ("z",)
+    assert parser.parse_args(["--set", "x=1", "--set", "y=(1, 2)", "--set", "z=word"]).set == {
+        "x": 1,
+        "y": (1, 2),
+        "z": "word",
+    }
+    for bad, words in ((["--set", "x=1", "--set", "x=2"], "--set x given twice"), (["--set", "x"], "NAME=VALUE")):
+        with pytest.raises(argparse.ArgumentError, match=words):
+            parser.parse_args(bad)
