@@ -35,7 +35,7 @@ from consensus_env.options import (
     arg_int,
     typed,
 )
-from consensus_env.scenarios import PAPER_NOISE
+from consensus_env.scenarios import CONFIGURATIONS, PAPER_NOISE
 
 from ..arguments import DURATION, EPISODES, NETWORK
 from .attack_search import SIGNALS, attack, check_arms, check_generations, load_config
@@ -126,7 +126,13 @@ class AttackConfig:
     owners' rules first.  The fields are named after the options; :meth:`kwargs` names them as
     the attack does."""
 
-    config: str = field(default="robust", metadata={"help": "paper, robust, or a JSON file of Scenario fields"})
+    config: str = field(
+        default="robust",
+        metadata={
+            "help": "a named configuration (%(configs)s) or a JSON file of Scenario fields",
+            "lists": {"configs": CONFIGURATIONS},
+        },
+    )
     alpha: float | None = field(
         default=None,
         metadata={"option": ALPHA, "help": ALPHA.kwargs["help"] + f" (default {_ATTACK['alpha']:g}; one cell)"},

@@ -45,7 +45,7 @@ from .. import backends
 from ..cell import scenario_KI
 from ..files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
 from ..options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS, listing
-from ..scenarios import PLANTS, PRESETS, configuration, preset
+from ..scenarios import CONFIGURATIONS, PLANTS, PRESETS, configuration, preset
 from ..simulation import PDOperator, simulate
 
 __all__ = [
@@ -502,8 +502,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         presets=lambda: [repr(p) for p in PRESETS],
     )
     PLANT.add(parser, help="the arms' plant for every run (default: the presets' own, pymunk)")
-    parser.add_argument(
-        "--config", default="paper", help="paper (default), robust, or a JSON file of Scenario fields for every preset"
+    listing(
+        parser.add_argument(
+            "--config",
+            default="paper",
+            help="a named configuration (%(configs)s; default paper) or a JSON file of Scenario fields for every preset",
+        ),
+        configs=CONFIGURATIONS,
     )
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[], help="a Scenario field change")
     WORKERS.add(parser)

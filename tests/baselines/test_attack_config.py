@@ -214,3 +214,18 @@ def test_a_bad_value_is_a_one_line_usage_error_naming_the_option(argv, flag, cap
     assert lines[0].startswith("usage: consensus-env attack")
     assert lines[-1].startswith("consensus-env attack: error: ") and flag in lines[-1]
     assert not any("Traceback" in line for line in lines)
+
+
+@pytest.mark.parametrize("command", ["attack", "reproduce"])
+def test_the_config_help_lists_every_named_configuration_one_added_later_included(command, monkeypatch):
+    """``--config``'s help names the configurations of ``CONFIGURATIONS`` when it is printed
+    (tank and guarded among them), and one added after the parser was built, which the run's
+    :func:`configuration` then accepts by name."""
+    from consensus_env import scenarios
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    monkeypatch.setitem(scenarios.CONFIGURATIONS, "stiff", {"alpha": 1.0})
+    text = " ".join(sub.format_help().split())
+    assert "(paper, robust, tank, guarded, stiff" in text
+    assert configuration("stiff") == {"alpha": 1.0}
