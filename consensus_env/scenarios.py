@@ -41,6 +41,7 @@ __all__ = [
     "robust_scenario",
     "CONFIGURATIONS",
     "configuration",
+    "configuration_label",
     "PAPER_NOISE",
     "CONTROLLERS",
     "PLANTS",
@@ -414,6 +415,19 @@ GUARDED: dict = dict(TANK, port_refill=0.5, port_stop_band=0.1, adaptation_stop_
 #: The named configurations of the controller the experiments compare: the paper's,
 #: :data:`ROBUST`, :data:`TANK` and :data:`GUARDED`.  Each maps to Scenario field changes.
 CONFIGURATIONS: dict = {"paper": {}, "robust": ROBUST, "tank": TANK, "guarded": GUARDED}
+
+
+def configuration_label(fields) -> str:
+    """A name for the Scenario field changes ``fields``: the named configuration of
+    :data:`CONFIGURATIONS` they equal (``"tank"``), else the one with the most fields they all
+    hold, with the rest (``"robust + torque_limit=400"``; ``"paper + ..."`` when none of the
+    others fits)."""
+    fields = dict(fields)
+    fits = [name for name, c in CONFIGURATIONS.items() if all(k in fields and fields[k] == v for k, v in c.items())]
+    name = max(fits, key=lambda n: len(CONFIGURATIONS[n]), default="paper")
+    base = CONFIGURATIONS.get(name, {})
+    rest = [f"{k}={v!r}" for k, v in fields.items() if k not in base]
+    return name if not rest else f"{name} + {', '.join(rest)}"
 
 
 def configuration(config) -> dict:

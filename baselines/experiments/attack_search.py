@@ -52,7 +52,7 @@ from consensus_env.files import atomic_write_text
 from consensus_env.margins import FAILURES, MARGINS
 from consensus_env.network import PRESETS as NETWORK_PRESETS
 from consensus_env.network import Network
-from consensus_env.scenarios import PAPER_NOISE, configuration
+from consensus_env.scenarios import PAPER_NOISE, configuration, configuration_label
 from consensus_env.simulation import STATUSES
 
 __all__ = [
@@ -76,6 +76,12 @@ STATE = "state.json"
 #: ``"paper"``, ``"robust"``, a mapping of Scenario field changes or a JSON file of them
 #: (:func:`consensus_env.scenarios.configuration`).
 load_config = configuration
+
+
+def _same(settings: dict) -> dict:
+    """An attack's settings without its configuration's label (``--config tank`` and the same
+    fields given by ``--set`` are one attack)."""
+    return {k: v for k, v in settings.items() if k != "config"}
 
 
 class SignalPolicy:
@@ -335,7 +341,7 @@ def attack_settings(
     arms = check_arms(arms)
     s = {
         "format": FORMAT,
-        "config": config if isinstance(config, str) else "custom",
+        "config": config if isinstance(config, str) else configuration_label(fields),
         "config_fields": fields,
         "alpha": float(alpha),
         "controller": controller,
@@ -373,7 +379,7 @@ def search_cell(s: dict, *, generations: int, out_dir, confirm: bool, progress: 
     state = {"settings": s, "history": [], "best": None, "wall": 0.0}
     if state_path is not None and state_path.is_file():
         state = json.loads(state_path.read_text())
-        if state["settings"] != s:
+        if _same(state["settings"]) != _same(s):  # the label aside: the same fields are the same attack
             raise ValueError(f"{state_path} holds another attack's state; choose another out_dir or delete it")
         for gen in state["history"]:  # CMA-ES is deterministic given its seed: replay its asks and tells
             xs = es.ask()

@@ -8,6 +8,7 @@ import gymnasium
 import numpy as np
 import pytest
 
+import consensus_env as ce
 from baselines.experiments import attack as atk
 from baselines.experiments import attack_search as search
 from consensus_env.cli import main
@@ -90,7 +91,9 @@ def test_seeded_resumable_and_the_worst_replays(tmp_path):
     kw = dict(config="robust", alpha=1.0, arms=(0,), seed=3, **TINY)
     full = atk.attack(generations=2, out_dir=tmp_path / "full", **kw)
     atk.attack(generations=1, out_dir=tmp_path / "resumed", confirm=False, **kw)
-    resumed = atk.attack(generations=2, out_dir=tmp_path / "resumed", **kw)
+    # The same fields given as a mapping are the same attack: it resumes, and is named by them.
+    resumed = atk.attack(generations=2, out_dir=tmp_path / "resumed", **{**kw, "config": dict(ce.ROBUST)})
+    assert resumed["settings"]["config"] == "robust"
     strip = lambda h: [{k: v for k, v in g.items() if k != "wall"} for g in h]  # noqa: E731
     assert strip(full["history"]) == strip(resumed["history"]) and len(full["history"]) == 2
     assert full["worst"]["params"] == resumed["worst"]["params"]
@@ -102,6 +105,8 @@ def test_seeded_resumable_and_the_worst_replays(tmp_path):
     assert "consensus-env replay" in (tmp_path / "full" / "report.md").read_text()
     with pytest.raises(ValueError, match="another attack"):
         atk.attack(generations=2, out_dir=tmp_path / "full", **{**kw, "alpha": 10.0})
+    with pytest.raises(ValueError, match="another attack"):
+        atk.attack(generations=2, out_dir=tmp_path / "full", **{**kw, "config": dict(ce.ROBUST, torque_limit=400.0)})
 
 
 def test_cli_two_arms_from_a_relative_out_dir(tmp_path, monkeypatch, capsys):

@@ -341,3 +341,16 @@ def test_the_paper_operator_never_empties_the_tank_so_sec_v_is_robust_with_the_m
     assert least is not None and 0.0 < least < 5.0  # the operator drew on the tank, never emptied it
     assert np.array_equal(x_tank, x_plain)
     assert np.all(np.abs(x_tank.mean(axis=0) - x_paper.mean(axis=0)) < 2e-3)
+
+
+def test_a_configurations_label_is_the_named_one_it_equals_or_extends():
+    """``configuration_label``: the name of the configuration the fields equal; else the largest
+    one whose every field they hold, with the others; the paper's (no fields) when none fits."""
+    from consensus_env.scenarios import CONFIGURATIONS, GUARDED, ROBUST, TANK, configuration_label
+
+    assert [configuration_label(c) for c in CONFIGURATIONS.values()] == list(CONFIGURATIONS)
+    assert configuration_label(dict(ROBUST, torque_limit=300.0, port_energy=5.0)) == "tank"
+    assert configuration_label(dict(TANK, port_refill=0.25)) == "tank + port_refill=0.25"
+    assert configuration_label(dict(GUARDED, alpha=2.0)) == "guarded + alpha=2.0"
+    changed = dict(ROBUST, theta_bounds=(0.5, 5.0))  # a robust field changed: robust does not fit
+    assert configuration_label(changed) == "paper + " + ", ".join(f"{k}={v!r}" for k, v in changed.items())
