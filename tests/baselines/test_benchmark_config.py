@@ -112,8 +112,9 @@ def test_a_configuration_registered_after_the_parser_is_built_is_listed_and_acce
     from consensus_env import scenarios
 
     sub = _subparser()
+    before = list(scenarios.CONFIGURATIONS)
     monkeypatch.setitem(scenarios.CONFIGURATIONS, "stiff", {"alpha": 1.0})
-    assert "from paper, robust, stiff" in " ".join(sub.format_help().split())
+    assert "from " + ", ".join([*before, "stiff"]) in " ".join(sub.format_help().split())
     assert sub.parse_args(["--configs", "paper,stiff"]).configs == ("paper", "stiff")
 
 
