@@ -20,7 +20,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 
-from .plugins import loaded_plugins, restore_plugins
+from .plugins import PluginError, loaded_plugins, one_line, restore_plugins
 
 __all__ = [
     "BACKENDS",
@@ -179,6 +179,27 @@ def run_cached(
     return {name: results[name] for name in tasks}, computed
 
 
+#: In a worker of the local pool: why the calling process's plugins failed to load, or None.
+#: An initializer that raises breaks the whole pool (``BrokenProcessPool``, with the cause lost
+#: in the worker's stderr), so the failure is kept here and raised by each task instead.
+_plugin_failure: str | None = None
+
+
+def _restore_in_worker(state) -> None:
+    global _plugin_failure
+    try:
+        restore_plugins(state)
+    except Exception as exc:
+        _plugin_failure = str(exc) if isinstance(exc, PluginError) else one_line(exc)
+
+
+def _after_plugins(fn, task):
+    """A local pool's task: ``fn(task)``, or the PluginError of the worker's failed plugins."""
+    if _plugin_failure is not None:
+        raise PluginError(f"a worker process could not load the plugins this process loaded: {_plugin_failure}")
+    return fn(task)
+
+
 def _run_local(fn, tasks, on_done, workers: int) -> None:
     if workers == 1:
         for task in tasks:
@@ -190,10 +211,13 @@ def _run_local(fn, tasks, on_done, workers: int) -> None:
     with ProcessPoolExecutor(
         max_workers=workers,
         mp_context=get_context("spawn"),
-        initializer=restore_plugins if state else None,
+        initializer=_restore_in_worker if state else None,
         initargs=(state,) if state else (),
     ) as pool:
-        pending = {pool.submit(fn, task): task for task in tasks}
+        if state:
+            pending = {pool.submit(_after_plugins, fn, task): task for task in tasks}
+        else:
+            pending = {pool.submit(fn, task): task for task in tasks}
         try:
             while pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -63,7 +63,8 @@ _given: dict[str, None] = {}
 _path: dict[str, None] = {}
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException) -> str:
+    """``"Type: message"`` on one line (the message's own line breaks and runs of spaces folded)."""
     return " ".join(f"{type(exc).__name__}: {exc}".split())
 
 
@@ -86,14 +87,14 @@ def load_plugins() -> tuple[str, ...]:
         try:
             obj = ep.load()
         except Exception as exc:
-            raise PluginError(f"{where} failed to load: {_one_line(exc)}") from exc
+            raise PluginError(f"{where} failed to load: {one_line(exc)}") from exc
         if not isinstance(obj, type(sys)):
             if not callable(obj):
                 raise PluginError(f"{where} is neither a module nor a callable: {obj!r}")
             try:
                 obj()
             except Exception as exc:
-                raise PluginError(f"{where} failed: {_one_line(exc)}") from exc
+                raise PluginError(f"{where} failed: {one_line(exc)}") from exc
         _entry_points[key] = None
         loaded.append(key)
     _installed_done = True
@@ -138,7 +139,7 @@ def _load_module(name: str) -> str:
             _path[cwd] = None
     except Exception as exc:
         sys.modules.pop(name, None)
-        raise PluginError(f"plugin {name!r} failed to load: {_one_line(exc)}") from exc
+        raise PluginError(f"plugin {name!r} failed to load: {one_line(exc)}") from exc
     return name
 
 
@@ -164,7 +165,7 @@ def _load_file(spec: str) -> str:
         module_spec.loader.exec_module(module)
     except Exception as exc:
         sys.modules.pop(name, None)
-        raise PluginError(f"plugin {spec!r} failed to load: {_one_line(exc)}") from exc
+        raise PluginError(f"plugin {spec!r} failed to load: {one_line(exc)}") from exc
     return key
 
 

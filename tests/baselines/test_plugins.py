@@ -207,6 +207,33 @@ def test_without_the_plugin_record_a_worker_does_not_know_the_operator(fresh, mo
         backends.run_tasks(cells.run_cell, settings, lambda task, result: None, workers=2)
 
 
+def test_a_plugin_that_fails_only_in_a_worker_is_a_plugin_error_naming_it(fresh, tmp_path):
+    """A plugin that loads here but raises in a spawned worker is a PluginError that names the
+    plugin and its exception (not a BrokenProcessPool with the cause lost in the worker's
+    stderr); the same run with a plugin that loads everywhere gives every task's result."""
+    plugin = tmp_path / "demo_broken_plugin.py"
+    plugin.write_text(
+        textwrap.dedent(
+            """
+            import multiprocessing
+            if multiprocessing.parent_process() is not None:
+                raise RuntimeError("no licence server in a worker")
+            """
+        )
+    )
+    plug.load_plugin(plugin)
+    got = []
+    with pytest.raises(plug.PluginError) as err:
+        backends.run_tasks(abs, [-1, -2, -3], lambda task, result: got.append(result), workers=2)
+    message = str(err.value)
+    assert "could not load the plugins" in message and "demo_broken_plugin.py" in message
+    assert "RuntimeError: no licence server in a worker" in message and "\n" not in message
+    assert got == []
+    plugin.write_text("LOADED = True\n")  # the same file, now loadable in the workers too
+    backends.run_tasks(abs, [-1, -2, -3], lambda task, result: got.append(result), workers=2)
+    assert sorted(got) == [1, 2, 3]
+
+
 def test_the_benchmark_on_two_workers_runs_a_plugin_operator(fresh, tmp_path):
     """The installed program, run from the plugin's directory with the plugin named as a module:
     every cell is computed in a worker process, and equals the same cell computed here."""
