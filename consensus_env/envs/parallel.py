@@ -42,7 +42,10 @@ ENV_DOC = r"""
     over the agent step and applied at the end-effector (joint torques ``tau_h = J^T F``).  With
     the Scenario field ``port_energy`` the port has an energy tank (:mod:`consensus_env.port`):
     a force that would inject more energy than the tank holds is scaled down on the plant (the
-    reward, the effort and ``info["force"]`` still count the force asked for).
+    reward, the effort and ``info["force"]`` still count the force asked for).  With
+    ``port_stop_band`` (and ``elbow_limits``) the port removes, within that many radians of an
+    elbow stop, the part of the force that pushes the elbow into the stop (``port_stop``; the
+    reward still counts the force asked for).
     Finite values outside the box are clipped and counted in ``info["clipped"]``; NaN, inf, a
     wrong shape, a non-numeric dtype, or unknown/missing agents raise ``ValueError``.
 
