@@ -122,6 +122,9 @@ class Scenario:
                                the port removes the force's push into the stop (:func:`port_stop`)
     adaptation_stop_band None  with elbow_limits: None, or the band (rad) near an elbow stop in which
                                an arm's estimates (eq. 13, 14) are held (stop-aware adaptation)
+    gains         {}           the gains a registered controller declares that are not fields above
+                               (:class:`~consensus_env.control.Gain`), by name; the controller's own
+                               take their declared defaults when not given
     ============  ===========  ================================================================
 
     Robust options (``sigma``, ``e_mod``, ``vartheta_bounds``, ``torque_limit``,
@@ -164,6 +167,7 @@ class Scenario:
     port_refill: float = 0.0
     port_stop_band: float | None = None
     adaptation_stop_band: float | None = None
+    gains: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -206,7 +210,9 @@ class Scenario:
                 raise ValueError(f"{name} must be >= 0, got {v!r}")
             set_(name, float(v))
         for g in gain_fields().values():  # every registered controller's gains, as it declares them
-            set_(g.name, _gain(g.name, getattr(self, g.name), g.size, allow_zero=g.allow_zero))
+            if g.name in _FIELDS:
+                set_(g.name, _gain(g.name, getattr(self, g.name), g.size, allow_zero=g.allow_zero))
+        set_("gains", _own_gains(self.gains, self.controller))
         if not _is_real(self.dt) or not np.isfinite(self.dt) or not MIN_DT <= self.dt <= MAX_DT:
             raise ValueError(f"dt must be a number of seconds in [{MIN_DT:g}, {MAX_DT:g}], got {self.dt!r}")
         if abs(self.network.dt - self.dt) > 1e-12:
@@ -293,6 +299,14 @@ class Scenario:
         """Number of arms."""
         return self.network.n
 
+    def gain_values(self) -> dict:
+        """Every gain this scenario holds, by name: the registered controllers' gains that are
+        fields, then the entries of ``gains`` (what :class:`~consensus_env.control.Controller`
+        sets as its attributes)."""
+        out = {name: getattr(self, name) for name in gain_fields() if name in _FIELDS}
+        out.update(self.gains)
+        return out
+
     def replace(self, **changes) -> Scenario:
         """A copy with some fields changed; unknown field names raise ValueError."""
         names = {f.name for f in fields(self)}
@@ -310,6 +324,38 @@ class Scenario:
 
 
 codec.register_dataclass(Scenario)  # recorded as {"__Scenario__": {every field}}
+
+#: The names of Scenario's fields.
+_FIELDS = frozenset(f.name for f in fields(Scenario))
+
+
+def _own_gains(given, controller: str) -> dict:
+    """``Scenario.gains`` checked: a mapping of the registered gains that are not Scenario fields,
+    each valid as its controller declares it, with ``controller``'s own defaults added."""
+    if not isinstance(given, dict) or not all(isinstance(k, str) for k in given):
+        raise ValueError(f"gains must be a dict of gain names to values, got {given!r}")
+    declared = {name: g for name, g in gain_fields().items() if name not in _FIELDS}
+    fields_given = sorted(k for k in given if k in _FIELDS)
+    if fields_given:
+        raise ValueError(
+            f"gains holds {fields_given}: give a Scenario field as itself ({fields_given[0]}=...), not in gains"
+        )
+    unknown = sorted(set(given) - set(declared))
+    if unknown:
+        raise ValueError(
+            f"gains holds {unknown}, which no registered controller declares; "
+            f"the gains that are not Scenario fields: {sorted(declared) or 'none'}"
+        )
+    out = {}
+    for g in SERVOS[controller].gains:
+        if g.name in declared and g.name not in given:
+            if g.default is None:
+                raise ValueError(f"controller {controller!r} needs its gain {g.name!r}: give gains={{{g.name!r}: ...}}")
+            out[g.name] = _gain(f"gains[{g.name!r}] (the default of {controller!r})", g.default, g.size, g.allow_zero)
+    for name in sorted(given):
+        g = declared[name]
+        out[name] = _gain(f"gains[{name!r}]", given[name], g.size, allow_zero=g.allow_zero)
+    return dict(sorted(out.items()))
 
 
 def _same(a, b) -> bool:

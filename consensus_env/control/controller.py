@@ -53,7 +53,7 @@ from .laws import (
     reference_velocity,
     sliding_star,
 )
-from .registry import SERVOS, gain_fields, state_arrays
+from .registry import SERVOS, state_arrays
 
 __all__ = ["Controller"]
 
@@ -99,8 +99,8 @@ class Controller:
         self.robust = sc.sigma > 0 or sc.e_mod > 0
         self.torque_limit = sc.torque_limit
         self.elbow_limits, self.adaptation_stop_band = sc.elbow_limits, sc.adaptation_stop_band
-        for g in gain_fields():  # every registered gain, as an array (the kernel packs them all)
-            setattr(self, g, np.asarray(getattr(sc, g)))
+        for g, value in sc.gain_values().items():  # every gain it holds, as an array (the kernel packs them)
+            setattr(self, g, np.asarray(value))
         self.links = None if net.is_paper else LinkProcess(net, B)
         self.history_initial = net.history == "initial"
         # padded neighbour tables (n, K) -> stacked for the copies with index offsets

@@ -30,12 +30,18 @@ __all__ = ["Gain", "State", "Servo", "SERVOS", "register", "gain_fields", "state
 class Gain:
     """A diagonal gain a controller reads from its ``Scenario`` field ``name``: a scalar (times
     the identity) or its ``size`` diagonal entries, each finite and > 0 (>= 0 with
-    ``allow_zero``)."""
+    ``allow_zero``).
+
+    A gain whose name is not a ``Scenario`` field is the controller's own: the scenario holds it
+    in its ``gains`` mapping (``Scenario(controller=..., gains={name: value})``), and ``default``
+    is its value when ``gains`` does not give it (such a gain needs one).  ``default`` is not
+    read for a gain that is a ``Scenario`` field: that field's default applies."""
 
     name: str
     size: int
     allow_zero: bool = False
     doc: str = ""
+    default: float | tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -108,13 +114,17 @@ SERVOS: dict[str, Servo] = {}
 
 
 def register(servo: Servo) -> Servo:
-    """Add ``servo`` to :data:`SERVOS` under its name.  A gain field declared by several
-    controllers must be declared alike (size and sign rule), since one ``Scenario`` field holds it."""
+    """Add ``servo`` to :data:`SERVOS` under its name.  A gain declared by several controllers
+    must be declared alike (size, sign rule and default), since one ``Scenario`` entry holds it."""
     if not servo.name or servo.name in SERVOS:
         raise ValueError(f"servo name must be new and non-empty, got {servo.name!r}")
     known = gain_fields()
     for g in servo.gains:
-        if g.name in known and (known[g.name].size, known[g.name].allow_zero) != (g.size, g.allow_zero):
+        if g.name in known and (known[g.name].size, known[g.name].allow_zero, known[g.name].default) != (
+            g.size,
+            g.allow_zero,
+            g.default,
+        ):
             raise ValueError(f"gain {g.name!r} of {servo.name!r} conflicts with its declaration {known[g.name]}")
     SERVOS[servo.name] = servo
     return servo

@@ -7,9 +7,11 @@ time constant ``lag``:
 
     tau_c = -K s,        tau' = (tau_c - tau) / lag        (forward Euler: tau += dt / lag (tau_c - tau))
 
-with ``K`` the scenario's diagonal torque gain (the field the dynamic servo of eq. 12 reads too,
-declared alike) and ``tau`` its own state, one row of two torques per arm, reset to 0 with the
-copy, kept in snapshots and checked for finiteness.  Unlike eq. 12 it has no model term
+with ``K`` the scenario's diagonal gain ``KP`` (the field the PI servo reads too, declared
+alike), ``lag`` its own gain (not a ``Scenario`` field: the scenario holds it in ``gains``, 0.02 s
+unless ``Scenario(controller="lagged", gains={"lag": ...})`` gives it, per joint or one for
+both) and ``tau`` its own state, one row of two torques per arm, reset to 0 with the copy, kept in
+snapshots and checked for finiteness.  Unlike eq. 12 it has no model term
 ``Y vartheta_hat``: at rest (``q' = 0``, ``q_r'' = 0``, horizontal plane) that term vanishes
 anyway, so the rest point is eq. 12's: ``tau = -K s = -J^T F``, ``s = K^{-1} J^T F`` (its
 :meth:`rest_inverse` is ``1/K``), and :func:`consensus_env.equilibrium.forced_equilibrium`
@@ -40,17 +42,21 @@ class LaggedServo(Servo):
     gains = (
         Gain("KP", 2, doc="proportional gain of the PI velocity servo, N m s/rad"),
         Gain("Lambda", 2, doc="kinematic adaptation gain of eq. 14"),
+        Gain("lag", 2, default=0.02, doc="time constant of the actuator lag, s"),  # its own: in Scenario.gains
     )
     state = (State("tau_lag"),)  # the lagged torque (N m), per arm and joint
 
-    def __init__(self, lag: float = 0.02):
-        if not (np.isfinite(lag) and lag > 0):
-            raise ValueError(f"lag must be a finite number of seconds > 0, got {lag!r}")
-        self.lag = float(lag)
+    def check(self, scenario) -> None:
+        """Forward Euler is stable for ``dt / lag <= 2`` and monotone for ``dt / lag <= 1``."""
+        lag = np.asarray(scenario.gains["lag"], dtype=float)
+        if np.any(lag < scenario.dt):
+            raise ValueError(
+                f"gains['lag'] must be >= dt={scenario.dt:g} s (forward Euler), got {scenario.gains['lag']!r}"
+            )
 
     def torque(self, ctl, q, dq, s, qr_dot, qr_ddot):
         command = -ctl.KP * s
-        ctl.tau_lag += (ctl.dt / self.lag) * (command - ctl.tau_lag)
+        ctl.tau_lag += (ctl.dt / ctl.lag) * (command - ctl.tau_lag)
         if ctl.torque_limit is not None:
             np.clip(ctl.tau_lag, -ctl.torque_limit, ctl.torque_limit, out=ctl.tau_lag)
         return ctl.tau_lag.copy()

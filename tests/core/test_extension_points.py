@@ -297,6 +297,49 @@ def test_the_loss_example_drops_every_kth_packet(example):
         module.EveryKth(1)
 
 
+def test_the_controller_example_s_own_gain_is_held_in_scenario_gains(example):
+    """A controller's gain that is not a Scenario field (the example's actuator lag): the scenario
+    holds it in ``gains`` with its declared default, validated as declared; the servo reads it
+    from the controller, and the lag's step response is the closed form of forward Euler,
+    ``tau_k = -KP s (1 - (1 - dt/lag)^k)`` per joint; it reaches the env, the codec and --set."""
+    import gymnasium as gym
+
+    from consensus_env.control import SERVOS
+    from consensus_env.envs import GYM_ID
+    from consensus_env.options import parse_set
+
+    with pytest.raises(ValueError, match=r"gains holds \['lag'\], which no registered controller declares"):
+        ce.paper_scenario(gains={"lag": 0.05})
+    example("lagged_servo")
+    assert ce.paper_scenario().gains == {}  # another controller holds none of it unless given
+    assert ce.paper_scenario(controller="lagged").gains == {"lag": 0.02}  # the declared default
+    sc = ce.paper_scenario(controller="lagged", plant="analytic", gains={"lag": (0.05, 0.1)})
+    assert sc.gains == {"lag": (0.05, 0.1)} and sc.gain_values()["lag"] == (0.05, 0.1)
+    assert sc != ce.paper_scenario(controller="lagged", plant="analytic")
+    assert _json(sc) == sc and pickle.loads(pickle.dumps(sc)) == sc
+    ctl = ce.ClosedLoop(sc).controller
+    s = np.tile([0.3, -0.2], (sc.n, 1))
+    for k in range(1, 41):
+        tau = SERVOS["lagged"].torque(ctl, None, None, s, None, None)
+        expected = -sc.KP * s * (1.0 - (1.0 - sc.dt / np.array([0.05, 0.1])) ** k)
+        np.testing.assert_allclose(tau, expected, rtol=1e-12, atol=1e-15)
+    assert not np.allclose(tau[:, 0] / s[:, 0], tau[:, 1] / s[:, 1])  # the two joints' lags differ
+    env = gym.make(GYM_ID, controller="lagged", gains={"lag": 0.04}, engage_time=0.5, duration=1.0)
+    assert env.unwrapped.config.scenario.gains == {"lag": 0.04}
+    env.close()
+    assert parse_set(["gains={'lag': 0.04}"]) == {"gains": {"lag": 0.04}}
+    for gains, match in (
+        ({"lag": -1.0}, r"gains\['lag'\] must be > 0, got -1.0"),
+        ({"lag": (0.1, 0.2, 0.3)}, r"gains\['lag'\] must be a scalar or a length-2 diagonal"),
+        ({"lag": 0.001}, r"gains\['lag'\] must be >= dt=0.005 s"),
+        ({"KP": 5.0}, r"give a Scenario field as itself \(KP=...\)"),
+        ({"lagg": 0.1}, r"gains holds \['lagg'\].*not Scenario fields: \['lag'\]"),
+        ([("lag", 0.1)], "gains must be a dict"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            ce.paper_scenario(controller="lagged", gains=gains)
+
+
 def test_the_controller_example_rests_where_its_law_predicts(example):
     from consensus_env.control import SERVOS
     from consensus_env.equilibrium import forced_equilibrium
