@@ -378,6 +378,11 @@ class OperatorTask:
         self.rngs: list[np.random.Generator | None] = [None] * copies
         self.targets = np.zeros((copies, self.A, 2))
         self.F = np.zeros((copies, self.A, 2))
+        # the force on the plant, averaged over the agent step: F itself unless the operator port
+        # changes it (its energy tank or stop band, consensus_env.port)
+        sc = cfg.scenario
+        self.ported = sc.port_energy is not None or sc.port_stop_band is not None
+        self.F_applied = np.zeros((copies, self.A, 2))
         self.steps = np.zeros(copies, dtype=np.int64)
         self.effort_l2 = np.zeros((copies, self.A))
         self.effort_l1 = np.zeros((copies, self.A))
@@ -451,7 +456,7 @@ class OperatorTask:
         self._consensus = None
         self.targets[b] = prepared["targets"]
         self.rngs[b] = prepared["rng"]
-        self.F[b] = 0.0
+        self.F[b] = self.F_applied[b] = 0.0
         self.steps[b] = 0
         self.effort_l2[b] = self.effort_l1[b] = 0.0
         self.clipped[b] = 0
@@ -503,8 +508,16 @@ class OperatorTask:
         forces[:] = 0.0
         forces[self.arm_rows.reshape(-1)] = F.reshape(-1, 2)
         loop = self.loop
-        for _ in range(cfg.periods_per_action):  # forces are finite by construction (clipped actions)
-            loop.advance(forces, active=active)
+        if self.ported:
+            applied = np.zeros_like(F)
+            for _ in range(cfg.periods_per_action):  # forces are finite by construction (clipped actions)
+                loop.advance(forces, active=active)
+                applied += loop.force[self.arm_rows]
+            self.F_applied[:] = applied / cfg.periods_per_action
+        else:
+            for _ in range(cfg.periods_per_action):
+                loop.advance(forces, active=active)
+            self.F_applied[:] = F
         window = loop.window_margins()
         for k, v in self.step_margins.items():
             if active is None:
@@ -584,6 +597,10 @@ class OperatorTask:
             "effort_l2": self.effort_l2[w, a].copy(),
             "effort_l1": self.effort_l1[w, a].copy(),
             "force": self.F[w, a].copy(),
+            "force_applied": self.F_applied[w, a].copy(),
+            **(
+                {} if self.loop.port_level is None else {"port_level": self.loop.port_level[self.arm_rows[w, a]].copy()}
+            ),
             "consensus": c,
             "target": tgt.copy(),
             "distance": np.hypot(d[:, 0], d[:, 1]),

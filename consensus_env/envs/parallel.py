@@ -88,7 +88,10 @@ ENV_DOC = r"""
     to weight 0 and enters the reward with a ``weights`` entry.
     ``info`` carries ``reward_<term>`` for every term (``reward_track`` and ``reward_effort``:
     its cost this step, negated; 0 for a term of weight 0), ``effort_l2``
-    (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``consensus``,
+    (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``force``
+    (the force asked for, N), ``force_applied`` (the force on the plant, averaged over the agent
+    step: ``force`` itself unless the port's energy tank or stop band changed it), with a tank
+    ``port_level`` (the energy left in the arm's tank, J), ``consensus``,
     ``distance`` (||c - x_h||), ``spread`` (largest distance of an arm from c), ``shift`` and
     ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (agent steps so far whose
     action had a component outside [-1, 1]), ``status`` ("ok", "diverged", "singular",

@@ -115,6 +115,11 @@ def test_port_unchanged_when_the_tank_never_empties():
         env.close()
     (plain, _, _, _), (tank, level, injected, k) = runs
     assert k == 1000
+    for item in tank[1:-1]:  # what only a tank's infos carry: its level, and the force averaged
+        info = item[4]
+        assert 0.0 <= info.pop("port_level") <= big
+        np.testing.assert_allclose(info["force_applied"], info["force"], rtol=1e-15, atol=0)
+        info["force_applied"] = info["force"]
     assert_episodes_equal(plain, tank)
     assert level is not None and injected > 1.0
     assert level[0] == pytest.approx(big - injected, rel=0, abs=1e-6)
@@ -257,3 +262,35 @@ def test_a_recording_with_a_tank_replays_bit_for_bit(tmp_path):
         runs[energy] = rec.episodes[0].observations
     assert replay(tmp_path / "tank0.5", check=True).ok
     assert not np.array_equal(runs[0.5], runs[None])
+
+
+def test_the_info_says_what_the_port_applied_and_what_its_tank_holds():
+    """``info["force_applied"]`` is the force on the plant averaged over the agent step (read here
+    from every control period), ``info["port_level"]`` the agent's arm's tank; with the tank
+    empty the applied force falls short of the one asked for, and without a port feature the
+    info has no level and ``force_applied`` is ``force`` bit for bit."""
+    E = 2.0
+    env = ce.OperatorEnv(alpha=1.0, plant="analytic", duration=6.0, engage_time=0.5, port_energy=E, **ce.ROBUST)
+    _, info = env.reset(seed=1)
+    assert info["port_level"] == E and np.array_equal(info["force_applied"], np.zeros(2))
+    task = env.unwrapped.task
+    loop, arm = task.loop, int(task.cfg.arms[0])
+    periods = []
+    loop.recorder = lambda lp: periods.append(lp.force[arm].copy())
+    short, done = 0, False
+    while not done:
+        periods.clear()
+        _, _, term, trunc, info = env.step(_hostile_actions(task)[0, 0].astype(np.float32))
+        assert len(periods) == task.cfg.periods_per_action
+        np.testing.assert_allclose(info["force_applied"], np.mean(periods, axis=0), rtol=1e-12, atol=1e-12)
+        assert info["port_level"] == loop.port_level[arm] and 0.0 <= info["port_level"] <= E
+        short += np.hypot(*info["force_applied"]) < np.hypot(*info["force"]) - 1.0
+        done = term or trunc
+    assert short > 10  # the tank cut the force on many steps (the check could fail)
+    env.close()
+    plain = ce.OperatorEnv(alpha=1.0, plant="analytic", duration=1.0, engage_time=0.5, **ce.ROBUST)
+    plain.reset(seed=1)
+    for _ in range(5):
+        _, _, _, _, info = plain.step(np.array([0.7, -0.4], dtype=np.float32))
+        assert "port_level" not in info and np.array_equal(info["force_applied"], info["force"])
+    plain.close()
