@@ -7,8 +7,8 @@ subcommand module provides ``add_arguments(parser)`` and ``run(args) -> int``.
 
 Plugins (:mod:`consensus_env.plugins`): the installed entry points of ``consensus_env.plugins``
 are loaded when a subcommand is chosen, before its module is imported; ``--plugin MODULE`` or
-``--plugin FILE.py`` (repeatable, before the subcommand) loads one more as it is parsed.  A
-plugin that fails is a usage error naming it (exit status 2).
+``--plugin FILE.py`` (repeatable, before or after the subcommand: each is moved ahead of it)
+loads one more as it is parsed.  A plugin that fails is a usage error naming it (exit status 2).
 """
 
 from __future__ import annotations
@@ -102,15 +102,45 @@ class _SubcommandParser(argparse.ArgumentParser):
         return super().format_help()
 
 
+def _plugins_first(args: list[str]) -> list[str]:
+    """``args`` with every ``--plugin SPEC`` (or ``--plugin=SPEC``) before a ``--`` moved to the
+    front, in order: a plugin given after the subcommand loads before the subcommand's parser
+    reads its choices, as one given before it does."""
+    front: list[str] = []
+    rest: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--":
+            rest += args[i:]
+            break
+        if a == "--plugin" and i + 1 < len(args):
+            front += args[i : i + 2]
+            i += 2
+            continue
+        (front if a.startswith("--plugin=") else rest).append(a)
+        i += 1
+    return front + rest
+
+
+class _Parser(argparse.ArgumentParser):
+    """The top-level parser: ``--plugin`` is taken wherever it is given (:func:`_plugins_first`)."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        args = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(_plugins_first(args), namespace)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line; a subcommand's module is imported when the subcommand is parsed."""
-    parser = argparse.ArgumentParser(prog="consensus-env", description=__doc__.splitlines()[0].replace("``", ""))
+    parser = _Parser(prog="consensus-env", description=__doc__.splitlines()[0].replace("``", ""))
     parser.add_argument(
         "--plugin",
         action=_PluginAction,
         metavar="MODULE|FILE.py",
         help="load a plugin that registers extensions: a module on sys.path or in the current directory, or a "
-        "Python file (repeatable; the installed plugins, entry points of consensus_env.plugins, load without it)",
+        "Python file (repeatable, before or after the command; the installed plugins, entry points of "
+        "consensus_env.plugins, load without it)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_SubcommandParser)
     for name, (module, help_) in SUBCOMMANDS.items():

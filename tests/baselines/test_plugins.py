@@ -82,6 +82,22 @@ def test_a_plugin_given_by_plugin_is_an_operator_of_evaluate(form, fresh, capsys
     assert state.path == ((str(EXAMPLES),) if form == "module" else ())
 
 
+@pytest.mark.parametrize("where", ["after the command", "after its options", "as --plugin=SPEC"])
+def test_a_plugin_given_after_the_command_loads_before_its_choices_are_read(where, fresh, capsys):
+    """``--plugin`` after the subcommand (even after the option that names the plugin's operator)
+    loads before the subcommand parses, as one given before it does; after ``--`` it is not taken."""
+    spec = str(SATURATED)
+    argv = {
+        "after the command": ["evaluate", "--plugin", spec, "--operator", "saturated", "--alpha", "1"],
+        "after its options": [*EVALUATE, "--plugin", spec],
+        "as --plugin=SPEC": [*EVALUATE, f"--plugin={spec}"],
+    }[where]
+    args = cli.build_parser().parse_args(argv)
+    assert args.operator == "saturated" and args.plugin == [spec]
+    assert "saturated" in _evaluate_help(capsys, [])  # loaded in this process (the fixture undoes it)
+    assert cli._plugins_first(["evaluate", "--", "--plugin", spec]) == ["evaluate", "--", "--plugin", spec]
+
+
 def test_two_loads_register_once(fresh):
     from baselines.policies.registry import operator_names
 
