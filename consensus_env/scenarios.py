@@ -15,6 +15,7 @@ import numpy as np
 
 from . import codec
 from .control import CONTROLLERS, SERVOS, gain_fields
+from .control.registry import RESERVED_NAMES
 from .margins import SATURATION_TIME
 from .model import PAPER_ARMS, PAPER_THETA_HAT0, ArmParams
 from .network import MIN_DT, Network
@@ -210,9 +211,9 @@ class Scenario:
                 raise ValueError(f"{name} must be >= 0, got {v!r}")
             set_(name, float(v))
         for g in gain_fields().values():  # every registered controller's gains, as it declares them
-            if g.name in _FIELDS:
+            if g.name in _GAIN_FIELDS:
                 set_(g.name, _gain(g.name, getattr(self, g.name), g.size, allow_zero=g.allow_zero))
-        set_("gains", _own_gains(self.gains, self.controller))
+        set_("gains", Gains(_own_gains(self.gains, self.controller)))
         if not _is_real(self.dt) or not np.isfinite(self.dt) or not MIN_DT <= self.dt <= MAX_DT:
             raise ValueError(f"dt must be a number of seconds in [{MIN_DT:g}, {MAX_DT:g}], got {self.dt!r}")
         if abs(self.network.dt - self.dt) > 1e-12:
@@ -303,16 +304,20 @@ class Scenario:
         """Every gain this scenario holds, by name: the registered controllers' gains that are
         fields, then the entries of ``gains`` (what :class:`~consensus_env.control.Controller`
         sets as its attributes)."""
-        out = {name: getattr(self, name) for name in gain_fields() if name in _FIELDS}
+        out = {name: getattr(self, name) for name in gain_fields() if name in _GAIN_FIELDS}
         out.update(self.gains)
         return out
 
     def replace(self, **changes) -> Scenario:
-        """A copy with some fields changed; unknown field names raise ValueError."""
+        """A copy with some fields changed; unknown field names raise ValueError.  A change of
+        ``controller`` without ``gains`` keeps only the gains the new controller declares."""
         names = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
             raise ValueError(f"unknown Scenario field(s) {unknown}; valid fields: {sorted(names)}")
+        if "controller" in changes and "gains" not in changes and changes["controller"] in SERVOS:
+            own = {g.name for g in SERVOS[changes["controller"]].gains}
+            changes["gains"] = {k: v for k, v in self.gains.items() if k in own}
         return dataclasses.replace(self, **changes)
 
     def __eq__(self, other) -> bool:
@@ -327,35 +332,51 @@ codec.register_dataclass(Scenario)  # recorded as {"__Scenario__": {every field}
 
 #: The names of Scenario's fields.
 _FIELDS = frozenset(f.name for f in fields(Scenario))
+# a controller's gain may take the name of a gain field (K, Gamma, Lambda, KP, KI, KD: a scalar
+# or a diagonal), never of another field
+_GAIN_FIELDS = frozenset(f.name for f in fields(Scenario) if f.type == "float | tuple")
+RESERVED_NAMES.update({name: "a Scenario field that is not a gain" for name in sorted(_FIELDS - _GAIN_FIELDS)})
+
+
+class Gains(dict):
+    """``Scenario.gains``: a read-only dict of a controller's own gains (name -> a number or a
+    tuple of numbers).  Build another scenario to change them (``Scenario.replace(gains=...)``)."""
+
+    def _read_only(self, *args, **kwargs):
+        raise TypeError("Scenario.gains is read-only: build another scenario, e.g. scenario.replace(gains={...})")
+
+    __setitem__ = __delitem__ = __ior__ = clear = pop = popitem = setdefault = update = _read_only  # type: ignore[assignment]
+
+    def __reduce__(self):
+        return (Gains, (dict(self),))
 
 
 def _own_gains(given, controller: str) -> dict:
-    """``Scenario.gains`` checked: a mapping of the registered gains that are not Scenario fields,
-    each valid as its controller declares it, with ``controller``'s own defaults added."""
+    """``Scenario.gains`` checked: the gains ``controller`` declares that are not Scenario fields,
+    each valid as declared, the ones not given at their declared defaults."""
     if not isinstance(given, dict) or not all(isinstance(k, str) for k in given):
         raise ValueError(f"gains must be a dict of gain names to values, got {given!r}")
-    declared = {name: g for name, g in gain_fields().items() if name not in _FIELDS}
     fields_given = sorted(k for k in given if k in _FIELDS)
     if fields_given:
         raise ValueError(
             f"gains holds {fields_given}: give a Scenario field as itself ({fields_given[0]}=...), not in gains"
         )
-    unknown = sorted(set(given) - set(declared))
+    own = {g.name: g for g in SERVOS[controller].gains if g.name not in _FIELDS}
+    unknown = sorted(set(given) - set(own))
     if unknown:
         raise ValueError(
-            f"gains holds {unknown}, which no registered controller declares; "
-            f"the gains that are not Scenario fields: {sorted(declared) or 'none'}"
+            f"gains holds {unknown}, which controller {controller!r} does not declare; "
+            f"its gains that are not Scenario fields: {sorted(own) or 'none'}"
         )
     out = {}
-    for g in SERVOS[controller].gains:
-        if g.name in declared and g.name not in given:
-            if g.default is None:
-                raise ValueError(f"controller {controller!r} needs its gain {g.name!r}: give gains={{{g.name!r}: ...}}")
-            out[g.name] = _gain(f"gains[{g.name!r}] (the default of {controller!r})", g.default, g.size, g.allow_zero)
-    for name in sorted(given):
-        g = declared[name]
-        out[name] = _gain(f"gains[{name!r}]", given[name], g.size, allow_zero=g.allow_zero)
-    return dict(sorted(out.items()))
+    for name, g in sorted(own.items()):
+        if name in given:
+            out[name] = _gain(f"gains[{name!r}]", given[name], g.size, allow_zero=g.allow_zero)
+        elif g.default is None:
+            raise ValueError(f"controller {controller!r} needs its gain {name!r}: give gains={{{name!r}: ...}}")
+        else:
+            out[name] = _gain(f"gains[{name!r}] (the default of {controller!r})", g.default, g.size, g.allow_zero)
+    return out
 
 
 def _same(a, b) -> bool:

@@ -100,7 +100,11 @@ class Controller:
         self.torque_limit = sc.torque_limit
         self.elbow_limits, self.adaptation_stop_band = sc.elbow_limits, sc.adaptation_stop_band
         for g, value in sc.gain_values().items():  # every gain it holds, as an array (the kernel packs them)
+            if g in sc.gains and (g in vars(self) or hasattr(type(self), g)):
+                raise ValueError(f"gain {g!r} of controller {sc.controller!r} is the name of a Controller attribute")
             setattr(self, g, np.asarray(value))
+        # a controller's own gain may not take the name of an attribute set below either
+        own = {g: getattr(self, g) for g in sc.gains}
         self.links = None if net.is_paper else LinkProcess(net, B)
         self.history_initial = net.history == "initial"
         # padded neighbour tables (n, K) -> stacked for the copies with index offsets
@@ -128,6 +132,9 @@ class Controller:
         self.theta_nominal = np.tile(self.theta_hat0, (B, 1))
         self.vartheta_nominal = np.tile(self.vartheta_hat0, (B, 1))
         self._obs_offset = float(sc.obs_offset)
+        clash = sorted(g for g, v in own.items() if vars(self)[g] is not v)
+        if clash:
+            raise ValueError(f"gain {clash[0]!r} of controller {sc.controller!r} is the name of a Controller attribute")
         self.reset_all()
 
     # --- state ----------------------------------------------------------------------------------

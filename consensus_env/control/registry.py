@@ -112,18 +112,41 @@ class Servo:
 #: Controller name -> servo, in registration order.
 SERVOS: dict[str, Servo] = {}
 
+#: Names a gain may not take, with the reason (filled by the modules that own them: the
+#: ``Scenario`` fields that are not gains).
+RESERVED_NAMES: dict[str, str] = {}
+
+
+def _check_gain(servo: Servo, g: Gain) -> None:
+    if not isinstance(g.name, str) or not g.name.isidentifier() or g.name.startswith("_"):
+        raise ValueError(f"gain name of {servo.name!r} must be a public Python identifier, got {g.name!r}")
+    if g.name in RESERVED_NAMES:
+        raise ValueError(f"gain {g.name!r} of {servo.name!r} is {RESERVED_NAMES[g.name]}: give it another name")
+    states = {st.name for st in (*state_arrays(), *servo.state)}
+    if g.name in states:
+        raise ValueError(f"gain {g.name!r} of {servo.name!r} is the name of a controller state array")
+    if g.default is not None:
+        v = np.asarray(g.default, dtype=float) if np.ndim(g.default) <= 1 else None
+        if v is None or v.shape not in ((), (g.size,)) or not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise ValueError(f"default of gain {g.name!r} must be a number or {g.size} numbers >= 0, got {g.default!r}")
+        if not g.allow_zero and np.any(v == 0):
+            raise ValueError(f"default of gain {g.name!r} must be > 0, got {g.default!r}")
+
 
 def register(servo: Servo) -> Servo:
     """Add ``servo`` to :data:`SERVOS` under its name.  A gain declared by several controllers
-    must be declared alike (size, sign rule and default), since one ``Scenario`` entry holds it."""
+    must be declared alike (size, sign rule, and default where both give one), since one
+    ``Scenario`` entry holds it.  A gain's name must be a public identifier that is neither a
+    state array's nor one of :data:`RESERVED_NAMES`, and its default valid."""
     if not servo.name or servo.name in SERVOS:
         raise ValueError(f"servo name must be new and non-empty, got {servo.name!r}")
     known = gain_fields()
     for g in servo.gains:
-        if g.name in known and (known[g.name].size, known[g.name].allow_zero, known[g.name].default) != (
-            g.size,
-            g.allow_zero,
-            g.default,
+        _check_gain(servo, g)
+        k = known.get(g.name)
+        if k is not None and (
+            (k.size, k.allow_zero) != (g.size, g.allow_zero)
+            or (k.default is not None and g.default is not None and k.default != g.default)
         ):
             raise ValueError(f"gain {g.name!r} of {servo.name!r} conflicts with its declaration {known[g.name]}")
     SERVOS[servo.name] = servo

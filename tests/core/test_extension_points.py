@@ -6,6 +6,7 @@ read."""
 
 from __future__ import annotations
 
+import copy
 import json
 import pickle
 
@@ -308,11 +309,18 @@ def test_the_controller_example_s_own_gain_is_held_in_scenario_gains(example):
     from consensus_env.envs import GYM_ID
     from consensus_env.options import parse_set
 
-    with pytest.raises(ValueError, match=r"gains holds \['lag'\], which no registered controller declares"):
+    with pytest.raises(ValueError, match=r"gains holds \['lag'\], which controller 'dynamic' does not declare"):
         ce.paper_scenario(gains={"lag": 0.05})
     example("lagged_servo")
-    assert ce.paper_scenario().gains == {}  # another controller holds none of it unless given
-    assert ce.paper_scenario(controller="lagged").gains == {"lag": 0.02}  # the declared default
+    assert ce.paper_scenario().gains == {}  # another controller holds none of it
+    with pytest.raises(ValueError, match=r"gains holds \['lag'\], which controller 'dynamic' does not declare"):
+        ce.paper_scenario(gains={"lag": 0.05})
+    lagged = ce.paper_scenario(controller="lagged")
+    assert lagged.gains == {"lag": 0.02}  # the declared default
+    assert lagged.replace(controller="dynamic") == ce.paper_scenario()  # a new controller keeps only its own
+    with pytest.raises(TypeError, match="read-only"):
+        lagged.gains["lag"] = -1.0
+    assert lagged.gains == {"lag": 0.02} and copy.deepcopy(lagged).gains == {"lag": 0.02}
     sc = ce.paper_scenario(controller="lagged", plant="analytic", gains={"lag": (0.05, 0.1)})
     assert sc.gains == {"lag": (0.05, 0.1)} and sc.gain_values()["lag"] == (0.05, 0.1)
     assert sc != ce.paper_scenario(controller="lagged", plant="analytic")
@@ -338,6 +346,31 @@ def test_the_controller_example_s_own_gain_is_held_in_scenario_gains(example):
     ):
         with pytest.raises(ValueError, match=match):
             ce.paper_scenario(controller="lagged", gains=gains)
+
+
+def test_a_gain_may_not_take_a_name_the_loop_already_uses(example):
+    """A controller's own gain named like a Scenario field that is not a gain, a state array or a
+    Controller attribute is refused (at registration, or when the Controller is built), as is an
+    invalid default: otherwise it would silently replace what the loop reads under that name."""
+    from consensus_env.control import Gain, Servo, register
+
+    example("lagged_servo")  # (the fixture unregisters what the test registers too)
+    for gain, match in (
+        (Gain("alpha", 1, default=1.0), "'alpha' of 'bad_alpha' is a Scenario field that is not a gain"),
+        (Gain("gains", 1, default=1.0), "'gains' of 'bad_gains' is a Scenario field that is not a gain"),
+        (Gain("tau_lag", 2, default=1.0), "'tau_lag' of 'bad_tau_lag' is the name of a controller state array"),
+        (Gain("_lag", 2, default=1.0), "must be a public Python identifier"),
+        (Gain("lag2", 2, default=(1.0, 2.0, 3.0)), "default of gain 'lag2' must be a number or 2 numbers"),
+        (Gain("lag3", 2, default=0.0), "default of gain 'lag3' must be > 0"),
+        (Gain("lag", 2, default=0.5), "conflicts with its declaration"),
+    ):
+        servo = type("Bad", (Servo,), {"name": "bad_" + gain.name.strip("_"), "gains": (gain,)})()
+        with pytest.raises(ValueError, match=match):
+            register(servo)
+    weights = type("Weights", (Servo,), {"name": "weights", "gains": (Gain("w", 1, default=0.5),)})()
+    register(weights)  # "w" is free as a name, but the Controller's neighbour weights are "w"
+    with pytest.raises(ValueError, match="gain 'w' of controller 'weights' is the name of a Controller attribute"):
+        ce.ClosedLoop(ce.paper_scenario(controller="weights"))
 
 
 def test_the_controller_example_rests_where_its_law_predicts(example):
