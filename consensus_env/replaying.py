@@ -147,14 +147,11 @@ def _show(v):
 def _step_diffs(ep_obs, ep_infos, ep_strings, t: int, obs, info, where):
     yield _compare(ep_obs[t], obs, where, "observation")
     nums, strs = split_info(info)
-    for k in sorted(set(ep_infos) | set(nums)):
-        if k not in ep_infos or k not in nums:
-            yield dict(
-                where,
-                field=f"info[{k!r}]",
-                recorded="<absent>" if k not in ep_infos else "<present>",
-                replayed="<absent>" if k not in nums else "<present>",
-            )
+    # every recorded key must be replayed; a key the env added since the recording was made has
+    # nothing to be compared with
+    for k in sorted(ep_infos):
+        if k not in nums:
+            yield dict(where, field=f"info[{k!r}]", recorded="<present>", replayed="<absent>")
             continue
         yield _compare(ep_infos[k][t], nums[k], where, f"info[{k!r}]")
     for k in sorted(set(ep_strings) | set(strs)):

@@ -284,3 +284,22 @@ def test_every_network_model_is_recorded_with_all_its_settings(preset):
     assert back == net and type(back) is type(net)
     sc = ce.paper_scenario(network=net)
     assert decode(json.loads(json.dumps(encode(sc)))) == sc
+
+
+def test_a_recording_made_before_an_info_key_was_added_still_checks():
+    """``replay --check`` compares every recorded info key; a key the env added since (here
+    ``force_applied``, as a recording of an earlier version lacks it) is not a difference, and a
+    recorded key the replay no longer gives is one."""
+    from consensus_env import replaying
+
+    env = ce.OperatorEnv(alpha=1.0, plant="analytic", duration=1.0, engage_time=0.5)
+    obs, info = env.reset(seed=0)
+    env.close()
+    nums, strs = replaying.split_info(info)
+    old = {k: [v] for k, v in nums.items() if k != "force_applied"}
+    strings = {k: [v] for k, v in strs.items()}
+    where = dict(episode=0, step=0, agent=None)
+    assert replaying._first(replaying._step_diffs([obs], old, strings, 0, obs, info, where)) is None
+    fewer = {k: v for k, v in info.items() if k != "effort_l2"}
+    diff = replaying._first(replaying._step_diffs([obs], old, strings, 0, obs, fewer, where))
+    assert diff is not None and diff["field"] == "info['effort_l2']" and diff["replayed"] == "<absent>"
