@@ -508,12 +508,17 @@ class OperatorTask:
         forces[:] = 0.0
         forces[self.arm_rows.reshape(-1)] = F.reshape(-1, 2)
         loop = self.loop
-        if self.ported:
+        if self.ported:  # the mean over the periods each world ran (a failed world stops early)
             applied = np.zeros_like(F)
+            ran = np.zeros(self.B)
             for _ in range(cfg.periods_per_action):  # forces are finite by construction (clipped actions)
+                before = loop.steps.copy()
                 loop.advance(forces, active=active)
-                applied += loop.force[self.arm_rows]
-            self.F_applied[:] = applied / cfg.periods_per_action
+                stepped = loop.steps != before
+                applied[stepped] += loop.force[self.arm_rows[stepped]]
+                ran += stepped
+            some = ran > 0
+            self.F_applied[some] = applied[some] / ran[some, None, None]
         else:
             for _ in range(cfg.periods_per_action):
                 loop.advance(forces, active=active)

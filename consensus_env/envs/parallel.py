@@ -89,8 +89,9 @@ ENV_DOC = r"""
     ``info`` carries ``reward_<term>`` for every term (``reward_track`` and ``reward_effort``:
     its cost this step, negated; 0 for a term of weight 0), ``effort_l2``
     (integral of ||F||^2 dt, N^2 s) and ``effort_l1`` (integral of ||F|| dt, N s), ``force``
-    (the force asked for, N), ``force_applied`` (the force on the plant, averaged over the agent
-    step: ``force`` itself unless the port's energy tank or stop band changed it), with a tank
+    (the force asked for, N), ``force_applied`` (the force on the plant, averaged over the control
+    periods the agent step ran: ``force`` itself unless the port's energy tank or stop band
+    changed it), with a tank
     ``port_level`` (the energy left in the arm's tank, J), ``consensus``,
     ``distance`` (||c - x_h||), ``spread`` (largest distance of an arm from c), ``shift`` and
     ``shift_norm`` (consensus moved since engagement, m), ``clipped`` (agent steps so far whose
@@ -182,6 +183,9 @@ ENV_DOC = r"""
     * v1, later: the reward is a sum of named, registered terms weighted by ``weights`` (``w_track``
       and ``w_effort`` its aliases), and ``info`` carries ``reward_<term>`` for each; with the
       default weights the reward is the same, bit for bit.
+    * v1, later: ``info`` gains ``force_applied`` and, with an energy tank, ``port_level``
+      (what the operator port let through, and what its tank holds); what an agent observes and
+      earns is unchanged.
     * v0: initial release.  Still registered, with ``failure="truncate"``, to reproduce results
       and models made with it (Gymnasium warns that v1 exists).
 """.replace("@REWARD_TABLE@", reward_table(indent="    "))
