@@ -189,7 +189,7 @@ def _restore_in_worker(state) -> None:
     global _plugin_failure
     try:
         restore_plugins(state)
-    except Exception as exc:
+    except BaseException as exc:  # SystemExit too: anything raised here would break the pool
         _plugin_failure = str(exc) if isinstance(exc, PluginError) else one_line(exc)
 
 
