@@ -294,3 +294,22 @@ def test_the_info_says_what_the_port_applied_and_what_its_tank_holds():
         _, _, _, _, info = plain.step(np.array([0.7, -0.4], dtype=np.float32))
         assert "port_level" not in info and np.array_equal(info["force_applied"], info["force"])
     plain.close()
+
+
+def test_on_the_step_that_fails_force_applied_averages_the_periods_that_ran():
+    """A world that fails mid-step stops early: ``force_applied`` is the mean over the control
+    periods it ran (read here from each), not the sum spread over the whole step."""
+    env = ce.OperatorEnv(
+        alpha=1.0, plant="analytic", duration=5.0, engage_time=0.5, port_energy=50.0, torque_limit=60.0,
+        saturation_time=0.012,
+    )  # fmt: skip
+    env.reset(seed=0)
+    task = env.unwrapped.task
+    loop, arm = task.loop, int(task.cfg.arms[0])
+    periods = []
+    loop.recorder = lambda lp: periods.append(lp.force[arm].copy())
+    _, _, term, _, info = env.step(np.array([1.0, 1.0], dtype=np.float32))
+    assert term and info["status_code"] == ce.STATUSES.index("saturated")
+    assert 0 < len(periods) < task.cfg.periods_per_action  # it failed mid-step (the check could fail)
+    np.testing.assert_allclose(info["force_applied"], np.mean(periods, axis=0), rtol=1e-12, atol=0)
+    env.close()
