@@ -35,12 +35,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .backends import BACKENDS, MAX_WORKERS, check_workers
-from .scenarios import CONTROLLERS, PLANTS
+from .scenarios import CONFIGURATIONS, CONTROLLERS, PLANTS
 
 __all__ = [
     "Option",
     "Listed",
     "listing",
+    "CONFIG",
+    "SET",
     "OUT",
     "SEED",
     "PLANT",
@@ -281,6 +283,23 @@ class CollectSet(argparse.Action):
 
 
 # --- the shared options -------------------------------------------------------------------------------
+#: A named configuration (:data:`consensus_env.scenarios.CONFIGURATIONS`) or a JSON file of
+#: Scenario fields (:func:`consensus_env.scenarios.configuration` reads it).
+CONFIG = option(
+    "--config",
+    metavar="NAME|FILE",
+    default="paper",
+    help="a named configuration (%(configs)s; default %(default)s) or a JSON file of Scenario fields",
+    lists={"configs": CONFIGURATIONS},
+)
+#: Scenario field changes over ``--config`` (a mapping; :class:`CollectSet`).
+SET = option(
+    "--set",
+    metavar="NAME=VALUE",
+    action=CollectSet,
+    default=None,
+    help="a Scenario field change over --config, VALUE a Python literal (repeatable)",
+)
 #: Where a command writes its results (a directory, or with ``metavar="FILE.json"`` one file).
 OUT = option("--out", metavar="DIR", default=None, help="output directory (default: %(default)s)")
 #: The seed of a command's first episode (or run); the ones after it follow from it.

@@ -105,7 +105,7 @@ from consensus_env.cell import DYNAMIC, KINEMATIC, scenario_KI, takes_KI
 from consensus_env.envs import GYM_ID
 from consensus_env.files import atomic_write_text
 from consensus_env.options import add_fields
-from consensus_env.scenarios import CONTROLLERS
+from consensus_env.scenarios import CONTROLLERS, configuration, configuration_label
 
 from ..arguments import (
     PAPER_TARGET,
@@ -547,7 +547,11 @@ def run(args: argparse.Namespace) -> int:
         seeding = dict(episodes=10 if cfg.episodes is None else cfg.episodes, seed=cfg.seed or 0)
         if cfg.operator.startswith(RECORDING_PREFIX) and cfg.episodes is None and cfg.seed is None:
             seeding = {}  # the recorded seeds
+        fields = {**configuration(cfg.config), **(cfg.set or {})}  # Scenario fields of every episode
+        if "plant" in fields and "plant" in env_kwargs:
+            raise ValueError("plant is given by --config/--set and by --plant: give it once")
         settings = dict(alpha=cfg.alpha, controller=cfg.controller, KI=cfg.KI, target=cfg.target, **env_kwargs)
+        against_fields = None if cfg.against_config is None else configuration(cfg.against_config)
         check_operator_options(cfg.operator, cfg.model, cfg.algo)
         result = evaluate(
             cfg.operator,
@@ -559,11 +563,27 @@ def run(args: argparse.Namespace) -> int:
             certificates=cfg.certificates,
             **seeding,
             **settings,
+            **fields,
         )
         reference = paired = None
-        if cfg.against is not None:
-            # the same seeds (a recording's own included) and settings, the shipped model if trained
-            reference = evaluate(cfg.against, seeds=result["seeds"], progress=not cfg.no_progress, **settings)
+        if cfg.against is not None or against_fields is not None:
+            # the same seeds (a recording's own included) and settings, the shipped model if trained;
+            # with --against-config the same operator (or --against's) under that configuration
+            if cfg.against is None:
+                own = dict(model=cfg.model, algo=cfg.algo)
+            else:
+                own = {}
+            reference = evaluate(
+                cfg.operator if cfg.against is None else cfg.against,
+                seeds=result["seeds"],
+                progress=not cfg.no_progress,
+                **own,
+                **settings,
+                **(fields if against_fields is None else against_fields),
+            )
+            if against_fields is not None:  # the two configurations name the two sides
+                result["label"] += f" [{configuration_label(fields)}]"
+                reference["label"] += f" [{configuration_label(against_fields)}]"
             paired = paired_difference(result, reference)
         output = result if paired is None else {**result, "against": reference, "paired": paired}
         if out is not None:

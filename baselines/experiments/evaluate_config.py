@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from consensus_env.options import (
     ALPHA,
     CERTIFICATES,
+    CONFIG,
     CONTROLLER,
     JSON,
     KI,
@@ -23,9 +24,11 @@ from consensus_env.options import (
     PLANT,
     RECORD,
     SEED,
+    SET,
     TARGET,
     WEIGHTS,
 )
+from consensus_env.scenarios import CONFIGURATIONS
 
 from ..arguments import (
     DURATION,
@@ -168,6 +171,18 @@ class EvaluateConfig:
             "confidence interval (the JSON gets keys 'against' and 'paired')",
         },
     )
+    against_config: str | None = field(
+        default=None,
+        metadata={
+            "metavar": "NAME|FILE",
+            "help": "also evaluate under this configuration (%(configs)s, or a JSON file of Scenario fields; "
+            "without --set) on the same seeds, the same operator (or --against's), and report the paired "
+            "difference, each labelled with its configuration",
+            "lists": {"configs": CONFIGURATIONS},
+        },
+    )
+    config: str = field(default="paper", metadata={"option": CONFIG})
+    set: Mapping | None = field(default=None, metadata={"option": SET})
     out: str | None = field(
         default=None,
         metadata={"option": OUT, "metavar": "FILE.json", "help": "also write the JSON result to this file"},

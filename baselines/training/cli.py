@@ -18,16 +18,19 @@ from consensus_env import backends
 from consensus_env.files import atomic_write_bytes
 from consensus_env.options import (
     ALPHA,
+    CONFIG,
     CONTROLLER,
     KI,
     NO_PROGRESS,
     OUT,
     PLANT,
     SEED,
+    SET,
     TARGET,
     WEIGHTS,
     add_fields,
 )
+from consensus_env.scenarios import configuration
 
 from ..arguments import EVAL_SEED, SHIP, SUBSTEPS, TIMESTEPS, W_EFFORT, W_TRACK, arg_target
 from ..policies.trained import MAX_MODEL_BYTES, MODELS_DIR, shipped_name
@@ -88,6 +91,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     W_TRACK.add(parser)
     W_EFFORT.add(parser)
+    CONFIG.add(parser, help="the training env's configuration: a named one (%(configs)s; default %(default)s) or a "
+               "JSON file of Scenario fields")  # fmt: skip
+    SET.add(parser)
     PLANT.add(
         parser, help=f"the arms' plant during training (default: {TRAIN_ENV['plant']}; evaluate's default is pymunk)"
     )
@@ -118,6 +124,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args) -> TrainConfig:
     """The :class:`TrainConfig` of parsed ``consensus-env train`` arguments."""
     env_kwargs = {k: getattr(args, k) for k in CLI_ENV_OPTIONS if getattr(args, k) is not None}
+    fields = {**configuration(args.config), **(args.set or {})}  # Scenario fields of the training env
+    both = sorted(set(fields) & set(env_kwargs))
+    if both:
+        raise ValueError(f"{both[0]} is given by --config/--set and by {CLI_ENV_OPTIONS[both[0]]}: give it once")
+    env_kwargs = {**fields, **env_kwargs}
     n_envs = args.n_envs or (TrainConfig.n_envs if args.operators is None else 2)
     return TrainConfig(
         algo=args.algo,

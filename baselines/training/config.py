@@ -17,6 +17,7 @@ from types import MappingProxyType
 import numpy as np
 
 from consensus_env.envs import GYM_ID
+from consensus_env.envs.core import SCENARIO_FIELDS
 from consensus_env.envs.registration import PZ_ID
 from consensus_env.rewards import aliases, check_weights
 from consensus_env.scenarios import PAPER_NOISE
@@ -96,6 +97,16 @@ def _check_ent_coef(value) -> None:
         v = math.nan
     if not (math.isfinite(v) and (v > 0 or (v == 0 and number == text))):
         raise ValueError(f"ent_coef must be 'auto', 'auto_<v>' (v > 0) or a number >= 0 as text, got {value!r}")
+
+
+def _is_literal(value) -> bool:
+    """Whether ``repr(value)`` reads back as ``value`` (``--set``'s Python literals)."""
+    import ast
+
+    try:
+        return ast.literal_eval(repr(value)) == value
+    except (ValueError, SyntaxError):
+        return False
 
 
 # --- configuration ---------------------------------------------------------------------------------
@@ -345,8 +356,10 @@ class TrainConfig:
 
     def command(self, out) -> str | None:
         """The ``consensus-env train`` command that reproduces this run (None if it has env
-        options the command line does not take: only target, w_track and w_effort)."""
-        if set(self.env_kwargs) - set(CLI_ENV_OPTIONS):
+        options the command line does not take: the flags of :data:`CLI_ENV_OPTIONS`, and
+        Scenario fields as ``--set NAME=VALUE`` where VALUE is a Python literal)."""
+        sets = {k: v for k, v in self.env_kwargs.items() if k not in CLI_ENV_OPTIONS}
+        if any(k not in SCENARIO_FIELDS or not _is_literal(v) for k, v in sets.items()):
             return None
         default = TrainConfig()
         parts = [
@@ -400,6 +413,9 @@ class TrainConfig:
         if noise is not None and noise != "paper" and tuple(noise) != PAPER_NOISE:
             return None  # only the named noise has a flag value
         for name, value in self.env_kwargs.items():
+            if name in sets:
+                parts.append("--set " + shlex.quote(f"{name}={value!r}"))
+                continue
             if name == "noise":
                 value = "paper"
             if name == "target":

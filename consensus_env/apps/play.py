@@ -39,7 +39,7 @@ from ..envs.devices import (
     force_to_action,
     make_device,
 )
-from ..options import ALPHA, CONTROLLER, KI, RECORD, SEED, TARGET, parse_set
+from ..options import ALPHA, CONTROLLER, KI, RECORD, SEED, SET, TARGET, parse_set
 
 __all__ = ["play", "PlaySession", "FrameLog", "add_arguments", "run", "parse_target", "parse_set"]
 
@@ -393,13 +393,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--virtual-clock", action="store_true", help="step as fast as it runs (no pacing)")
     RECORD.add(parser)
-    parser.add_argument(
-        "--set",
-        metavar="NAME=VALUE",
-        action="append",
-        default=[],
-        help="any env or Scenario keyword, VALUE a Python literal (repeatable)",
-    )
+    SET.add(parser, help="any env or Scenario keyword, VALUE a Python literal (repeatable)")
     parser.add_argument(
         "--stiffness",
         type=_positive_float("--stiffness"),
@@ -429,7 +423,7 @@ def run(args: argparse.Namespace) -> int:
             slowmo=args.slowmo,
             virtual_clock=args.virtual_clock,
             record=args.record,
-            env_kwargs=parse_set(args.set),
+            env_kwargs=dict(args.set or {}),
             stiffness=args.stiffness,
             damping=args.damping,
             fraction=args.fraction,

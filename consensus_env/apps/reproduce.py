@@ -44,8 +44,8 @@ import numpy as np
 from .. import backends
 from ..cell import scenario_KI
 from ..files import agg_figure, atomic_write, atomic_write_text, require_matplotlib
-from ..options import NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS, listing
-from ..scenarios import CONFIGURATIONS, PLANTS, PRESETS, configuration, preset
+from ..options import CONFIG, NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, SET, WORKERS, listing
+from ..scenarios import PLANTS, PRESETS, configuration, preset
 from ..simulation import PDOperator, simulate
 
 __all__ = [
@@ -502,15 +502,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         presets=lambda: [repr(p) for p in PRESETS],
     )
     PLANT.add(parser, help="the arms' plant for every run (default: the presets' own, pymunk)")
-    listing(
-        parser.add_argument(
-            "--config",
-            default="paper",
-            help="a named configuration (%(configs)s; default paper) or a JSON file of Scenario fields for every preset",
-        ),
-        configs=CONFIGURATIONS,
+    CONFIG.add(
+        parser,
+        help="a named configuration (%(configs)s; default %(default)s) or a JSON file of Scenario fields for every "
+        "preset",
     )
-    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[], help="a Scenario field change")
+    SET.add(parser)
     WORKERS.add(parser)
     NO_FIGURES.add(parser)
     NO_PROGRESS.add(parser)
@@ -522,9 +519,7 @@ def run(args: argparse.Namespace) -> int:
     scale = QUICK_SCALE if args.quick else 1.0
     start = time.perf_counter()
     try:
-        from ..options import parse_set
-
-        config = {**configuration(args.config), **parse_set(args.set)} if args.set else args.config
+        config = {**configuration(args.config), **args.set} if args.set else args.config
         rows = reproduce(
             args.out,
             presets=args.preset,

@@ -311,4 +311,6 @@ def test_cli_play_headless(tmp_path, capsys):
     )
     assert "5 steps" in capsys.readouterr().out
     assert load_recording(rec).config["scenario"]["__Scenario__"]["alpha"] == 0.05
-    assert main(["play", "--virtual-clock", "--set", "bogus"]) == 2
+    with pytest.raises(SystemExit) as exit_:  # a usage error of the option itself
+        main(["play", "--virtual-clock", "--set", "bogus"])
+    assert exit_.value.code == 2 and "--set must be NAME=VALUE" in capsys.readouterr().err
