@@ -473,10 +473,12 @@ TANK: dict = dict(ROBUST, torque_limit=TABLE_I_TORQUE_LIMIT, port_energy=5.0)
 
 #: :data:`TANK` with a refill that leaves a legitimate operator its target (0.5 W) and the two
 #: bands at the elbow's stops: the port removes a force's push into a stop within 0.1 rad of it,
-#: and an arm within 0.02 rad of a stop holds its estimates.  On the hardest cell of the attack
-#: (six operators, alpha = 1) 0 of 2,016 episodes fail where the refilled tank without the bands
-#: lost 271; the other 17 cells have not been attacked at the full budget for it
-#: (docs/failures.md, "Bands at the elbow's stops").
+#: and an arm within 0.02 rad of a stop holds its estimates.  0 of 36,288 attacked episodes fail
+#: over the 18 cells of the sweep at the full budget (one operator and six; the hardest cell,
+#: six operators at alpha = 1, lost 271 of 2,016 to the refilled tank without the bands), every
+#: worst signal rerun on pymunk, and Sec. V is ROBUST + 300 N m's float for float; a legitimate
+#: PD operator ends about 1 mm further from its target (docs/failures.md, "Bands at the elbow's
+#: stops").
 GUARDED: dict = dict(TANK, port_refill=0.5, port_stop_band=0.1, adaptation_stop_band=0.02)
 
 #: The named configurations of the controller the experiments compare: the paper's,
