@@ -261,7 +261,8 @@ def joint_pd_runs(draw):
     for a in range(n):
         for b in range(a + 1, n):
             if W[a, b] > 0:
-                T[a, b] = T[b, a] = draw(st.floats(0.0, 1.0)) * c_max / W[a].sum()
+                # over the larger of the two rows' weights, so that c_i <= c_max at both ends
+                T[a, b] = T[b, a] = draw(st.floats(0.0, 1.0)) * c_max / max(W[a].sum(), W[b].sum())
     T = np.floor(np.minimum(T, 0.4) / dt) * dt  # whole periods, at most 0.4 s
     net = Network(W, T, dt=dt, history=draw(st.sampled_from(["zero", "initial"])))
     sc = tiled_scenario(n, network=net, controller="joint_pd", KD=KD, KP=KP, alpha=0.0, plant="analytic")
