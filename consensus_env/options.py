@@ -43,6 +43,7 @@ __all__ = [
     "listing",
     "CONFIG",
     "SET",
+    "record_from_args",
     "OUT",
     "SEED",
     "PLANT",
@@ -383,6 +384,12 @@ def _field_type(flag: str, hint) -> dict[str, Any]:
     if typing.get_origin(hint) is tuple and typing.get_args(hint) == (int, Ellipsis):
         return {"type": typed(flag, lambda text: tuple(int(v) for v in text.split(",")), "comma-separated integers")}
     raise TypeError(f"no command-line type for {flag} of type {hint!r}")
+
+
+def record_from_args(cls, args: argparse.Namespace):
+    """The record ``cls`` (a dataclass whose fields :func:`add_fields` made options) of parsed
+    arguments: each field from the attribute of its name."""
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
 
 
 def add_fields(parser, cls, names: Iterable[str] | None = None) -> None:

@@ -33,6 +33,7 @@ from consensus_env.options import (
     add_fields,
     arg_float_list,
     arg_int,
+    record_from_args,
     typed,
 )
 from consensus_env.scenarios import CONFIGURATIONS, PAPER_NOISE
@@ -308,4 +309,4 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> AttackConfig:
     """The :class:`AttackConfig` of parsed ``consensus-env attack`` arguments."""
-    return AttackConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(AttackConfig)})
+    return record_from_args(AttackConfig, args)

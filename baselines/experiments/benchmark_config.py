@@ -26,6 +26,7 @@ from consensus_env.options import (
     TARGET,
     WEIGHTS,
     WORKERS,
+    record_from_args,
 )
 from consensus_env.scenarios import CONFIGURATIONS
 
@@ -194,4 +195,4 @@ class BenchmarkConfig:
 
 def config_from_args(args: argparse.Namespace) -> BenchmarkConfig:
     """The :class:`BenchmarkConfig` of parsed ``consensus-env benchmark`` arguments."""
-    return BenchmarkConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(BenchmarkConfig)})
+    return record_from_args(BenchmarkConfig, args)

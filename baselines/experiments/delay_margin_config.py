@@ -23,6 +23,7 @@ from consensus_env.options import (
     SEED,
     WORKERS,
     arg_float_list,
+    record_from_args,
     typed,
 )
 
@@ -99,4 +100,4 @@ class DelayMarginConfig:
 
 def config_from_args(args: argparse.Namespace) -> DelayMarginConfig:
     """The :class:`DelayMarginConfig` of parsed ``consensus-env delay-margin`` arguments."""
-    return DelayMarginConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DelayMarginConfig)})
+    return record_from_args(DelayMarginConfig, args)

@@ -8,7 +8,6 @@ record's types apply.  Re-exported by :mod:`baselines.experiments.evaluate`.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -27,6 +26,7 @@ from consensus_env.options import (
     SET,
     TARGET,
     WEIGHTS,
+    record_from_args,
 )
 from consensus_env.scenarios import CONFIGURATIONS
 
@@ -205,4 +205,4 @@ class EvaluateConfig:
 
 def config_from_args(args: argparse.Namespace) -> EvaluateConfig:
     """The :class:`EvaluateConfig` of parsed ``consensus-env evaluate`` arguments."""
-    return EvaluateConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(EvaluateConfig)})
+    return record_from_args(EvaluateConfig, args)

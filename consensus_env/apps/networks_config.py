@@ -13,7 +13,18 @@ import argparse
 import dataclasses
 from dataclasses import dataclass, field
 
-from ..options import ADDRESS, BACKEND, NO_FIGURES, NO_PROGRESS, OUT, PLANT, QUICK, WORKERS, AppendTuple
+from ..options import (
+    ADDRESS,
+    BACKEND,
+    NO_FIGURES,
+    NO_PROGRESS,
+    OUT,
+    PLANT,
+    QUICK,
+    WORKERS,
+    AppendTuple,
+    record_from_args,
+)
 
 __all__ = ["NetworksConfig", "config_from_args", "STUDIES", "DEFAULT_OUT"]
 
@@ -69,4 +80,4 @@ class NetworksConfig:
 
 def config_from_args(args: argparse.Namespace) -> NetworksConfig:
     """The :class:`NetworksConfig` of parsed ``consensus-env networks`` arguments."""
-    return NetworksConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(NetworksConfig)})
+    return record_from_args(NetworksConfig, args)
