@@ -313,3 +313,31 @@ def test_on_the_step_that_fails_force_applied_averages_the_periods_that_ran():
     assert 0 < len(periods) < task.cfg.periods_per_action  # it failed mid-step (the check could fail)
     np.testing.assert_allclose(info["force_applied"], np.mean(periods, axis=0), rtol=1e-12, atol=0)
     env.close()
+
+
+def test_hiding_behind_an_empty_tank_does_not_lower_the_effort_cost():
+    """A hostile policy pushing hard through an empty tank (nothing injecting gets through) pays
+    the effort of the force it asks for, step by step exactly as without a tank: the effort
+    term is ``-w_effort |F|^2 dt`` of the requested force, so the tank opens no loophole."""
+    kw = dict(
+        alpha=1.0, plant="analytic", duration=3.0, engage_time=0.5, torque_limit=TABLE_I_TORQUE_LIMIT, **ce.ROBUST
+    )
+    runs = []
+    for extra in ({}, {"port_energy": 0.0}):
+        env = ce.OperatorEnv(**kw, **extra)
+        env.reset(seed=2)
+        task = env.unwrapped.task
+        steps, done = [], False
+        while not done:
+            action = _hostile_actions(task)[0, 0].astype(np.float32)
+            _, _, term, trunc, info = env.step(action)
+            steps.append((info["reward_effort"], info["force"].copy(), info["force_applied"].copy()))
+            done = term or trunc
+        runs.append(steps)
+        env.close()
+    plain, empty = runs
+    assert all(e < 0 for e, _, _ in plain)  # the hostile policy pays for its force without a tank too
+    w, dt = ce.envs.core.make_config().weights["effort"], ce.envs.core.make_config().action_period
+    for effort, force, _ in empty:
+        assert effort == pytest.approx(-w * float(force @ force) * dt, rel=1e-12)
+    assert sum(np.hypot(*a) < np.hypot(*f) - 1.0 for _, f, a in empty) > len(empty) // 2  # the tank did cut
